@@ -1,0 +1,32 @@
+"""uvs_gym: Gymnasium environments in MuJoCo for model-free (uncalibrated) visual servoing.
+
+``import uvs_gym`` registers the environment IDs of :data:`ENV_IDS`. Gymnasium 1.x has no plugin
+entry points, so with linters that drop unused imports write ``gym.register_envs(uvs_gym)``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+# Headless by default: with no display and no MUJOCO_GL chosen, use Mesa's software EGL.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
+    os.environ["MUJOCO_GL"] = "egl"
+
+import gymnasium as gym  # noqa: E402
+
+from uvs_gym.calibration import Calibration  # noqa: E402
+
+__version__ = "0.1.0"
+
+ENV_IDS: tuple[str, ...] = ("uvs_gym/PA10ShapeAlign-v0",)
+
+_ENTRY_POINTS = {
+    "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 300),
+}
+
+for _env_id, (_entry, _steps) in _ENTRY_POINTS.items():
+    if _env_id not in gym.registry:
+        gym.register(id=_env_id, entry_point=_entry, max_episode_steps=_steps)
+
+__all__ = ["ENV_IDS", "Calibration", "__version__"]

@@ -1,0 +1,6 @@
+"""The uvs_gym environments: one small module per task on the shared servoing base."""
+
+from uvs_gym.envs.base import ServoEnv, Task
+from uvs_gym.envs.shape_align import PA10ShapeAlignEnv
+
+__all__ = ["PA10ShapeAlignEnv", "ServoEnv", "Task"]

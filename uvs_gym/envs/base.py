@@ -1,0 +1,312 @@
+"""The shared visual-servoing env: a robot and a task composed, like panda-gym's RobotTaskEnv.
+
+The base does what every task shares: argument checks, stepping the physics one camera period,
+measuring features (model projection plus noise, or rendering plus vision), latency, reward,
+success, termination and ``info``. A task says what its features, goal and reset are.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections import deque
+from typing import Any, ClassVar, Protocol
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from uvs_gym.calibration import Calibration
+from uvs_gym.sim.camera import CameraRenderer, PinholeCamera
+
+FloatArray = NDArray[np.float64]
+
+FEATURE_MODES = ("model", "pixels")
+REWARD_TYPES = ("dense", "sparse")
+RENDER_MODES = ("rgb_array", "depth_array")
+
+
+class Robot(Protocol):
+    """What the base env needs of a robot (the PA10 arm, the micro stage)."""
+
+    n_actuated: int
+    max_speed: FloatArray  # per actuated axis, the action bounds
+    limits: FloatArray  # |position| bound per actuated axis (observation space)
+
+    def encoders(self, data: mujoco.MjData) -> FloatArray: ...
+
+    def command(self, data: mujoco.MjData, qdot: FloatArray) -> None: ...
+
+
+class Task(ABC):
+    """What a task defines: features, goal, reset, and the conversions its info needs."""
+
+    n_features: int
+
+    @abstractmethod
+    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        """Put the robot at its start state and choose the goal (may call ``env.measure``)."""
+
+    @abstractmethod
+    def true_features(self, data: mujoco.MjData) -> FloatArray | None:
+        """Noise-free features through the true camera, or None if they left the image."""
+
+    @abstractmethod
+    def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        """Features measured on a rendered image, or None if they cannot be extracted."""
+
+    @abstractmethod
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        """(observed, true) desired features at ``time_s``."""
+
+    @abstractmethod
+    def metres_per_pixel(self, data: mujoco.MjData) -> float:
+        """Scale that turns a pixel error into metres on the object."""
+
+    @abstractmethod
+    def calibration(self) -> Calibration:
+        """The nominal (coarse) calibration of this set-up."""
+
+    @abstractmethod
+    def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
+        """True composite Jacobian ds/dq of the actuated axes (m x n), eq. 3.4-3.5."""
+
+
+COMMON_KWARGS = (
+    "features",
+    "noise_px",
+    "latency_frames",
+    "reward_type",
+    "success_px",
+    "terminate_on_success",
+    "render_mode",
+    "calibration_error",
+)
+
+
+def check_kwargs(env_name: str, kwargs: dict[str, Any], extra: tuple[str, ...] = ()) -> None:
+    """Raise ValueError naming any keyword argument the env does not take."""
+    unknown = sorted(set(kwargs) - set(COMMON_KWARGS) - set(extra))
+    if unknown:
+        raise ValueError(
+            f"{env_name} got unknown argument(s) {unknown}; valid: {sorted(COMMON_KWARGS + extra)}"
+        )
+
+
+def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
+    if value not in valid:
+        raise ValueError(f"{name}={value!r} is not valid; choose one of {valid}")
+
+
+def _check_number(name: str, value: float, low: float, integer: bool = False) -> None:
+    kind = int if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
+        raise ValueError(f"{name}={value!r} must be a finite {'integer' if integer else 'number'}")
+    if value < low:
+        raise ValueError(f"{name}={value!r} must be >= {low}")
+
+
+class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
+    """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
+
+    Common keyword arguments (DESIGN.md §3): ``features`` ("model" | "pixels"), ``noise_px``,
+    ``latency_frames``, ``reward_type`` ("dense" | "sparse"), ``success_px``,
+    ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array") and
+    ``calibration_error``.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        robot: Robot,
+        task: Task,
+        camera: PinholeCamera,
+        frame_skip: int,
+        *,
+        features: str = "model",
+        noise_px: float = 0.2,
+        latency_frames: int = 1,
+        reward_type: str = "dense",
+        success_px: float = 1.0,
+        terminate_on_success: bool = True,
+        render_mode: str | None = None,
+        calibration_error: float = 0.0,
+    ) -> None:
+        _check_choice("features", features, FEATURE_MODES)
+        _check_choice("reward_type", reward_type, REWARD_TYPES)
+        _check_choice("render_mode", render_mode, (None, *RENDER_MODES))
+        _check_choice("terminate_on_success", terminate_on_success, (True, False))
+        _check_number("noise_px", noise_px, 0.0)
+        _check_number("latency_frames", latency_frames, 0, integer=True)
+        _check_number("success_px", success_px, 1e-9)
+        _check_number("calibration_error", calibration_error, 0.0)
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.robot = robot
+        self.task = task
+        self.camera = camera
+        self.frame_skip = frame_skip
+        self.features = features
+        self.noise_px = float(noise_px)
+        self.latency_frames = int(latency_frames)
+        self.reward_type = reward_type
+        self.success_px = float(success_px)
+        self.terminate_on_success = terminate_on_success
+        self.render_mode = render_mode
+        self.calibration_error = float(calibration_error)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+        self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
+        self._frame: NDArray[np.uint8] | None = None  # the image of the current step, if any
+        self._nominal = task.calibration()
+        self._calibration = self._nominal
+        self._history: deque[FloatArray] = deque(maxlen=self.latency_frames + 1)
+        self._last_valid = np.zeros(task.n_features)
+        self._closed = False
+
+        n, m = robot.n_actuated, task.n_features
+        img = np.tile([camera.width, camera.height], m // 2).astype(float)
+        feature_box = spaces.Box(-0.5 * img, 1.5 * img, dtype=np.float64)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(-robot.limits, robot.limits, dtype=np.float64),
+                "achieved_goal": feature_box,
+                "desired_goal": feature_box,
+            }
+        )
+        self.action_space = spaces.Box(-robot.max_speed, robot.max_speed, dtype=np.float64)
+        self._action_shape = (n,)
+
+    # -- properties of the contract ---------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """Camera period: frame_skip x model.opt.timestep."""
+        return self.frame_skip * self.model.opt.timestep
+
+    @property
+    def calibration(self) -> Calibration:
+        """The calibration handed to model-based agents (perturbed by ``calibration_error``)."""
+        return self._calibration
+
+    # -- measurement ------------------------------------------------------------------------
+    def measure(self) -> tuple[FloatArray | None, FloatArray | None]:
+        """(measured, true) features of the current state; measured is what the camera gives
+        (noisy model projection, or the vision pipeline on the rendered image)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        true = self.task.true_features(self.data)
+        if self.features == "pixels":
+            self._frame = self._renderer.rgb(self.data)
+            return self.task.image_features(self._frame), true
+        if true is None:
+            return None, None
+        noise = self.np_random.normal(0.0, self.noise_px, true.shape) if self.noise_px else 0.0
+        return true + noise, true
+
+    def _observe(self, measured: FloatArray | None) -> tuple[FloatArray, bool]:
+        """Push a measurement through the latency line; return the delayed features and
+        whether they are valid (lost features hold the last valid value)."""
+        valid = measured is not None
+        if measured is not None:
+            self._last_valid = measured
+        self._history.append(self._last_valid)
+        return self._history[0], valid
+
+    # -- gymnasium API ----------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+        if self._closed:
+            raise RuntimeError("reset() called on a closed env")
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self.task.reset(self, dict(options or {}))
+        mujoco.mj_forward(self.model, self.data)
+        self._calibration = self._nominal.perturbed(self.calibration_error, self.np_random)
+        measured, true = self.measure()
+        if measured is None or true is None:
+            raise RuntimeError("the start pose does not show the features; check the task")
+        self._history.clear()
+        self._last_valid = measured
+        for _ in range(self.latency_frames + 1):
+            self._history.append(measured)
+        obs, info = self._result(measured, true, True, False)
+        return obs, info
+
+    def step(
+        self, action: FloatArray
+    ) -> tuple[dict[str, FloatArray], float, bool, bool, dict[str, Any]]:
+        if self._closed:
+            raise RuntimeError("step() called on a closed env")
+        if not self._history:
+            raise RuntimeError("step() called before reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a}")
+        clipped = np.clip(a, self.action_space.low, self.action_space.high)
+        self.robot.command(self.data, clipped)
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        measured, true = self.measure()
+        features, valid = self._observe(measured)
+        obs, info = self._result(features, true, valid, bool(np.any(clipped != a)))
+        lost = info["features_lost"]
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        terminated = lost or (self.terminate_on_success and info["is_success"])
+        return obs, reward, bool(terminated), False, info
+
+    def _result(
+        self, features: FloatArray, true: FloatArray | None, valid: bool, clipped: bool
+    ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+        time_s = float(self.data.time)
+        desired, true_desired = self.task.desired(time_s)
+        lost = true is None or not valid
+        error_px = float(np.linalg.norm(features - desired))
+        true_error = np.inf if true is None else float(np.linalg.norm(true - true_desired))
+        obs = {
+            "observation": self.robot.encoders(self.data),
+            "achieved_goal": features.copy(),
+            "desired_goal": desired.copy(),
+        }
+        info = {
+            "is_success": bool(true_error < self.success_px),
+            "error_px": error_px,
+            "true_error_px": true_error,
+            "error_m": true_error * self.task.metres_per_pixel(self.data),
+            "features_valid": valid,
+            "features_lost": lost,
+            "time_s": time_s,
+            "action_clipped": clipped,
+        }
+        return obs, info
+
+    def compute_reward(
+        self, achieved_goal: FloatArray, desired_goal: FloatArray, info: Any
+    ) -> FloatArray | float:
+        """Dense: -||s - s*|| in px; sparse: -(||s - s*|| > success_px). Works on batches."""
+        distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        if self.reward_type == "sparse":
+            return -(distance > self.success_px).astype(np.float64)
+        return -distance
+
+    def render(self) -> NDArray[Any] | None:  # type: ignore[override]
+        if self.render_mode == "rgb_array":
+            if self._frame is None:
+                mujoco.mj_kinematics(self.model, self.data)
+                return self._renderer.rgb(self.data).copy()
+            return self._frame.copy()
+        if self.render_mode == "depth_array":
+            return self._renderer.depth(self.data).copy()
+        return None
+
+    def true_jacobian(self) -> FloatArray:
+        """The true composite Jacobian ds/dq at the current state (an oracle, eq. 3.4)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)
+        return self.task.feature_jacobian(self.data)
+
+    def close(self) -> None:
+        self._renderer.close()
+        self._closed = True

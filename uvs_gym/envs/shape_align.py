@@ -1,0 +1,217 @@
+"""PA10ShapeAlign-v0: align a free-form planar shape by its bitangent midpoints (thesis 4.4, 5.1.1)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import mujoco
+import numpy as np
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from uvs_gym.calibration import Calibration
+from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
+from uvs_gym.sim.pa10 import PA10
+from uvs_gym.sim.scene import PA10Scene, build_pa10_scene
+from uvs_gym.sim.shapes import PlanarShape, three_concavity_shape
+from uvs_gym.vision import bitangents, midpoints, shape_contour
+
+FloatArray = NDArray[np.float64]
+
+ACTUATED = (1, 3, 5)  # joints 2, 4, 6: the pitch joints that move the tool in the xz-plane
+START_Q = np.deg2rad([0.0, -50.9, 0.0, 97.6, 0.0, -46.7, 0.0])  # plate centred in the image
+NOMINAL_DEPTH_M = 2.0  # thesis 5.1.1: the coarse calibration's Z = 2000 mm
+TEACH_V_MAX = np.array([0.06, 0.05, 0.25])  # |V_x| m/s, |V_z| m/s, |Omega_y| rad/s
+TEACH_DURATION_S = (0.5, 1.5)
+TEACH_MARGIN_PX = 8.0  # the taught pose keeps the whole shape this far inside the image
+LOST_MARGIN_PX = 1.0  # features are lost once the outline comes this close to the border
+
+
+class ShapeAlignTask(Task):
+    """Bitangent-midpoint features of a plate on the PA10 tool, and a taught desired pose.
+
+    Model features: bitangent and tangent points are projective invariants (thesis 4.2.1): the
+    tangent points of the projected outline are the projections of the outline's own tangent
+    points. They are found once on the plate's outline (with ``uvs_gym.vision.bitangents``),
+    and each frame the six tangent points are projected through the true camera and their
+    image midpoints taken — the same quantity the pixel pipeline measures on the rendering,
+    without re-running hull extraction per frame (a test checks both routes agree).
+    """
+
+    def __init__(self, scene: PA10Scene, robot: PA10, shape: PlanarShape) -> None:
+        self.scene = scene
+        self.robot = robot
+        self.camera = scene.camera
+        self.shape = shape
+        front = 0.5 * shape.thickness
+        scale = 1e4  # bitangents() finds concavities on integer pixels: work in 0.1 mm units
+        segments = bitangents(shape.outline * scale) / scale
+        self.n_features = 2 * len(segments)
+        lift = np.column_stack  # plate (u, v) -> 3-D points on the plate's front face
+        self._tangents = lift([segments.reshape(-1, 2), np.full(2 * len(segments), front)])
+        hull = shape.outline[np.asarray(_hull_indices(shape.outline))]
+        self._hull = lift([hull, np.full(len(hull), front)])
+        self._outline = lift([shape.outline, np.full(len(shape.outline), front)])
+        self._data = mujoco.MjData(scene.model)
+        self._desired = np.zeros(self.n_features)
+        self._true_desired = np.zeros(self.n_features)
+        self._order_tangents_as_image()
+
+    # -- geometry ---------------------------------------------------------------------------
+    def _to_world(self, data: mujoco.MjData, plate_points: FloatArray) -> FloatArray:
+        b = self.scene.plate_body
+        return data.xpos[b] + plate_points @ data.xmat[b].reshape(3, 3).T
+
+    def outline_pixels(self, data: mujoco.MjData) -> FloatArray:
+        """The plate's outline projected through the true camera, (N, 2)."""
+        return self.camera.project(self._to_world(data, self._outline))
+
+    def _order_tangents_as_image(self) -> None:
+        """Order the plate's tangent points as ``bitangents`` orders them in the image at the
+        start pose (deepest concavity first, counter-clockwise as displayed)."""
+        d = self._data
+        self.robot.reset(d, START_Q[list(ACTUATED)])
+        mujoco.mj_kinematics(self.scene.model, d)
+        image_segments = bitangents(self.outline_pixels(d))
+        projected = self.camera.project(self._to_world(d, self._tangents))
+        order = [int(np.argmin(np.linalg.norm(projected - p, axis=1))) for p in image_segments.reshape(-1, 2)]
+        if sorted(order) != list(range(len(projected))):
+            raise RuntimeError("could not match plate tangent points to the image's")
+        self._tangents = self._tangents[order]
+
+    def true_features(self, data: mujoco.MjData) -> FloatArray | None:
+        if not self.camera.in_image(self.camera.project(self._to_world(data, self._hull)), LOST_MARGIN_PX):
+            return None
+        tangents = self.camera.project(self._to_world(data, self._tangents))
+        return 0.5 * (tangents[0::2] + tangents[1::2]).ravel()
+
+    def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        contour = shape_contour(image)
+        if contour is None or not self.camera.in_image(contour, LOST_MARGIN_PX):
+            return None
+        segments = bitangents(contour)
+        if 2 * len(segments) != self.n_features:
+            return None
+        return midpoints(segments)
+
+    def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
+        rows = []
+        for p in self._to_world(data, self._tangents):
+            dp_dq = self.robot.point_jacobian(data, p, self.scene.plate_body)
+            rows.append(self.camera.projection_jacobian(p) @ dp_dq)
+        tangent_jac = np.array(rows)  # (2k, 2, n)
+        return (0.5 * (tangent_jac[0::2] + tangent_jac[1::2])).reshape(self.n_features, -1)
+
+    def metres_per_pixel(self, data: mujoco.MjData) -> float:
+        depth = self.camera.to_camera(data.xpos[self.scene.plate_body][None])[0, 2]
+        return float(depth / self.camera.K[0, 0])
+
+    def calibration(self) -> Calibration:
+        body = self.scene.plate_body
+        return Calibration(
+            K=self.camera.K.copy(),
+            R=self.camera.R.copy(),
+            t=self.camera.t.copy(),
+            depth_m=NOMINAL_DEPTH_M,
+            robot_jacobian=lambda q: self.robot.screw_jacobian(q, body),
+        )
+
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        return self._desired, self._true_desired
+
+    # -- reset: teach by showing ------------------------------------------------------------
+    def taught_pose(self, motion: FloatArray) -> FloatArray:
+        """Actuated joint angles after moving the plate from the start pose with the screw
+        (V_x, V_z, Omega_y) = motion[:3] in the robot frame for motion[3] seconds (thesis
+        5.1.1), integrated by resolved rates on the true kinematics."""
+        d, model, body = self._data, self.scene.model, self.scene.plate_body
+        q = START_Q[list(ACTUATED)].copy()
+        steps = max(1, int(np.ceil(motion[3] / 0.01)))
+        h = motion[3] / steps
+        for _ in range(steps):
+            self.robot.reset(d, q)
+            mujoco.mj_kinematics(model, d)
+            mujoco.mj_comPos(model, d)
+            jacp = np.zeros((3, model.nv))
+            jacr = np.zeros((3, model.nv))
+            mujoco.mj_jacBody(model, d, jacp, jacr, body)
+            cols = self.robot.dof_adr[list(ACTUATED)]
+            planar = np.vstack([jacp[0, cols], jacp[2, cols], jacr[1, cols]])
+            q = q + h * np.linalg.solve(planar, motion[:3])
+        return q
+
+    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        unknown = set(options) - {"teach_motion"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: ['teach_motion']")
+        given = options.get("teach_motion")
+        for _ in range(100):
+            if given is None:
+                v = env.np_random.uniform(-TEACH_V_MAX, TEACH_V_MAX)
+                motion = np.append(v, env.np_random.uniform(*TEACH_DURATION_S))
+            else:
+                motion = np.asarray(given, dtype=float)
+                if motion.shape != (4,) or not np.all(np.isfinite(motion)) or motion[3] <= 0:
+                    raise ValueError("teach_motion must be finite (V_x, V_z, Omega_y, seconds > 0)")
+            if self._teach(env, motion):
+                break
+            if given is not None:
+                raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
+        else:
+            raise RuntimeError("no taught pose keeps the shape in view")
+        self.robot.reset(env.data, START_Q[list(ACTUATED)])
+
+    def _teach(self, env: ServoEnv, motion: FloatArray) -> bool:
+        """Move to the taught pose, record s* there; False if it is not a valid pose."""
+        q = self.taught_pose(motion)
+        if np.any(np.abs(q) > self.robot.limits):
+            return False
+        self.robot.reset(env.data, q)
+        mujoco.mj_kinematics(env.model, env.data)
+        pixels = self.camera.project(self._to_world(env.data, self._hull))
+        if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
+            return False
+        measured, true = env.measure()
+        if measured is None or true is None:
+            return False
+        self._desired, self._true_desired = measured.copy(), true.copy()
+        return True
+
+
+def _hull_indices(points: FloatArray) -> NDArray[np.int32]:
+    return cv2.convexHull(points.astype(np.float32), returnPoints=False).ravel()
+
+
+class PA10ShapeAlignEnv(ServoEnv, EzPickle):
+    """Align a planar free-form shape on a PA10's tool to a taught pose (thesis 4.4, 5.1.1).
+
+    A Mitsubishi PA10-7C holds a dark plate with three concavities of different depths in
+    front of its wrist; a fixed camera (eye-to-hand, thesis 5.1.1 pose) sees it. Joints 2, 4
+    and 6 are actuated (the others locked), moving the plate in the robot xz-plane. Features are
+    the midpoints of the three bitangents, ordered from the deepest concavity counter-clockwise.
+
+    | Action space | ``Box(-v_max, v_max, (3,))``: joint 2, 4, 6 velocities, rad/s; v_max = 1, 2, 2 pi (PA10-7C limits) |
+    | --- | --- |
+    | Observation | ``Dict``: ``observation`` (3,) joint 2, 4, 6 angles in rad; ``achieved_goal`` (6,) bitangent midpoints in px; ``desired_goal`` (6,) the taught midpoints in px |
+    | Reward | dense: ``-||s - s*||`` (px); sparse: ``-(||s - s*|| > success_px)`` |
+    | Start state | joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred in the image |
+    | Goal | teach-by-showing: from the start pose the plate moves with random V_x, V_z in +/-0.06, +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s; s* is measured there (by the camera, as in the thesis) and the arm returns to the start |
+    | Episode end | terminated on success (``terminate_on_success``) or when the shape leaves the image (``features_lost``); truncated after 300 steps (10 s) |
+    | Camera | 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120), p_cam = R p_robot + t with the thesis's R, t |
+
+    Arguments: ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
+    ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),
+    ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0).
+    Reset option: ``teach_motion=(V_x, V_z, Omega_y, seconds)`` fixes the taught motion.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        check_kwargs(type(self).__name__, kwargs)
+        EzPickle.__init__(self, **kwargs)
+        shape = three_concavity_shape()
+        scene = build_pa10_scene(shape, ACTUATED, START_Q)
+        robot = PA10(scene.model, ACTUATED, START_Q)
+        task = ShapeAlignTask(scene, robot, shape)
+        frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
+        super().__init__(scene.model, robot, task, scene.camera, frame_skip, **kwargs)

@@ -1,0 +1,109 @@
+"""Camera sensors in MuJoCo: a pinhole (eye-to-hand) camera with exact intrinsics.
+
+Pixel convention (shared with ``uvs_gym.vision``): OpenCV's, pixel (i, j) has its centre at
+x = i, y = j, x right, y down. MuJoCo's rasteriser puts the optical axis at the centre of the
+image, x = (W - 1) / 2 in that convention, so the camera's ``principal_pixel`` offset is set
+to move it onto (cx, cy). A test checks that projection and rendering agree within 0.5 px.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from uvs_gym.vision import project_points
+
+FloatArray = NDArray[np.float64]
+
+# MuJoCo cameras look along -z with y up; OpenCV cameras along +z with y down.
+_CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """A fixed pinhole camera: ``p_cam = R p_world + t`` (OpenCV camera axes), intrinsics K."""
+
+    K: FloatArray
+    R: FloatArray
+    t: FloatArray
+    width: int
+    height: int
+    name: str = "sensor"
+
+    @property
+    def position(self) -> FloatArray:
+        """Optical centre in the world frame, -R^T t."""
+        return -self.R.T @ self.t
+
+    def to_camera(self, points_world: FloatArray) -> FloatArray:
+        """World points (N, 3) -> camera-frame points (N, 3)."""
+        return points_world @ self.R.T + self.t
+
+    def project(self, points_world: FloatArray) -> FloatArray:
+        """World points (N, 3) -> pixels (N, 2) through the true camera (eq. 3.10, 3.16)."""
+        return project_points(self.to_camera(points_world), self.K)
+
+    def projection_jacobian(self, point_world: FloatArray) -> FloatArray:
+        """d(pixel)/d(world point), (2, 3), of the pinhole projection at one point."""
+        X, Y, Z = self.to_camera(point_world[None])[0]
+        fx, fy = self.K[0, 0], self.K[1, 1]
+        d_cam = np.array([[fx / Z, 0.0, -fx * X / Z**2], [0.0, fy / Z, -fy * Y / Z**2]])
+        return d_cam @ self.R
+
+    def add_to(self, spec: mujoco.MjSpec) -> None:
+        """Add this camera to a model spec, with sensor size, focal and principal in pixels."""
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, (self.R.T @ _CV_FROM_MJ).ravel())  # MuJoCo camera -> world
+        cam = spec.worldbody.add_camera(name=self.name, pos=self.position, quat=quat)
+        cam.resolution = [self.width, self.height]
+        cam.sensor_size = [self.width * 1e-3, self.height * 1e-3]  # 1 mm "pixels"; only ratios count
+        cam.focal_pixel = [self.K[0, 0], self.K[1, 1]]
+        cam.principal_pixel = [
+            (self.width - 1) / 2.0 - self.K[0, 2],
+            (self.height - 1) / 2.0 - self.K[1, 2],
+        ]
+
+    def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
+        """True when every pixel lies inside the image, ``margin`` px away from its border."""
+        x, y = pixels[:, 0], pixels[:, 1]
+        return bool(
+            np.all(x >= margin - 0.5)
+            and np.all(x <= self.width - 0.5 - margin)
+            and np.all(y >= margin - 0.5)
+            and np.all(y <= self.height - 0.5 - margin)
+        )
+
+
+class CameraRenderer:
+    """Renders one named camera of a model (RGB or depth), created lazily and closable."""
+
+    def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int) -> None:
+        self._model = model
+        self._camera = camera
+        self._size = (height, width)
+        self._renderer: mujoco.Renderer | None = None
+        self._depth: mujoco.Renderer | None = None
+
+    def rgb(self, data: mujoco.MjData) -> NDArray[np.uint8]:
+        """The camera image, (H, W, 3) uint8."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self._model, *self._size)
+        self._renderer.update_scene(data, self._camera)
+        return self._renderer.render()
+
+    def depth(self, data: mujoco.MjData) -> NDArray[np.float32]:
+        """Depth along the optical axis in metres, (H, W) float32."""
+        if self._depth is None:
+            self._depth = mujoco.Renderer(self._model, *self._size)
+            self._depth.enable_depth_rendering()
+        self._depth.update_scene(data, self._camera)
+        return self._depth.render()
+
+    def close(self) -> None:
+        for r in (self._renderer, self._depth):
+            if r is not None:
+                r.close()
+        self._renderer = self._depth = None

@@ -1,0 +1,95 @@
+"""MuJoCo scenes: the PA10 work cell with a shape plate on the tool and an eye-to-hand camera."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from uvs_gym.sim.camera import PinholeCamera
+from uvs_gym.sim.pa10 import LIGHT_GREY, add_pa10, tune_servos
+from uvs_gym.sim.shapes import PlanarShape
+
+FloatArray = NDArray[np.float64]
+
+# Thesis 5.1.1: p_cam = R p_robot + t, t = (0, 1000, 2000) mm; 320x240, f = 1000 px, c = (160, 120).
+PA10_CAMERA = PinholeCamera(
+    K=np.array([[1000.0, 0.0, 160.0], [0.0, 1000.0, 120.0], [0.0, 0.0, 1.0]]),
+    R=np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),
+    t=np.array([0.0, 1.0, 2.0]),
+    width=320,
+    height=240,
+)
+# Plate frame in the flange frame: u = -x, v = z, normal = +y (towards the camera when the
+# flange points up), so the camera sees the plate's front face with u right and v up.
+PLATE_AXES = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]).T
+PLATE_OFFSET = np.array([0.0, 0.12, 0.0])  # flange -> plate centre, m (in front of the wrist)
+TIMESTEP = 1.0 / 1200.0  # s; 40 physics steps per 30 Hz camera frame
+
+
+def _light_scene(spec: mujoco.MjSpec) -> None:
+    """Bright, shadow-free lighting and a light background wall behind the robot."""
+    spec.visual.quality.shadowsize = 0
+    spec.visual.headlight.ambient = [0.7, 0.7, 0.7]
+    spec.visual.headlight.diffuse = [0.3, 0.3, 0.3]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.visual.rgba.haze = [0.92, 0.92, 0.92, 1.0]
+    spec.worldbody.add_geom(
+        name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, -1.2, 1.0], size=[3, 0.01, 2],
+        rgba=[0.93, 0.93, 0.93, 1], contype=0, conaffinity=0,
+    )
+    spec.worldbody.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
+        rgba=[0.9, 0.9, 0.88, 1], contype=0, conaffinity=0,
+    )
+
+
+@dataclass(frozen=True)
+class PA10Scene:
+    """A compiled PA10 cell: the model and the names a task needs."""
+
+    model: mujoco.MjModel
+    camera: PinholeCamera
+    plate_body: int
+    flange_body: int
+
+
+def build_pa10_scene(
+    shape: PlanarShape,
+    actuated: tuple[int, ...],
+    hold: FloatArray,
+    camera: PinholeCamera = PA10_CAMERA,
+) -> PA10Scene:
+    """Compile the cell: arm, plate (dark, in front of the wrist), wall, eye-to-hand camera."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "pa10_cell"
+    spec.compiler.degree = False
+    spec.option.timestep = TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    _light_scene(spec)
+    flange = add_pa10(spec, actuated, hold)
+    verts, faces = shape.mesh()
+    spec.add_mesh(name="plate", uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, PLATE_AXES.ravel())
+    flange.add_geom(
+        name="bracket", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.015, 0, 0],
+        fromto=[0, 0, 0, *(PLATE_OFFSET - [0, 0.02, 0])], rgba=list(LIGHT_GREY), mass=0.2,
+    )
+    plate = flange.add_body(name="plate", pos=PLATE_OFFSET, quat=quat, gravcomp=1.0)
+    plate.add_geom(
+        name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate",
+        rgba=[0.12, 0.12, 0.13, 1], mass=0.4, contype=0, conaffinity=0,
+    )
+    camera.add_to(spec)
+    model = spec.compile()
+    tune_servos(model, hold, actuated)
+    return PA10Scene(
+        model=model,
+        camera=camera,
+        plate_body=model.body("plate").id,
+        flange_body=model.body("flange").id,
+    )

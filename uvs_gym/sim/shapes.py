@@ -1,0 +1,135 @@
+"""Planar free-form test shapes: outlines as rounded polygons and their plate meshes.
+
+The test shape stands in for the thesis's Fig. 5.2: a smooth planar plate with three
+concavities of clearly different depths. Each concavity is bridged by one bitangent whose
+tangent points sit on small-radius rims, so they are well localised (thesis 4.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def rounded_polygon(vertices: FloatArray, radii: FloatArray, spacing: float) -> FloatArray:
+    """Closed outline of a polygon whose corners are filleted with circular arcs.
+
+    ``vertices`` (n, 2) counter-clockwise, ``radii`` (n,) fillet radius per corner (convex or
+    concave), ``spacing`` the approximate distance between output points. Each fillet is the
+    circle tangent to both edges at a corner; arcs are joined by straight segments, so the
+    outline is smooth (G1). Returns (N, 2) points, counter-clockwise, without repeating the first.
+    """
+    v = np.asarray(vertices, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    n = len(v)
+    if v.shape != (n, 2) or r.shape != (n,) or n < 3:
+        raise ValueError("vertices must be (n, 2) and radii (n,) with n >= 3")
+    arcs: list[tuple[FloatArray, FloatArray]] = []  # (start, end) tangent points and samples
+    pieces: list[FloatArray] = []
+    for i in range(n):
+        a, b, c = v[i - 1], v[i], v[(i + 1) % n]
+        d_in = (b - a) / np.linalg.norm(b - a)
+        d_out = (c - b) / np.linalg.norm(c - b)
+        turn = np.arctan2(d_in[0] * d_out[1] - d_in[1] * d_out[0], d_in @ d_out)
+        tan_len = r[i] * np.tan(abs(turn) / 2.0)
+        if tan_len > 0.5 * min(np.linalg.norm(b - a), np.linalg.norm(c - b)) + 1e-9:
+            raise ValueError(f"fillet radius {r[i]} too large for corner {i}")
+        p0, p1 = b - d_in * tan_len, b + d_out * tan_len
+        left = np.array([-d_in[1], d_in[0]])  # towards the centre for a left (convex) turn
+        centre = p0 + np.sign(turn) * left * r[i]
+        phi0 = np.arctan2(*(p0 - centre)[::-1])
+        count = max(2, int(np.ceil(abs(turn) * r[i] / spacing)) + 1)
+        phi = phi0 + np.linspace(0.0, turn, count)
+        arc = centre + r[i] * np.column_stack([np.cos(phi), np.sin(phi)])
+        arcs.append((p0, p1))
+        pieces.append(arc)
+    outline: list[FloatArray] = []
+    for i in range(n):
+        outline.append(pieces[i][:-1])
+        start, end = arcs[i][1], arcs[(i + 1) % n][0]
+        count = max(1, int(np.ceil(np.linalg.norm(end - start) / spacing)))
+        outline.append(start + np.outer(np.arange(count) / count, end - start))
+    return np.concatenate(outline)
+
+
+def polar_vertices(spec: list[tuple[float, float, float]]) -> tuple[FloatArray, FloatArray]:
+    """(angle_deg, radius, fillet) triples -> vertices (n, 2) and fillet radii (n,)."""
+    a = np.deg2rad([s[0] for s in spec])
+    rad = np.array([s[1] for s in spec])
+    return np.column_stack([rad * np.cos(a), rad * np.sin(a)]), np.array([s[2] for s in spec])
+
+
+@dataclass(frozen=True)
+class PlanarShape:
+    """A planar plate: outline in its own (u, v) frame, in metres, counter-clockwise.
+
+    The plate's frame has u to the right and v up as seen from the plate's front face; its
+    normal points out of the front face.
+    """
+
+    name: str
+    outline: FloatArray  # (N, 2) metres
+    thickness: float
+
+    def mesh(self) -> tuple[FloatArray, NDArray[np.int32]]:
+        """Vertices (3-D, metres) and triangles of the extruded plate.
+
+        The outline is star-shaped about its centroid (checked), so a fan triangulation of each
+        face is valid; the front face is at +thickness/2 along the normal.
+        """
+        pts = self.outline
+        centre = pts.mean(axis=0)
+        ang = np.unwrap(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
+        if np.any(np.diff(ang) <= 0.0):
+            raise ValueError(f"shape {self.name!r} is not star-shaped about its centroid")
+        n = len(pts)
+        h = self.thickness / 2.0
+        ring = np.column_stack([pts, np.zeros(n)])
+        verts = np.vstack([ring + [0, 0, h], ring - [0, 0, h], [[*centre, h], [*centre, -h]]])
+        i = np.arange(n)
+        j = (i + 1) % n
+        front = np.column_stack([np.full(n, 2 * n), i, j])
+        back = np.column_stack([np.full(n, 2 * n + 1), n + j, n + i])
+        side1 = np.column_stack([i, n + i, n + j])
+        side2 = np.column_stack([i, n + j, j])
+        faces = np.vstack([front, back, side1, side2]).astype(np.int32)
+        return verts, faces
+
+
+def three_concavity_shape(scale: float = 0.12, spacing: float = 0.0005) -> PlanarShape:
+    """The default test shape: three lobes, three notches of depth about 0.7, 0.4 and 0.2 x scale.
+
+    ``scale`` is the rim radius in metres (default 0.12 m: about 130 px across at the PA10's
+    1.9 m viewing distance). Notches point up (deepest), lower-left and lower-right; the rims
+    beside each notch have a 1.5 %-of-scale fillet, the lobes bulge with large radii.
+    """
+    s = scale
+    spec = [
+        # notch A (deepest), centred at 90 deg
+        (74.0, 1.00 * s, 0.015 * s),
+        (90.0, 0.28 * s, 0.06 * s),
+        (106.0, 1.00 * s, 0.015 * s),
+        # lobe between A and B
+        (135.0, 1.16 * s, 0.6 * s),
+        (165.0, 1.16 * s, 0.6 * s),
+        # notch B (medium), centred at 210 deg
+        (196.0, 1.00 * s, 0.015 * s),
+        (210.0, 0.58 * s, 0.06 * s),
+        (224.0, 1.00 * s, 0.015 * s),
+        # lobe between B and C
+        (255.0, 1.16 * s, 0.6 * s),
+        (285.0, 1.16 * s, 0.6 * s),
+        # notch C (shallow), centred at 330 deg
+        (318.0, 1.00 * s, 0.015 * s),
+        (330.0, 0.80 * s, 0.05 * s),
+        (342.0, 1.00 * s, 0.015 * s),
+        # lobe between C and A
+        (15.0, 1.16 * s, 0.6 * s),
+        (45.0, 1.16 * s, 0.6 * s),
+    ]
+    verts, radii = polar_vertices(spec)
+    return PlanarShape("three_concavity", rounded_polygon(verts, radii, spacing), 0.006)

@@ -1,0 +1,30 @@
+"""Pure NumPy/OpenCV vision: camera models, bitangents, invariants (no MuJoCo here)."""
+
+from uvs_gym.vision.bitangents import (
+    bitangents,
+    midpoints,
+    shape_contour,
+    shape_features,
+    subpixel_contour,
+)
+from uvs_gym.vision.camera import (
+    point_interaction_matrix,
+    project_points,
+    skew,
+    velocity_transform,
+)
+from uvs_gym.vision.invariants import canonical_homography, cross_ratio
+
+__all__ = [
+    "bitangents",
+    "canonical_homography",
+    "cross_ratio",
+    "midpoints",
+    "point_interaction_matrix",
+    "project_points",
+    "shape_contour",
+    "shape_features",
+    "skew",
+    "subpixel_contour",
+    "velocity_transform",
+]

@@ -1,0 +1,283 @@
+"""Bitangents of planar shapes and the shape-feature pipeline (thesis 4.2.3, 4.4, 5.1.1).
+
+Pixel convention: OpenCV's (pixel (i, j) has its centre at x = i, y = j; x right, y down).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+_REFINE_ITERS = 4  # supporting-line iterations (converge in 2-3)
+_PARABOLA_MAX_OFFSET = 1.5  # px: contour points this close to the line enter the parabola fit
+_PARABOLA_HALF_WIDTH = 12.0  # px: ... and this close along it
+_PROFILE_HALF_LENGTH = 3.0  # px sampled either side of an edge pixel along the gradient
+_PROFILE_STEP = 0.5  # px
+_MIN_GRADIENT = 8.0  # Sobel (3x3) magnitude below which an edge pixel is left unchanged
+_MIN_CONTOUR_POINTS = 8
+_MIN_CONTOUR_AREA = 16.0  # px^2
+
+
+def _as_contour(contour: ArrayLike) -> FloatArray:
+    """(N, 2) float64 copy of an (N, 2) or OpenCV (N, 1, 2) contour, validated."""
+    a = np.asarray(contour)
+    if a.ndim == 3 and a.shape[1:] == (1, 2):
+        a = a[:, 0, :]
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ValueError(f"contour must have shape (N, 2) or (N, 1, 2), got {np.shape(contour)}")
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise ValueError(f"contour must be integer or float, got dtype {a.dtype}")
+    c = a.astype(np.float64)
+    if not np.all(np.isfinite(c)):
+        raise ValueError("contour must be finite")
+    if len(c) < 3:
+        raise ValueError(f"contour needs at least 3 points, got {len(c)}")
+    return c
+
+
+def _signed_area2(c: FloatArray) -> float:
+    """Twice the shoelace signed area sum(x_i y_{i+1} - x_{i+1} y_i) (pixel coordinates)."""
+    x, y = c[:, 0], c[:, 1]
+    return float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1])
+
+
+Concavities = tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]
+
+
+def _concavities(c: FloatArray, min_depth: float) -> Concavities:
+    """Start index, end index and depth of the concavities of `c` (oriented, negative area).
+
+    The concavity runs forward along `c` from its start to its end; both are hull vertices
+    of the contour rounded to integers (cv2.convexHull + cv2.convexityDefects).
+    """
+    n = len(c)
+    ci = np.rint(c).astype(np.int32)
+    keep = np.flatnonzero(np.any(ci != np.concatenate([ci[-1:], ci[:-1]]), axis=1))
+    empty = np.zeros(0, dtype=np.intp)
+    nothing: Concavities = (empty, empty, np.zeros(0))
+    if len(keep) < 3:
+        return nothing
+    ci = np.ascontiguousarray(ci[keep]).reshape(-1, 1, 2)
+    hull = cv2.convexHull(ci, returnPoints=False)
+    if hull is None or len(hull) < 3:
+        return nothing
+    hull = np.sort(hull.ravel()).astype(np.int32).reshape(-1, 1)  # monotonous, as required
+    try:
+        defects = cv2.convexityDefects(ci, hull)
+    except cv2.error:  # degenerate (self-intersecting) contour
+        return nothing
+    if defects is None:
+        return nothing
+    d = defects.reshape(-1, 4)
+    depth = np.asarray(d[:, 3], dtype=np.float64) / 256.0
+    sel = (depth >= min_depth) & (depth > 0.0)
+    start, end = keep[d[sel, 0]], keep[d[sel, 1]]
+    order = np.argsort(start)
+    return start[order] % n, end[order] % n, depth[sel][order]
+
+
+def _parabola_refine(pts: FloatArray, mask: NDArray[np.bool_], p: FloatArray) -> FloatArray:
+    """Sub-sample tangent points: least-squares parabola off(u) = a u^2 + b u + c0 of the local
+    contour points' offset below the current bitangent line, u along it; the tangent point
+    moves to the parabola's vertex (kept where the fit is ill-posed)."""
+    k = len(p) // 2
+    d = p[k:] - p[:k]
+    t = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    t = np.concatenate([t, t])
+    nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)  # outward normal
+    rx, ry = pts[..., 0] - p[:, :1], pts[..., 1] - p[:, 1:]
+    u = rx * t[:, :1] + ry * t[:, 1:]
+    off = -(rx * nrm[:, :1] + ry * nrm[:, 1:])
+    w = mask & (off <= _PARABOLA_MAX_OFFSET) & (np.abs(u) <= _PARABOLA_HALF_WIDTH)
+    V = np.stack([u * u, u, np.ones_like(u)], axis=-1) * w[..., None]
+    A = np.einsum("mlj,mlk->mjk", V, V) + 1e-9 * np.eye(3)
+    a, b, c0 = np.linalg.solve(A, np.einsum("mlj,ml->mj", V, off)[..., None])[..., 0].T
+    ok = (w.sum(axis=1) >= 3) & (a > 1e-6)
+    u_lo = np.where(w, u, np.inf).min(axis=1)
+    u_hi = np.where(w, u, -np.inf).max(axis=1)
+    u0 = np.clip(-b / (2 * np.where(ok, a, 1.0)), u_lo, u_hi)
+    dmin = c0 + b * u0 + a * u0**2
+    refined = p + u0[:, None] * t - dmin[:, None] * nrm
+    return np.where(ok[:, None], refined, p)
+
+
+def bitangents(contour: ArrayLike, min_depth: float | None = None) -> FloatArray:
+    """Bitangent segments (k, 2, 2) of a closed contour: k x (tangent point 1, point 2) as (x, y).
+
+    A bitangent is a convex-hull edge that bridges a concavity (thesis 4.2.3, Fig. 4.4).
+    Concavities come from cv2.convexHull / cv2.convexityDefects on the contour rounded to
+    integers; those shallower than `min_depth` px are ignored (default: 4 % of sqrt(|contour
+    area|), at least 1 px). Each tangent-point pair is then refined on the float contour as the
+    common supporting line of the contour points around the two approximate tangent points
+    (iterating: n = outward normal of the line through the current points, each point = argmax
+    of n . p over its neighbourhood), then to sub-sample precision by a parabola fit of the
+    contour's offset from that line.
+
+    `contour`: (N, 2) or (N, 1, 2), int or float, pixel coordinates, either orientation.
+
+    Ordering (public contract): the contour is traversed counter-clockwise as the image is
+    displayed (x right, y down), i.e. in the direction whose shoelace signed area
+    sum(x_i y_{i+1} - x_{i+1} y_i) in pixel coordinates is negative (the input is reversed if
+    needed). Bitangents are listed in that traversal order starting with the deepest concavity;
+    within a bitangent, the tangent point where the traversal enters the concavity comes first
+    and the one where it leaves comes second. A convex contour gives shape (0, 2, 2).
+
+    Raises ValueError for a wrong shape or dtype, non-finite values or fewer than 3 points.
+    """
+    c = _as_contour(contour)
+    area2 = _signed_area2(c)
+    if area2 > 0:
+        c = np.ascontiguousarray(c[::-1])
+    if min_depth is None:
+        min_depth = max(0.04 * np.sqrt(abs(area2) / 2.0), 1.0)
+    n = len(c)
+    start, end, depth = _concavities(c, min_depth)
+    k = len(start)
+    if k == 0:
+        return np.zeros((0, 2, 2))
+
+    # Neighbourhoods: half-way into the concavity and half-way along the adjacent convex arcs.
+    span = (end - start) % n
+    nxt = np.arange(1, k + 1) % k
+    arc_after = (start[nxt] - end) % n  # convex arc from this end to the next start
+    arc_before = arc_after[np.arange(-1, k - 1)]
+    centre = np.concatenate([start, end])
+    lo = np.concatenate([arc_before // 2, span // 2])
+    hi = np.concatenate([span // 2, arc_after // 2])
+    half = int(max(lo.max(), hi.max()))
+    j = np.arange(-half, half + 1)
+    mask = (j >= -lo[:, None]) & (j <= hi[:, None])
+    idx = (centre[:, None] + j) % n
+
+    # Common supporting line of the two local point sets.
+    rows = np.arange(2 * k)
+    pos = np.full(2 * k, half)
+    X, Y = c[idx, 0], c[idx, 1]  # (2k, L)
+    penalty = np.where(mask, 0.0, -np.inf)
+    for _ in range(_REFINE_ITERS):
+        px, py = X[rows, pos], Y[rows, pos]
+        nx, ny = py[:k] - py[k:], px[k:] - px[:k]  # outward normal (unnormalised)
+        nx, ny = np.concatenate([nx, nx]), np.concatenate([ny, ny])
+        new = np.argmax(X * nx[:, None] + Y * ny[:, None] + penalty, axis=1)
+        if np.array_equal(new, pos):
+            break
+        pos = new
+    # Sub-sample refinement on a window of about +-_PARABOLA_HALF_WIDTH px around each point.
+    spacing = float(np.mean(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+    m = int(min(np.ceil(_PARABOLA_HALF_WIDTH / max(spacing, 1e-3)), half))
+    jj = (pos - half)[:, None] + np.arange(-m, m + 1)
+    sub = (jj >= -lo[:, None]) & (jj <= hi[:, None])
+    p = _parabola_refine(c[(centre[:, None] + jj) % n], sub, c[idx[rows, pos]])
+
+    seg = np.stack([p[:k], p[k:]], axis=1)
+    first = int(np.argmax(depth))
+    return seg[(first + np.arange(k)) % k]  # start is sorted: traversal order from the deepest
+
+
+def midpoints(segments: ArrayLike) -> FloatArray:
+    """Flat midpoints (2k,) = (x1, y1, x2, y2, ...) of segments (k, 2, 2) (thesis 5.1.1)."""
+    s = np.asarray(segments, dtype=np.float64)
+    if s.ndim != 3 or s.shape[1:] != (2, 2):
+        raise ValueError(f"segments must have shape (k, 2, 2), got {s.shape}")
+    return (0.5 * (s[:, 0] + s[:, 1])).ravel()
+
+
+def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        raise ValueError(f"image must be uint8, got dtype {img.dtype}")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim == 3 and img.shape[2] == 3:
+        return np.asarray(cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY))
+    if img.ndim != 2:
+        raise ValueError(f"image must be (H, W) gray or (H, W, 3) RGB, got shape {img.shape}")
+    return np.ascontiguousarray(img)
+
+
+def subpixel_contour(gray: ArrayLike, contour: ArrayLike) -> FloatArray:
+    """Sub-pixel (N, 2) positions of the integer edge pixels `contour` ((N, 2) or (N, 1, 2)).
+
+    Along the local Sobel gradient direction, the image is sampled (bilinear, cv2.remap) over
+    +-3 px; the point moves to where the profile crosses the mid level between its dark and
+    light sides (nearest crossing). Points with a negligible gradient or no crossing are kept.
+    """
+    g = _as_gray(gray)
+    pts = np.asarray(contour)
+    if pts.ndim == 3 and pts.shape[1:] == (1, 2):
+        pts = pts[:, 0, :]
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"contour must have shape (N, 2) or (N, 1, 2), got {pts.shape}")
+    pts = pts.astype(np.int64)
+    out = pts.astype(np.float64)
+    h, w = g.shape
+    if len(pts) == 0:
+        return out
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+    if not np.all(inside):
+        raise ValueError("contour points must lie inside the image")
+    m = int(np.ceil(_PROFILE_HALF_LENGTH)) + 2
+    x0, y0 = max(int(pts[:, 0].min()) - m, 0), max(int(pts[:, 1].min()) - m, 0)
+    x1, y1 = min(int(pts[:, 0].max()) + m + 1, w), min(int(pts[:, 1].max()) + m + 1, h)
+    roi = g[y0:y1, x0:x1].astype(np.float32)
+    px, py = pts[:, 0] - x0, pts[:, 1] - y0
+    fx, fy = px.astype(np.float32), py.astype(np.float32)
+    gx = cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=3)[py, px]
+    gy = cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=3)[py, px]
+    mag = np.hypot(gx, gy)
+    strong = mag > _MIN_GRADIENT
+    nx, ny = gx / np.maximum(mag, 1e-6), gy / np.maximum(mag, 1e-6)
+
+    # Profiles laid out (samples, points): reductions over axis 0 stay vectorised over points.
+    t = np.arange(-_PROFILE_HALF_LENGTH, _PROFILE_HALF_LENGTH + 1e-9, _PROFILE_STEP)
+    t = t.astype(np.float32)[:, None]
+    mapx, mapy = fx + nx * t, fy + ny * t
+    prof = cv2.remap(roi, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    lo, hi = prof.min(axis=0), prof.max(axis=0)
+    f = prof - 0.5 * (lo + hi)  # rises along the gradient: dark -> light
+    f0, f1 = f[:-1], f[1:]
+    rising = (f0 < 0) & (f1 >= 0)
+    frac = -f0 / np.where(rising, f1 - f0, 1.0)
+    tc = np.where(rising, t[:-1] + frac * _PROFILE_STEP, np.inf)
+    shift = tc[np.argmin(np.abs(tc), axis=0), np.arange(tc.shape[1])]
+    ok = strong & np.isfinite(shift) & ((hi - lo) > 0.5 * _MIN_GRADIENT)
+    out[ok, 0] += shift[ok] * nx[ok]
+    out[ok, 1] += shift[ok] * ny[ok]
+    return out
+
+
+def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> FloatArray | None:
+    """Refined (N, 2) outer contour of the dark shape in a gray or RGB uint8 image, or None.
+
+    Canny (thresholds `canny`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE), the
+    largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None when
+    no contour of at least 8 points and 16 px^2 is found.
+    """
+    g = _as_gray(image)
+    edges = cv2.Canny(g, float(canny[0]), float(canny[1]))
+    contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    areas = [cv2.contourArea(c) for c in contours]
+    best = int(np.argmax(areas))
+    if len(contours[best]) < _MIN_CONTOUR_POINTS or areas[best] < _MIN_CONTOUR_AREA:
+        return None
+    return subpixel_contour(g, contours[best])
+
+
+def shape_features(
+    image: ArrayLike, canny: tuple[float, float] = (50, 150), min_depth: float | None = None
+) -> FloatArray:
+    """Bitangent midpoints s = (x1, y1, ..., xk, yk) of the dark shape in a uint8 image.
+
+    Pipeline of thesis 4.2.3 / 5.1.1: `shape_contour` -> `bitangents` -> `midpoints`, in the
+    ordering of `bitangents`. Returns shape (0,) when no shape is found (never raises for a
+    blank image); ValueError for a wrong dtype or shape of `image`.
+    """
+    c = shape_contour(image, canny)
+    if c is None:
+        return np.zeros(0)
+    return midpoints(bitangents(c, min_depth))
