@@ -13,9 +13,9 @@ import sys
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
     os.environ["MUJOCO_GL"] = "egl"
 
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
-from uvs_gym.calibration import Calibration  # noqa: E402
+from uvs_gym.calibration import Calibration
 
 __version__ = "0.1.0"
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections import deque
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import gymnasium as gym
 import mujoco
@@ -30,9 +30,11 @@ RENDER_MODES = ("rgb_array", "depth_array")
 class Robot(Protocol):
     """What the base env needs of a robot (the PA10 arm, the micro stage)."""
 
-    n_actuated: int
     max_speed: FloatArray  # per actuated axis, the action bounds
     limits: FloatArray  # |position| bound per actuated axis (observation space)
+
+    @property
+    def n_actuated(self) -> int: ...
 
     def encoders(self, data: mujoco.MjData) -> FloatArray: ...
 
@@ -107,7 +109,7 @@ def _check_number(name: str, value: float, low: float, integer: bool = False) ->
         raise ValueError(f"{name}={value!r} must be >= {low}")
 
 
-class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
+class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
 
     Common keyword arguments (DESIGN.md §3): ``features`` ("model" | "pixels"), ``noise_px``,
@@ -116,7 +118,7 @@ class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
     ``calibration_error``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 30}  # noqa: RUF012
 
     def __init__(
         self,
@@ -176,7 +178,9 @@ class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
                 "desired_goal": feature_box,
             }
         )
-        self.action_space = spaces.Box(-robot.max_speed, robot.max_speed, dtype=np.float64)
+        speed = robot.max_speed.astype(np.float32)
+        self.action_space = spaces.Box(-speed, speed, dtype=np.float32)
+        self._low, self._high = self.action_space.low, self.action_space.high
         self._action_shape = (n,)
 
     # -- properties of the contract ---------------------------------------------------------
@@ -235,7 +239,7 @@ class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
         return obs, info
 
     def step(
-        self, action: FloatArray
+        self, action: NDArray[np.floating[Any]]
     ) -> tuple[dict[str, FloatArray], float, bool, bool, dict[str, Any]]:
         if self._closed:
             raise RuntimeError("step() called on a closed env")
@@ -246,7 +250,7 @@ class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a}")
-        clipped = np.clip(a, self.action_space.low, self.action_space.high)
+        clipped = np.clip(a, self._low, self._high)
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         measured, true = self.measure()
@@ -291,7 +295,7 @@ class ServoEnv(gym.Env[dict[str, FloatArray], FloatArray]):
             return -(distance > self.success_px).astype(np.float64)
         return -distance
 
-    def render(self) -> NDArray[Any] | None:  # type: ignore[override]
+    def render(self) -> NDArray[Any] | None:
         if self.render_mode == "rgb_array":
             if self._frame is None:
                 mujoco.mj_kinematics(self.model, self.data)

@@ -1,4 +1,4 @@
-"""PA10ShapeAlign-v0: align a free-form planar shape by its bitangent midpoints (thesis 4.4, 5.1.1)."""
+"""PA10ShapeAlign-v0: align a free-form plate by its bitangent midpoints (thesis 4.4, 5.1.1)."""
 
 from __future__ import annotations
 
@@ -45,8 +45,11 @@ class ShapeAlignTask(Task):
         self.camera = scene.camera
         self.shape = shape
         front = 0.5 * shape.thickness
-        scale = 1e4  # bitangents() finds concavities on integer pixels: work in 0.1 mm units
-        segments = bitangents(shape.outline * scale) / scale
+        # bitangents() finds concavities on integer pixels: work in 0.1 mm units. The plate is
+        # the outline polygon, so its exact tangent points are outline vertices: snap to them.
+        approx = (bitangents(shape.outline * 1e4) / 1e4).reshape(-1, 1, 2)
+        nearest = np.argmin(np.linalg.norm(shape.outline[None] - approx, axis=2), axis=1)
+        segments = shape.outline[nearest].reshape(-1, 2, 2)
         self.n_features = 2 * len(segments)
         lift = np.column_stack  # plate (u, v) -> 3-D points on the plate's front face
         self._tangents = lift([segments.reshape(-1, 2), np.full(2 * len(segments), front)])
@@ -75,13 +78,18 @@ class ShapeAlignTask(Task):
         mujoco.mj_kinematics(self.scene.model, d)
         image_segments = bitangents(self.outline_pixels(d))
         projected = self.camera.project(self._to_world(d, self._tangents))
-        order = [int(np.argmin(np.linalg.norm(projected - p, axis=1))) for p in image_segments.reshape(-1, 2)]
+        order = [
+            int(np.argmin(np.linalg.norm(projected - p, axis=1)))
+            for p in image_segments.reshape(-1, 2)
+        ]
         if sorted(order) != list(range(len(projected))):
             raise RuntimeError("could not match plate tangent points to the image's")
         self._tangents = self._tangents[order]
 
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:
-        if not self.camera.in_image(self.camera.project(self._to_world(data, self._hull)), LOST_MARGIN_PX):
+        if not self.camera.in_image(
+            self.camera.project(self._to_world(data, self._hull)), LOST_MARGIN_PX
+        ):
             return None
         tangents = self.camera.project(self._to_world(data, self._tangents))
         return 0.5 * (tangents[0::2] + tangents[1::2]).ravel()
@@ -179,8 +187,9 @@ class ShapeAlignTask(Task):
         return True
 
 
-def _hull_indices(points: FloatArray) -> NDArray[np.int32]:
-    return cv2.convexHull(points.astype(np.float32), returnPoints=False).ravel()
+def _hull_indices(points: FloatArray) -> NDArray[np.intp]:
+    hull = cv2.convexHull(points.astype(np.float32), returnPoints=False)
+    return np.asarray(hull, dtype=np.intp).ravel()
 
 
 class PA10ShapeAlignEnv(ServoEnv, EzPickle):
@@ -191,14 +200,30 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     and 6 are actuated (the others locked), moving the plate in the robot xz-plane. Features are
     the midpoints of the three bitangents, ordered from the deepest concavity counter-clockwise.
 
-    | Action space | ``Box(-v_max, v_max, (3,))``: joint 2, 4, 6 velocities, rad/s; v_max = 1, 2, 2 pi (PA10-7C limits) |
-    | --- | --- |
-    | Observation | ``Dict``: ``observation`` (3,) joint 2, 4, 6 angles in rad; ``achieved_goal`` (6,) bitangent midpoints in px; ``desired_goal`` (6,) the taught midpoints in px |
-    | Reward | dense: ``-||s - s*||`` (px); sparse: ``-(||s - s*|| > success_px)`` |
-    | Start state | joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred in the image |
-    | Goal | teach-by-showing: from the start pose the plate moves with random V_x, V_z in +/-0.06, +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s; s* is measured there (by the camera, as in the thesis) and the arm returns to the start |
-    | Episode end | terminated on success (``terminate_on_success``) or when the shape leaves the image (``features_lost``); truncated after 300 steps (10 s) |
-    | Camera | 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120), p_cam = R p_robot + t with the thesis's R, t |
+    **Action space**: ``Box(-v_max, v_max, (3,), float32)``, joint 2, 4, 6 velocities in rad/s;
+    v_max = (1, 2, 2 pi), the PA10-7C speed limits. Out-of-bound actions are clipped and
+    flagged (``info["action_clipped"]``); non-finite ones raise ``ValueError``.
+
+    **Observation space**: ``Dict`` of ``observation`` (3,) joint 2, 4, 6 angles in rad;
+    ``achieved_goal`` (6,) the bitangent midpoints s in px (x1, y1, x2, y2, x3, y3);
+    ``desired_goal`` (6,) the taught midpoints s* in px.
+
+    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+
+    **Start state**: joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred.
+
+    **Goal** (teach-by-showing, thesis 5.1.1): from the start pose the plate moves with random
+    V_x in +/-0.06 m/s, V_z in +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s (poses
+    that leave the shape less than 8 px inside the image are redrawn); s* is measured there by
+    the env's own feature route (the camera pipeline in pixel mode) and the arm returns.
+
+    **Episode end**: terminated on success when ``terminate_on_success`` (true error below
+    ``success_px``) or when the shape leaves the image (``info["features_lost"]``); truncated
+    after 300 steps (10 s) by the registered time limit.
+
+    **Camera**: 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120),
+    ``p_cam = R p_robot + t`` with the thesis's R and t = (0, 1, 2) m; the plate is about
+    1.88 m away, so 1 px is about 1.9 mm on it (``info["error_m"]``).
 
     Arguments: ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
     ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),

@@ -59,7 +59,10 @@ class PinholeCamera:
         mujoco.mju_mat2Quat(quat, (self.R.T @ _CV_FROM_MJ).ravel())  # MuJoCo camera -> world
         cam = spec.worldbody.add_camera(name=self.name, pos=self.position, quat=quat)
         cam.resolution = [self.width, self.height]
-        cam.sensor_size = [self.width * 1e-3, self.height * 1e-3]  # 1 mm "pixels"; only ratios count
+        cam.sensor_size = [
+            self.width * 1e-3,
+            self.height * 1e-3,
+        ]  # 1 mm "pixels"; only ratios count
         cam.focal_pixel = [self.K[0, 0], self.K[1, 1]]
         cam.principal_pixel = [
             (self.width - 1) / 2.0 - self.K[0, 2],
@@ -88,9 +91,10 @@ class CameraRenderer:
         self._depth: mujoco.Renderer | None = None
 
     def rgb(self, data: mujoco.MjData) -> NDArray[np.uint8]:
-        """The camera image, (H, W, 3) uint8."""
+        """The camera image, (H, W, 3) uint8, of ``data`` whose kinematics are current."""
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self._model, *self._size)
+        mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
         self._renderer.update_scene(data, self._camera)
         return self._renderer.render()
 
@@ -99,6 +103,7 @@ class CameraRenderer:
         if self._depth is None:
             self._depth = mujoco.Renderer(self._model, *self._size)
             self._depth.enable_depth_rendering()
+        mujoco.mj_camlight(self._model, data)
         self._depth.update_scene(data, self._camera)
         return self._depth.render()
 

@@ -86,8 +86,10 @@ def add_pa10(
             )
         else:
             body.add_geom(
-                type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[j.link_radius, 0, 0],
-                mass=j.link_mass, rgba=list(LIGHT_GREY),
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[j.link_radius, 0, 0],
+                mass=j.link_mass,
+                rgba=list(LIGHT_GREY),
             )
         act = spec.add_actuator(name=j.name, target=j.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.forcerange = [-j.max_torque, j.max_torque]

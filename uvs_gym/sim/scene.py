@@ -37,12 +37,21 @@ def _light_scene(spec: mujoco.MjSpec) -> None:
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.visual.rgba.haze = [0.92, 0.92, 0.92, 1.0]
     spec.worldbody.add_geom(
-        name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, -1.2, 1.0], size=[3, 0.01, 2],
-        rgba=[0.93, 0.93, 0.93, 1], contype=0, conaffinity=0,
+        name="wall",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[0, -1.2, 1.0],
+        size=[3, 0.01, 2],
+        rgba=[0.93, 0.93, 0.93, 1],
+        contype=0,
+        conaffinity=0,
     )
     spec.worldbody.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
-        rgba=[0.9, 0.9, 0.88, 1], contype=0, conaffinity=0,
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3, 3, 0.1],
+        rgba=[0.9, 0.9, 0.88, 1],
+        contype=0,
+        conaffinity=0,
     )
 
 
@@ -76,13 +85,22 @@ def build_pa10_scene(
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, PLATE_AXES.ravel())
     flange.add_geom(
-        name="bracket", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.015, 0, 0],
-        fromto=[0, 0, 0, *(PLATE_OFFSET - [0, 0.02, 0])], rgba=list(LIGHT_GREY), mass=0.2,
+        name="bracket",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[0.015, 0, 0],
+        fromto=[0, 0, 0, *(PLATE_OFFSET - [0, 0.02, 0])],
+        rgba=list(LIGHT_GREY),
+        mass=0.2,
     )
     plate = flange.add_body(name="plate", pos=PLATE_OFFSET, quat=quat, gravcomp=1.0)
     plate.add_geom(
-        name="plate", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="plate",
-        rgba=[0.12, 0.12, 0.13, 1], mass=0.4, contype=0, conaffinity=0,
+        name="plate",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="plate",
+        rgba=[0.12, 0.12, 0.13, 1],
+        mass=0.4,
+        contype=0,
+        conaffinity=0,
     )
     camera.add_to(spec)
     model = spec.compile()

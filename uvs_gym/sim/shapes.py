@@ -110,23 +110,23 @@ def three_concavity_shape(scale: float = 0.12, spacing: float = 0.0005) -> Plana
     s = scale
     spec = [
         # notch A (deepest), centred at 90 deg
-        (74.0, 1.00 * s, 0.015 * s),
+        (74.0, 1.00 * s, 0.07 * s),
         (90.0, 0.28 * s, 0.06 * s),
-        (106.0, 1.00 * s, 0.015 * s),
+        (106.0, 1.00 * s, 0.07 * s),
         # lobe between A and B
         (135.0, 1.16 * s, 0.6 * s),
         (165.0, 1.16 * s, 0.6 * s),
         # notch B (medium), centred at 210 deg
-        (196.0, 1.00 * s, 0.015 * s),
+        (196.0, 1.00 * s, 0.07 * s),
         (210.0, 0.58 * s, 0.06 * s),
-        (224.0, 1.00 * s, 0.015 * s),
+        (224.0, 1.00 * s, 0.07 * s),
         # lobe between B and C
         (255.0, 1.16 * s, 0.6 * s),
         (285.0, 1.16 * s, 0.6 * s),
         # notch C (shallow), centred at 330 deg
-        (318.0, 1.00 * s, 0.015 * s),
+        (318.0, 1.00 * s, 0.07 * s),
         (330.0, 0.80 * s, 0.05 * s),
-        (342.0, 1.00 * s, 0.015 * s),
+        (342.0, 1.00 * s, 0.07 * s),
         # lobe between C and A
         (15.0, 1.16 * s, 0.6 * s),
         (45.0, 1.16 * s, 0.6 * s),

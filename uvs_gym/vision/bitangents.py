@@ -92,9 +92,23 @@ def _parabola_refine(pts: FloatArray, mask: NDArray[np.bool_], p: FloatArray) ->
     u = rx * t[:, :1] + ry * t[:, 1:]
     off = -(rx * nrm[:, :1] + ry * nrm[:, 1:])
     w = mask & (off <= _PARABOLA_MAX_OFFSET) & (np.abs(u) <= _PARABOLA_HALF_WIDTH)
-    V = np.stack([u * u, u, np.ones_like(u)], axis=-1) * w[..., None]
-    A = np.einsum("mlj,mlk->mjk", V, V) + 1e-9 * np.eye(3)
-    a, b, c0 = np.linalg.solve(A, np.einsum("mlj,ml->mj", V, off)[..., None])[..., 0].T
+    # Symmetric window: at a corner (V-shaped offsets) a one-sided fit would drift.
+    h = np.minimum(np.where(w, -u, 0.0).max(axis=1), np.where(w, u, 0.0).max(axis=1))
+    w &= np.abs(u) <= h[:, None] + 1e-9
+    wf = w.astype(np.float64)
+    wu = wf * u
+    wu2 = wu * u
+    S0, S1, S2 = wf.sum(axis=1), wu.sum(axis=1), wu2.sum(axis=1)
+    S3, S4 = (wu2 * u).sum(axis=1), (wu2 * u * u).sum(axis=1)
+    T0, T1, T2 = (wf * off).sum(axis=1), (wu * off).sum(axis=1), (wu2 * off).sum(axis=1)
+    # Normal equations [[S4, S3, S2], [S3, S2, S1], [S2, S1, S0]] (a, b, c0) = (T2, T1, T0),
+    # solved by Cramer's rule (batched, tiny systems).
+    m00, m01, m02 = S2 * S0 - S1 * S1, S3 * S0 - S1 * S2, S3 * S1 - S2 * S2
+    det = S4 * m00 - S3 * m01 + S2 * m02
+    det = np.where(np.abs(det) > 1e-12, det, np.inf)
+    a = (T2 * m00 - S3 * (T1 * S0 - S1 * T0) + S2 * (T1 * S1 - S2 * T0)) / det
+    b = (S4 * (T1 * S0 - S1 * T0) - T2 * m01 + S2 * (S3 * T0 - T1 * S2)) / det
+    c0 = (S4 * (S2 * T0 - T1 * S1) - S3 * (S3 * T0 - T1 * S2) + T2 * m02) / det
     ok = (w.sum(axis=1) >= 3) & (a > 1e-6)
     u_lo = np.where(w, u, np.inf).min(axis=1)
     u_hi = np.where(w, u, -np.inf).max(axis=1)
@@ -166,7 +180,7 @@ def bitangents(contour: ArrayLike, min_depth: float | None = None) -> FloatArray
             break
         pos = new
     # Sub-sample refinement on a window of about +-_PARABOLA_HALF_WIDTH px around each point.
-    spacing = float(np.mean(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+    spacing = float(np.hypot(*np.diff(c, axis=0).T).sum()) / max(n - 1, 1)
     m = int(min(np.ceil(_PARABOLA_HALF_WIDTH / max(spacing, 1e-3)), half))
     jj = (pos - half)[:, None] + np.arange(-m, m + 1)
     sub = (jj >= -lo[:, None]) & (jj <= hi[:, None])
@@ -185,6 +199,9 @@ def midpoints(segments: ArrayLike) -> FloatArray:
     return (0.5 * (s[:, 0] + s[:, 1])).ravel()
 
 
+_NEIGHBOURS = np.ones((3, 3), np.uint8)
+
+
 def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
     img = np.asarray(image)
     if img.dtype != np.uint8:
@@ -198,12 +215,18 @@ def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
     return np.ascontiguousarray(img)
 
 
-def subpixel_contour(gray: ArrayLike, contour: ArrayLike) -> FloatArray:
+def subpixel_contour(
+    gray: ArrayLike, contour: ArrayLike, dark_below: float | None = None
+) -> FloatArray:
     """Sub-pixel (N, 2) positions of the integer edge pixels `contour` ((N, 2) or (N, 1, 2)).
 
     Along the local Sobel gradient direction, the image is sampled (bilinear, cv2.remap) over
     +-3 px; the point moves to where the profile crosses the mid level between its dark and
     light sides (nearest crossing). Points with a negligible gradient or no crossing are kept.
+    With `dark_below`, points whose dark side (1.5 px from the edge against the gradient) is not
+    darker than that level are dropped, so fewer than N points may return: they are edges
+    between two light regions, not the dark shape's.
+    ValueError for a wrong image dtype/shape or points outside the image.
     """
     g = _as_gray(gray)
     pts = np.asarray(contour)
@@ -246,18 +269,29 @@ def subpixel_contour(gray: ArrayLike, contour: ArrayLike) -> FloatArray:
     ok = strong & np.isfinite(shift) & ((hi - lo) > 0.5 * _MIN_GRADIENT)
     out[ok, 0] += shift[ok] * nx[ok]
     out[ok, 1] += shift[ok] * ny[ok]
+    if dark_below is not None:  # keep points whose dark side, 1.5 px in, is the shape
+        back = np.where(ok, shift, 0.0) - 1.5
+        sx = (fx + nx * back).astype(np.float32)[None]
+        sy = (fy + ny * back).astype(np.float32)[None]
+        inner = cv2.remap(roi, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+        out = out[inner < dark_below]
     return out
 
 
 def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> FloatArray | None:
     """Refined (N, 2) outer contour of the dark shape in a gray or RGB uint8 image, or None.
 
-    Canny (thresholds `canny`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE), the
-    largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None when
-    no contour of at least 8 points and 16 px^2 is found.
+    Canny (thresholds `canny`), keeping only edges that border dark pixels (Otsu's threshold,
+    dilated by 2 px: edges between light objects, such as a light arm against a light wall,
+    are not the shape's; the stubs such edges leave where they meet the shape are dropped by
+    `subpixel_contour`'s `dark_below`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE),
+    the largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None
+    when no contour of at least 8 points and 16 px^2 is found.
     """
     g = _as_gray(image)
     edges = cv2.Canny(g, float(canny[0]), float(canny[1]))
+    level, dark = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    edges = cv2.bitwise_and(edges, cv2.dilate(dark, _NEIGHBOURS, iterations=2))
     contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
@@ -265,7 +299,8 @@ def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> F
     best = int(np.argmax(areas))
     if len(contours[best]) < _MIN_CONTOUR_POINTS or areas[best] < _MIN_CONTOUR_AREA:
         return None
-    return subpixel_contour(g, contours[best])
+    refined = subpixel_contour(g, contours[best], dark_below=level)
+    return refined if len(refined) >= _MIN_CONTOUR_POINTS else None
 
 
 def shape_features(

@@ -1,0 +1,150 @@
+"""Speed of the envs, as ratios measured in one run (not a test).
+
+- step-cost ratio: ``env.step`` time in model mode / (frame_skip x ``mj_step`` time) on the same
+  model (target <= 1.25); Gymnasium's Reacher-v5 measured the same way for reference;
+- pixel mode: render and vision milliseconds per frame (vision target <= 1 ms at 320x240).
+
+Prints a table and writes ``results/benchmark.json``.
+
+    python scripts/benchmark.py [--steps 2000] [--out results]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
+
+import argparse
+import json
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import uvs_gym
+from uvs_gym.vision import shape_features
+
+gym.register_envs(uvs_gym)
+
+
+def per_call(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
+    """Best-of-``repeats`` mean seconds per call of ``fn`` over ``n`` calls."""
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return float(best)
+
+
+def mj_step_time(env: gym.Env, n: int) -> float:
+    """Seconds per single ``mj_step`` on the env's own model, from a copy of its state."""
+    u = env.unwrapped
+    data = mujoco.MjData(u.model)
+    mujoco.mj_copyData(data, u.model, u.data)
+    return per_call(lambda: mujoco.mj_step(u.model, data), n)
+
+
+def step_ratio(env: gym.Env, n: int, action: Callable[[], np.ndarray]) -> dict[str, float]:
+    """env.step seconds / (frame_skip x mj_step seconds), resetting whenever an episode ends."""
+    env.reset(seed=0)
+    actions = [action() for _ in range(64)]
+    state = {"i": 0}
+
+    def one_step() -> None:
+        state["i"] += 1
+        _, _, terminated, truncated, _ = env.step(actions[state["i"] % 64])
+        if terminated or truncated:
+            env.reset()
+
+    step = per_call(one_step, n)
+    mj = mj_step_time(env, n * 10)
+    frame_skip = env.unwrapped.frame_skip
+    return {
+        "step_us": step * 1e6,
+        "mj_step_us": mj * 1e6,
+        "frame_skip": frame_skip,
+        "ratio": step / (frame_skip * mj),
+    }
+
+
+def pixel_costs(env_id: str, n: int) -> dict[str, float]:
+    """Milliseconds per frame of rendering the sensor camera and of the vision pipeline."""
+    env = gym.make(env_id, features="pixels", render_mode="rgb_array")
+    env.reset(seed=0)
+    u = env.unwrapped
+    render = per_call(lambda: u._renderer.rgb(u.data), n, repeats=3)
+    image = u._renderer.rgb(u.data).copy()
+    vision = per_call(lambda: shape_features(image), n * 5, repeats=3)
+    step = per_call(lambda: env.step(np.zeros(env.action_space.shape)), n, repeats=3)
+    env.close()
+    return {"render_ms": render * 1e3, "vision_ms": vision * 1e3, "pixel_step_ms": step * 1e3}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    results: dict[str, Any] = {
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor(),
+            "mujoco": mujoco.__version__,
+            "gymnasium": gym.__version__,
+        },
+        "envs": {},
+    }
+    for env_id in uvs_gym.ENV_IDS:
+        env = gym.make(env_id, terminate_on_success=False)
+        small = 0.05 * env.action_space.high
+        unwrapped = step_ratio(env.unwrapped, args.steps, lambda s=small: rng.uniform(-s, s))
+        wrapped = step_ratio(env, args.steps, lambda s=small: rng.uniform(-s, s))
+        env.close()
+        results["envs"][env_id] = {
+            "model_mode": unwrapped,
+            "model_mode_gym_make": wrapped,
+            "pixels": pixel_costs(env_id, max(20, args.steps // 50)),
+        }
+    try:
+        reacher = gym.make("Reacher-v5")
+        results["reference_reacher_v5"] = step_ratio(
+            reacher, args.steps, lambda: reacher.action_space.sample()
+        )
+        reacher.close()
+    except Exception as exc:  # gymnasium's MuJoCo envs are optional here
+        results["reference_reacher_v5"] = {"error": repr(exc)}
+
+    print(
+        f"{'env':32s} {'step us':>9s} {'mj_step us':>10s} {'skip':>5s} {'ratio':>6s} "
+        f"{'ratio(make)':>11s} {'render ms':>9s} {'vision ms':>9s}"
+    )
+    for env_id, r in results["envs"].items():
+        m, w, p = r["model_mode"], r["model_mode_gym_make"], r["pixels"]
+        print(
+            f"{env_id:32s} {m['step_us']:9.1f} {m['mj_step_us']:10.2f} {m['frame_skip']:5d} "
+            f"{m['ratio']:6.3f} {w['ratio']:11.3f} {p['render_ms']:9.2f} {p['vision_ms']:9.3f}"
+        )
+    ref = results["reference_reacher_v5"]
+    if "ratio" in ref:
+        print(
+            f"{'Reacher-v5 (reference)':32s} {ref['step_us']:9.1f} {ref['mj_step_us']:10.2f} "
+            f"{ref['frame_skip']:5d} {ref['ratio']:6.3f}"
+        )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "benchmark.json").write_text(json.dumps(results, indent=2))
+    print(f"wrote {args.out / 'benchmark.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,381 @@
+"""Tests of the pure NumPy/OpenCV vision layer (uvs_gym.vision)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from uvs_gym.vision import (
+    bitangents,
+    canonical_homography,
+    cross_ratio,
+    midpoints,
+    point_interaction_matrix,
+    project_points,
+    shape_contour,
+    shape_features,
+    skew,
+    subpixel_contour,
+    velocity_transform,
+)
+
+F = NDArray[np.float64]
+ANGLES = (0.0, 25.0, 60.0)
+CENTRE = np.array([160.3, 120.7])
+K = np.array([[400.0, 0.0, 160.0], [0.0, 380.0, 120.0], [0.0, 0.0, 1.0]])
+
+# Smooth polar shapes r = R0 (1 + sum a cos(k th + ph)) with 1, 2 and 3 concavities.
+SMOOTH = {
+    1: [(1, 0.8, 0.0), (2, -0.1, 0.0)],
+    2: [(2, 0.4, 0.0), (1, 0.1, 0.4)],
+    3: [(3, 0.3, 0.0), (1, 0.08, 0.3)],
+}
+# Notched regular 12-gons: vertex index -> radius factor of the notch (smaller = deeper).
+NOTCHES = {1: {3: 0.5}, 2: {2: 0.5, 8: 0.65}, 3: {1: 0.55, 5: 0.45, 9: 0.65}}
+
+
+# ----------------------------------------------------------------------------- helpers
+def signed_area2(c: F) -> float:
+    x, y = c[:, 0], c[:, 1]
+    return float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def rigid(c: F, angle_deg: float, t: F = CENTRE) -> F:
+    a = np.deg2rad(angle_deg)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return np.asarray(c @ R.T + t, dtype=np.float64)
+
+
+def polar_curve(coefs: list[tuple[int, float, float]], r0: float, n: int) -> F:
+    """Display-counter-clockwise (negative shoelace area) sampling of a polar curve."""
+    th = -np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    r = np.ones_like(th)
+    for k, a, ph in coefs:
+        r += a * np.cos(k * th + ph)
+    return r0 * np.column_stack([r * np.cos(th), r * np.sin(th)])
+
+
+def resample(dense: F, step: float, phase: float) -> F:
+    """Points every `step` px of arc length along a closed dense curve."""
+    d = np.vstack([dense, dense[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(d, axis=0), axis=1))])
+    q = np.arange(phase, s[-1], step)
+    return np.column_stack([np.interp(q, s, d[:, 0]), np.interp(q, s, d[:, 1])])
+
+
+def brute_force_bitangents(dense: F, min_depth: float = 1.0) -> F:
+    """Reference bitangents of a densely sampled display-CCW curve: hull edges that skip a
+    concavity deeper than `min_depth`, deepest first, then in traversal order."""
+    assert signed_area2(dense) < 0
+    n = len(dense)
+    hull = np.sort(cv2.convexHull(dense.astype(np.float32), returnPoints=False).ravel())
+    found = []
+    for a, b in zip(hull, np.roll(hull, -1), strict=True):
+        span = (b - a) % n
+        if span < 2:
+            continue
+        p, q = dense[a], dense[b]
+        t = (q - p) / np.linalg.norm(q - p)
+        rel = dense[(a + np.arange(1, span)) % n] - p
+        depth = np.max(np.abs(rel[:, 0] * t[1] - rel[:, 1] * t[0]))
+        if depth >= min_depth:
+            found.append((depth, p, q))
+    first = int(np.argmax([f[0] for f in found]))
+    found = found[first:] + found[:first]
+    return np.array([[p, q] for _, p, q in found])
+
+
+def notched_polygon(notches: dict[int, float], r0: float = 80.0, m: int = 12) -> tuple[F, F]:
+    """Display-CCW 12-gon with vertices pulled in; the bitangent of the notch at vertex i
+    touches the convex vertices i-1 and i+1. Returns (vertices, expected bitangents)."""
+    th = -2 * np.pi * np.arange(m) / m
+    r = np.array([r0 * notches.get(i, 1.0) for i in range(m)])
+    v = np.column_stack([r * np.cos(th), r * np.sin(th)])
+    order = sorted(notches)
+    first = order.index(min(notches, key=lambda i: notches[i]))  # deepest notch
+    order = order[first:] + order[:first]
+    return v, np.array([[v[i - 1], v[(i + 1) % m]] for i in order])
+
+
+def densify(v: F, step: float = 1.0) -> F:
+    out = []
+    for a, b in zip(v, np.roll(v, -1, axis=0), strict=True):
+        k = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+        out.append(a + (b - a) * np.arange(k)[:, None] / k)
+    return np.vstack(out)
+
+
+def render_area(poly: F, shape: tuple[int, int] = (240, 320), s: int = 8) -> NDArray[np.uint8]:
+    """Dark polygon on a light background, anti-aliased by exact-ish area coverage (8x8
+    supersampling + box filter, i.e. what a camera pixel integrates)."""
+    h, w = shape
+    big = np.full((h * s, w * s), 210, np.uint8)
+    p = np.rint(((poly + 0.5) * s - 0.5) * 256).astype(np.int32).reshape(-1, 1, 2)
+    cv2.fillPoly(big, [p], 40, lineType=cv2.LINE_8, shift=8)
+    return np.asarray(cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA))
+
+
+def render_cv_aa(poly: F, shape: tuple[int, int] = (240, 320)) -> NDArray[np.uint8]:
+    img = np.full(shape, 210, np.uint8)
+    p = np.rint(poly * 256).astype(np.int32).reshape(-1, 1, 2)
+    cv2.fillPoly(img, [p], 40, lineType=cv2.LINE_AA, shift=8)
+    return img
+
+
+# ----------------------------------------------------------------------------- bitangents
+@pytest.mark.parametrize("count", [1, 2, 3])
+@pytest.mark.parametrize("angle", ANGLES)
+def test_bitangents_notched_polygon(count: int, angle: float) -> None:
+    v, expected = notched_polygon(NOTCHES[count])
+    v, expected = rigid(v, angle), rigid(expected.reshape(-1, 2), angle).reshape(-1, 2, 2)
+    dense = densify(v, 1.0)
+    variants = {
+        "dense": dense,
+        "reversed": dense[::-1],
+        "rolled": np.roll(dense, 77, axis=0),
+        "vertices": v,
+    }
+    for name, c in variants.items():
+        b = bitangents(c)
+        assert b.shape == (count, 2, 2), name
+        assert b.dtype == np.float64
+        np.testing.assert_allclose(b, expected, atol=1.0, rtol=0, err_msg=name)
+    # Integer OpenCV-style input: rounding moves points by up to 0.71 px, which moves the
+    # tangent point of the discrete contour along an edge grazing the bitangent at 15 degrees
+    # by up to 0.71 / tan(15 deg) = 2.7 px.
+    b = bitangents(np.rint(dense).astype(np.int32).reshape(-1, 1, 2))
+    assert b.shape == (count, 2, 2)
+    np.testing.assert_allclose(b, expected, atol=2.7, rtol=0)
+
+
+@pytest.mark.parametrize("count", [1, 2, 3])
+@pytest.mark.parametrize("angle", ANGLES)
+def test_bitangents_smooth_curve(count: int, angle: float) -> None:
+    dense = rigid(polar_curve(SMOOTH[count], 50.0, 60_000), angle)  # ~0.006 px spacing
+    expected = brute_force_bitangents(dense)
+    assert len(expected) == count
+    rng = np.random.default_rng(count * 100 + int(angle))
+    for step in (0.7, 1.0, 1.4):
+        c = resample(dense, step, rng.uniform(0, step))
+        for variant in (c, c[::-1], np.roll(c, len(c) // 3, axis=0)):
+            b = bitangents(variant)
+            assert b.shape == (count, 2, 2)
+            np.testing.assert_allclose(b, expected, atol=1.0, rtol=0)
+
+
+def test_bitangents_ordering_is_display_ccw_from_deepest() -> None:
+    v, _ = notched_polygon(NOTCHES[3])
+    b = bitangents(rigid(densify(v), 10.0))
+    # Display-CCW progression of the midpoints (decreasing image angle atan2(y, x)).
+    mids = midpoints(b).reshape(-1, 2) - CENTRE
+    ang = np.arctan2(mids[:, 1], mids[:, 0])  # image angle; display-CCW = decreasing
+    steps = np.mod(ang[0] - ang[1:], 2 * np.pi)  # angle travelled from the first bitangent
+    assert np.all(np.diff(steps) > 0) and steps[-1] < 2 * np.pi
+    # Within a bitangent the entry point comes first: (p2 - p1) runs display-CCW,
+    # i.e. the hull stays to its left on screen: cross((p1 - centre), (p2 - p1)) < 0.
+    rel, d = b[:, 0] - CENTRE, b[:, 1] - b[:, 0]
+    assert np.all(rel[:, 0] * d[:, 1] - rel[:, 1] * d[:, 0] < 0)
+    # The first bitangent bridges the deepest notch (vertex 5, radius factor 0.45).
+    th5 = -2 * np.pi * 5 / 12 + np.deg2rad(10.0)
+    assert abs(np.angle(np.exp(1j * (ang[0] - th5)))) < 1e-6
+
+
+@pytest.mark.parametrize(
+    "contour",
+    [
+        rigid(polar_curve([], 40.0, 300), 0.0),
+        rigid(polar_curve([(2, 0.05, 0.0)], 40.0, 500), 30.0),
+        np.array([[10, 10], [10, 60], [90, 60], [90, 10]]),
+    ],
+)
+def test_bitangents_convex_contour_gives_none(contour: F) -> None:
+    b = bitangents(contour)
+    assert b.shape == (0, 2, 2)
+    assert midpoints(b).shape == (0,)
+
+
+def test_bitangents_min_depth() -> None:
+    v, _ = notched_polygon(NOTCHES[3])  # notch depths 25.3, 33.3 and 17.3 px
+    assert bitangents(densify(v), min_depth=21.0).shape == (2, 2, 2)
+    assert bitangents(densify(v), min_depth=50.0).shape == (0, 2, 2)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.array([[0.0, 0.0], [1.0, np.nan], [2.0, 0.0], [1.0, 3.0]]),
+        np.array([[0.0, 0.0], [1.0, 1.0]]),
+        np.zeros((5, 3)),
+        np.zeros(10),
+        np.array([["a", "b"], ["c", "d"], ["e", "f"]]),
+    ],
+)
+def test_bitangents_bad_input(bad: NDArray[np.generic]) -> None:
+    with pytest.raises(ValueError):
+        bitangents(bad)
+
+
+def test_midpoints() -> None:
+    seg = np.array([[[0.0, 0.0], [2.0, 4.0]], [[1.0, 1.0], [3.0, -1.0]]])
+    np.testing.assert_array_equal(midpoints(seg), [1.0, 2.0, 2.0, 0.0])
+    with pytest.raises(ValueError):
+        midpoints(np.zeros((2, 3, 2)))
+
+
+# ----------------------------------------------------------------------------- images
+def test_subpixel_contour_straight_edge() -> None:
+    x_edge = 100.37  # dark for x < x_edge
+    poly = np.array([[-5.0, -5.0], [x_edge, -5.0], [x_edge, 300.0], [-5.0, 300.0]])
+    img = render_area(poly)
+    pts = np.column_stack([np.full(50, 100), np.arange(60, 110)])
+    refined = subpixel_contour(img, pts)
+    np.testing.assert_allclose(refined[:, 0], x_edge, atol=0.1)
+    np.testing.assert_array_equal(refined[:, 1], pts[:, 1])
+    flat = subpixel_contour(np.full((50, 50), 128, np.uint8), np.array([[20, 20], [21, 20]]))
+    np.testing.assert_array_equal(flat, [[20.0, 20.0], [21.0, 20.0]])  # no gradient: kept
+
+
+@pytest.mark.parametrize("count", [2, 3])
+@pytest.mark.parametrize("angle", (0.0, 25.0, 60.0, 140.0))
+def test_shape_features_area_antialiased(count: int, angle: float) -> None:
+    rng = np.random.default_rng(int(angle) + count)
+    poly = rigid(polar_curve(SMOOTH[count], 55.0, 4000), angle, CENTRE + rng.uniform(-5, 5, 2))
+    expected = midpoints(brute_force_bitangents(poly))
+    img = render_area(poly)
+    for im in (img, np.dstack([img] * 3)):
+        s = shape_features(im)
+        assert s.shape == (2 * count,)
+        np.testing.assert_allclose(s, expected, atol=0.5, rtol=0)
+    c = shape_contour(img)
+    assert c is not None and c.ndim == 2 and c.shape[1] == 2
+
+
+@pytest.mark.parametrize("angle", ANGLES)
+def test_shape_features_opencv_line_aa(angle: float) -> None:
+    # OpenCV's LINE_AA fill dilates the polygon by ~0.6-0.8 px, unevenly with edge direction,
+    # which moves tangent points on flat bitangents along the line by up to ~2-3 px: only the
+    # count and the ordering (nearest expected midpoint) are checked here; accuracy is checked
+    # on area-coverage images above.
+    poly = rigid(polar_curve(SMOOTH[3], 55.0, 4000), angle)
+    expected = midpoints(brute_force_bitangents(poly)).reshape(-1, 2)
+    s = shape_features(render_cv_aa(poly)).reshape(-1, 2)
+    assert s.shape == (3, 2)
+    dist = np.linalg.norm(s[:, None] - expected[None], axis=-1)
+    np.testing.assert_array_equal(np.argmin(dist, axis=1), [0, 1, 2])
+    assert np.all(np.diag(dist) < 3.0)
+
+
+def test_shape_features_blank_partial_and_bad_images() -> None:
+    blank = np.full((240, 320), 200, np.uint8)
+    assert shape_features(blank).shape == (0,)
+    assert shape_features(np.zeros((240, 320, 3), np.uint8)).shape == (0,)
+    assert shape_contour(blank) is None
+    for shift in ([200.0, 0.0], [0.0, 130.0], [-150.0, -100.0], [400.0, 0.0]):
+        poly = rigid(polar_curve(SMOOTH[3], 55.0, 2000), 10.0, CENTRE + np.array(shift))
+        s = shape_features(render_area(poly))
+        assert s.ndim == 1 and s.size % 2 == 0 and np.all(np.isfinite(s))
+    with pytest.raises(ValueError):
+        shape_features(blank.astype(np.float32))
+    with pytest.raises(ValueError):
+        shape_features(np.zeros((4, 240, 320), np.uint8))
+    with pytest.raises(ValueError):
+        shape_features(np.zeros(10, np.uint8))
+
+
+# ----------------------------------------------------------------------------- camera
+def test_project_points() -> None:
+    p = np.array([[0.0, 0.0, 2.0], [0.1, -0.2, 1.0]])
+    np.testing.assert_allclose(project_points(p, K), [[160.0, 120.0], [200.0, 44.0]])
+    with pytest.raises(ValueError, match="depth"):
+        project_points(np.array([[0.0, 0.0, -1.0]]), K)
+    with pytest.raises(ValueError, match="shape"):
+        project_points(np.zeros((3, 2)), K)
+
+
+def test_point_interaction_matrix_matches_finite_differences() -> None:
+    rng = np.random.default_rng(0)
+    P = np.column_stack([rng.uniform(-0.3, 0.3, (5, 2)), rng.uniform(0.8, 2.0, 5)])
+    J = point_interaction_matrix(project_points(P, K), P[:, 2], K)
+    assert J.shape == (10, 6)
+    h = 1e-6
+    for i in range(6):
+        screw = np.zeros(6)
+        screw[i] = 1.0
+        v, w = screw[:3], screw[3:]
+
+        def moved(eps: float, v: F = v, w: F = w) -> F:
+            return project_points(P + eps * (v + np.cross(w, P)), K).ravel()  # eq. 3.6
+
+        fd = (moved(h) - moved(-h)) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+
+
+def test_point_interaction_matrix_formula_and_validation() -> None:
+    x, y, z = 0.2, -0.1, 1.5
+    J = point_interaction_matrix(np.array([[160 + 400 * x, 120 + 380 * y]]), np.array([z]), K)
+    row_x = 400 * np.array([1 / z, 0, -x / z, -x * y, 1 + x**2, -y])
+    row_y = 380 * np.array([0, 1 / z, -y / z, -(1 + y**2), x * y, x])
+    np.testing.assert_allclose(J, np.vstack([row_x, row_y]))
+    uv, d = np.array([[100.0, 100.0]]), np.array([1.0])
+    with pytest.raises(ValueError, match="depths must be positive"):
+        point_interaction_matrix(uv, np.array([0.0]), K)
+    with pytest.raises(ValueError, match="depths"):
+        point_interaction_matrix(uv, np.array([1.0, 2.0]), K)
+    with pytest.raises(ValueError, match="finite"):
+        point_interaction_matrix(np.array([[np.nan, 1.0]]), d, K)
+    with pytest.raises(ValueError, match="points_px"):
+        point_interaction_matrix(np.zeros((2, 3)), np.ones(2), K)
+    with pytest.raises(ValueError, match="K"):
+        point_interaction_matrix(uv, d, np.eye(2))
+
+
+def test_velocity_transform_maps_robot_screw_to_camera_screw() -> None:
+    rng = np.random.default_rng(1)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    R = q * np.sign(np.linalg.det(q))
+    t = rng.normal(size=3)
+    p_robot = rng.normal(size=(6, 3))
+    v_r, w_r = rng.normal(size=3), rng.normal(size=3)
+    pdot_robot = v_r + np.cross(w_r, p_robot)
+    Vc = velocity_transform(R, t) @ np.concatenate([v_r, w_r])
+    p_cam = p_robot @ R.T + t
+    np.testing.assert_allclose(Vc[:3] + np.cross(Vc[3:], p_cam), pdot_robot @ R.T, atol=1e-12)
+    np.testing.assert_allclose(skew(t) @ v_r, np.cross(t, v_r))
+    with pytest.raises(ValueError, match="rotation"):
+        velocity_transform(2 * np.eye(3), t)
+
+
+# ----------------------------------------------------------------------------- invariants
+def test_canonical_homography() -> None:
+    pts = np.array([[12.0, 30.0], [20.0, 90.0], [85.0, 100.0], [70.0, 20.0]])
+    T = canonical_homography(pts)
+    assert T[2, 2] == 1.0
+    mapped = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), T).reshape(-1, 2)
+    np.testing.assert_allclose(mapped, [[0, 0], [0, 1], [1, 1], [1, 0]], atol=1e-9)
+    unit = np.array([[0, 0], [0, 1], [1, 1], [1, 0]], np.float32)
+    T_cv = cv2.getPerspectiveTransform(pts.astype(np.float32), unit)
+    np.testing.assert_allclose(T, T_cv, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="collinear"):
+        canonical_homography(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [0.0, 5.0]]))
+    with pytest.raises(ValueError):
+        canonical_homography(np.zeros((3, 2)))
+
+
+def test_cross_ratio_projective_invariance() -> None:
+    rng = np.random.default_rng(2)
+    s = np.array([0.0, 1.3, 2.1, 4.0])
+    pts = np.array([3.0, -1.0]) + s[:, None] * np.array([0.6, 0.8])
+    I0 = cross_ratio(*pts)
+    assert I0 == pytest.approx((2.1 * 2.7) / (0.8 * 4.0), rel=1e-12)
+    for _ in range(5):
+        H = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+        q = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), H).reshape(-1, 2)
+        assert cross_ratio(*q) == pytest.approx(I0, abs=1e-9)
+    with pytest.raises(ValueError, match="collinear"):
+        cross_ratio([0, 0], [1, 0], [2, 0.5], [3, 0])
+    with pytest.raises(ValueError, match="distinct"):
+        cross_ratio([0, 0], [1, 0], [1, 0], [3, 0])
+    with pytest.raises(ValueError):
+        cross_ratio([0, 0, 0], [1, 0], [2, 0], [3, 0])
