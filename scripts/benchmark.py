@@ -49,11 +49,16 @@ def mj_step_time(env: gym.Env, n: int) -> float:
     u = env.unwrapped
     data = mujoco.MjData(u.model)
     mujoco.mj_copyData(data, u.model, u.data)
-    return per_call(lambda: mujoco.mj_step(u.model, data), n)
+    return per_call(lambda: mujoco.mj_step(u.model, data), n, repeats=1)
 
 
-def step_ratio(env: gym.Env, n: int, action: Callable[[], np.ndarray]) -> dict[str, float]:
-    """env.step seconds / (frame_skip x mj_step seconds), resetting whenever an episode ends."""
+def step_ratio(
+    env: gym.Env, n: int, action: Callable[[], np.ndarray], rounds: int = 7
+) -> dict[str, float]:
+    """env.step seconds / (frame_skip x mj_step seconds), resetting whenever an episode ends.
+
+    Both are timed back to back in each of ``rounds`` rounds and the median ratio is kept, so
+    a slow spell of the machine affects numerator and denominator alike."""
     env.reset(seed=0)
     actions = [action() for _ in range(64)]
     state = {"i": 0}
@@ -64,14 +69,19 @@ def step_ratio(env: gym.Env, n: int, action: Callable[[], np.ndarray]) -> dict[s
         if terminated or truncated:
             env.reset()
 
-    step = per_call(one_step, n)
-    mj = mj_step_time(env, n * 10)
     frame_skip = env.unwrapped.frame_skip
+    steps, mjs = [], []
+    for _ in range(rounds):
+        steps.append(per_call(one_step, n, repeats=1))
+        mjs.append(mj_step_time(env, n * frame_skip // 4))
+    ratios = np.array(steps) / (frame_skip * np.array(mjs))
     return {
-        "step_us": step * 1e6,
-        "mj_step_us": mj * 1e6,
+        "step_us": float(np.median(steps)) * 1e6,
+        "mj_step_us": float(np.median(mjs)) * 1e6,
         "frame_skip": frame_skip,
-        "ratio": step / (frame_skip * mj),
+        "ratio": float(np.median(ratios)),
+        "ratio_min": float(ratios.min()),
+        "ratio_max": float(ratios.max()),
     }
 
 

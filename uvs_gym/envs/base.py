@@ -7,6 +7,7 @@ success, termination and ``info``. A task says what its features, goal and reset
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections import deque
 from typing import Any, Protocol
@@ -94,6 +95,11 @@ def check_kwargs(env_name: str, kwargs: dict[str, Any], extra: tuple[str, ...] =
         raise ValueError(
             f"{env_name} got unknown argument(s) {unknown}; valid: {sorted(COMMON_KWARGS + extra)}"
         )
+
+
+def _norm(v: FloatArray) -> float:
+    """Euclidean norm of a vector (a cheaper np.linalg.norm for the step's hot path)."""
+    return math.sqrt(float(v @ v))
 
 
 def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
@@ -248,16 +254,16 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}")
-        clipped = np.clip(a, self._low, self._high)
+        clipped = a.clip(self._low, self._high)
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         measured, true = self.measure()
         features, valid = self._observe(measured)
-        obs, info = self._result(features, true, valid, bool(np.any(clipped != a)))
+        obs, info = self._result(features, true, valid, bool((clipped != a).any()))
         lost = info["features_lost"]
-        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        reward = float(self._reward(info["error_px"]))
         terminated = lost or (self.terminate_on_success and info["is_success"])
         return obs, reward, bool(terminated), False, info
 
@@ -267,8 +273,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         time_s = float(self.data.time)
         desired, true_desired = self.task.desired(time_s)
         lost = true is None or not valid
-        error_px = float(np.linalg.norm(features - desired))
-        true_error = np.inf if true is None else float(np.linalg.norm(true - true_desired))
+        error_px = _norm(features - desired)
+        true_error = np.inf if true is None else _norm(true - true_desired)
         obs = {
             "observation": self.robot.encoders(self.data),
             "achieved_goal": features.copy(),
@@ -291,8 +297,12 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     ) -> FloatArray | float:
         """Dense: -||s - s*|| in px; sparse: -(||s - s*|| > success_px). Works on batches."""
         distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        return self._reward(distance)
+
+    def _reward(self, distance: Any) -> Any:
+        """Reward of a feature distance (scalar or array) in px."""
         if self.reward_type == "sparse":
-            return -(distance > self.success_px).astype(np.float64)
+            return -np.asarray(distance > self.success_px, dtype=np.float64)
         return -distance
 
     def render(self) -> NDArray[Any] | None:

@@ -53,7 +53,8 @@ class ShapeAlignTask(Task):
         self.n_features = 2 * len(segments)
         lift = np.column_stack  # plate (u, v) -> 3-D points on the plate's front face
         self._tangents = lift([segments.reshape(-1, 2), np.full(2 * len(segments), front)])
-        hull = shape.outline[np.asarray(_hull_indices(shape.outline))]
+        on_hull = shape.outline[_hull_indices(shape.outline)].astype(np.float32)
+        hull = np.asarray(cv2.approxPolyDP(on_hull, 1e-4, closed=True), float).reshape(-1, 2)
         self._hull = lift([hull, np.full(len(hull), front)])
         self._outline = lift([shape.outline, np.full(len(shape.outline), front)])
         self._data = mujoco.MjData(scene.model)
@@ -85,14 +86,14 @@ class ShapeAlignTask(Task):
         if sorted(order) != list(range(len(projected))):
             raise RuntimeError("could not match plate tangent points to the image's")
         self._tangents = self._tangents[order]
+        self._probe = np.vstack([self._tangents, self._hull])  # projected together each frame
 
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:
-        if not self.camera.in_image(
-            self.camera.project(self._to_world(data, self._hull)), LOST_MARGIN_PX
-        ):
+        pixels = self.camera.project(self._to_world(data, self._probe))
+        k = self.n_features
+        if not self.camera.in_image(pixels[k:], LOST_MARGIN_PX):
             return None
-        tangents = self.camera.project(self._to_world(data, self._tangents))
-        return 0.5 * (tangents[0::2] + tangents[1::2]).ravel()
+        return 0.5 * (pixels[0:k:2] + pixels[1:k:2]).ravel()
 
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
         contour = shape_contour(image)
@@ -112,7 +113,7 @@ class ShapeAlignTask(Task):
         return (0.5 * (tangent_jac[0::2] + tangent_jac[1::2])).reshape(self.n_features, -1)
 
     def metres_per_pixel(self, data: mujoco.MjData) -> float:
-        depth = self.camera.to_camera(data.xpos[self.scene.plate_body][None])[0, 2]
+        depth = self.camera.R[2] @ data.xpos[self.scene.plate_body] + self.camera.t[2]
         return float(depth / self.camera.K[0, 0])
 
     def calibration(self) -> Calibration:

@@ -33,6 +33,11 @@ class PinholeCamera:
     height: int
     name: str = "sensor"
 
+    def __post_init__(self) -> None:
+        project_points(np.array([[0.0, 0.0, 1.0]]), self.K)  # validates K
+        if not np.allclose(self.R @ self.R.T, np.eye(3)) or np.linalg.det(self.R) <= 0:
+            raise ValueError("R must be a rotation matrix")
+
     @property
     def position(self) -> FloatArray:
         """Optical centre in the world frame, -R^T t."""
@@ -43,8 +48,12 @@ class PinholeCamera:
         return points_world @ self.R.T + self.t
 
     def project(self, points_world: FloatArray) -> FloatArray:
-        """World points (N, 3) -> pixels (N, 2) through the true camera (eq. 3.10, 3.16)."""
-        return project_points(self.to_camera(points_world), self.K)
+        """World points (N, 3) -> pixels (N, 2) through the true camera (eq. 3.10, 3.16).
+
+        Unchecked (it runs every frame on points the simulation made); the checked,
+        general form is ``uvs_gym.vision.project_points``."""
+        uvw = self.to_camera(points_world) @ self.K.T
+        return uvw[:, :2] / uvw[:, 2:]
 
     def projection_jacobian(self, point_world: FloatArray) -> FloatArray:
         """d(pixel)/d(world point), (2, 3), of the pinhole projection at one point."""
@@ -71,12 +80,12 @@ class PinholeCamera:
 
     def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
         """True when every pixel lies inside the image, ``margin`` px away from its border."""
-        x, y = pixels[:, 0], pixels[:, 1]
+        low, high = pixels.min(axis=0), pixels.max(axis=0)
         return bool(
-            np.all(x >= margin - 0.5)
-            and np.all(x <= self.width - 0.5 - margin)
-            and np.all(y >= margin - 0.5)
-            and np.all(y <= self.height - 0.5 - margin)
+            low[0] >= margin - 0.5
+            and low[1] >= margin - 0.5
+            and high[0] <= self.width - 0.5 - margin
+            and high[1] <= self.height - 0.5 - margin
         )
 
 

@@ -104,7 +104,7 @@ def add_pa10(
             act.set_to_position(kp=1.0, kv=1.0)
             act.ctrlrange = [-np.pi * 2, np.pi * 2]
         parent = body
-    return parent.add_body(name="flange", pos=[0, 0, FLANGE_OFFSET])
+    return parent.add_body(name="flange", pos=[0, 0, FLANGE_OFFSET], gravcomp=1.0)
 
 
 def tune_servos(

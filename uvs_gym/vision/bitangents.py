@@ -200,6 +200,7 @@ def midpoints(segments: ArrayLike) -> FloatArray:
 
 
 _NEIGHBOURS = np.ones((3, 3), np.uint8)
+_ROI_MARGIN = 4  # px around the dark region's bounding box
 
 
 def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
@@ -289,10 +290,16 @@ def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> F
     when no contour of at least 8 points and 16 px^2 is found.
     """
     g = _as_gray(image)
-    edges = cv2.Canny(g, float(canny[0]), float(canny[1]))
     level, dark = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
-    edges = cv2.bitwise_and(edges, cv2.dilate(dark, _NEIGHBOURS, iterations=2))
-    contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    x, y, w, h = cv2.boundingRect(dark)  # Canny only around the dark region (thesis block I)
+    if w == 0 or h == 0:
+        return None
+    x0, y0 = max(x - _ROI_MARGIN, 0), max(y - _ROI_MARGIN, 0)
+    x1, y1 = min(x + w + _ROI_MARGIN, g.shape[1]), min(y + h + _ROI_MARGIN, g.shape[0])
+    edges = cv2.Canny(g[y0:y1, x0:x1], float(canny[0]), float(canny[1]))
+    near_dark = cv2.dilate(dark[y0:y1, x0:x1], _NEIGHBOURS, iterations=2)
+    edges = cv2.bitwise_and(edges, near_dark)
+    contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0))
     if not contours:
         return None
     areas = [cv2.contourArea(c) for c in contours]

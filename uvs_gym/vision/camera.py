@@ -20,14 +20,14 @@ def _as_finite(a: ArrayLike, name: str, shape: tuple[int | None, ...]) -> FloatA
     ):
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite")
     return arr
 
 
 def _check_intrinsics(K: ArrayLike) -> FloatArray:
     k = _as_finite(K, "K", (3, 3))
-    if not np.allclose(k[2], [0.0, 0.0, 1.0]) or k[1, 0] != 0.0:
+    if k[2, 0] != 0.0 or k[2, 1] != 0.0 or abs(k[2, 2] - 1.0) > 1e-12 or k[1, 0] != 0.0:
         raise ValueError("K must be upper triangular with last row (0, 0, 1)")
     if k[0, 0] <= 0.0 or k[1, 1] <= 0.0:
         raise ValueError("K must have positive focal lengths fx = K[0, 0], fy = K[1, 1]")
@@ -45,7 +45,7 @@ def project_points(points_cam: ArrayLike, K: ArrayLike) -> FloatArray:
     (eq. 3.16; the full K, skew included, is applied)."""
     p = _as_finite(points_cam, "points_cam", (None, 3))
     k = _check_intrinsics(K)
-    if np.any(p[:, 2] <= 0.0):
+    if (p[:, 2] <= 0.0).any():
         raise ValueError("points_cam must have positive depth Z (in front of the camera)")
     uvw = p @ k.T
     return uvw[:, :2] / uvw[:, 2:3]

@@ -1,0 +1,87 @@
+"""The PA10-7C model: geometry, gravity compensation, velocity servos, locked joints."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from uvs_gym.sim.pa10 import JOINTS, PA10
+from uvs_gym.sim.scene import build_pa10_scene
+from uvs_gym.sim.shapes import three_concavity_shape
+
+ACTUATED = (1, 3, 5)
+HOLD = np.deg2rad([10.0, -50.9, 5.0, 97.6, -5.0, -46.7, 3.0])
+
+
+@pytest.fixture(scope="module")
+def arm() -> tuple[mujoco.MjModel, PA10]:
+    scene = build_pa10_scene(three_concavity_shape(), ACTUATED, HOLD)
+    return scene.model, PA10(scene.model, ACTUATED, HOLD)
+
+
+def test_geometry_and_limits(arm: tuple[mujoco.MjModel, PA10]) -> None:
+    model, robot = arm
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # zero pose: the arm points straight up
+    flange = data.xpos[model.body("flange").id]
+    np.testing.assert_allclose(flange, [0, 0, 0.317 + 0.45 + 0.48 + 0.07], atol=1e-12)
+    limits = np.rad2deg(model.jnt_range[:, 1])
+    np.testing.assert_allclose(limits, [177, 94, 174, 137, 255, 165, 255])
+    arm_mass = model.body_subtreemass[model.body("link1").id]
+    assert 28.0 < arm_mass < 45.0  # the PA10-7C arm weighs about 35 kg (plus its base)
+    np.testing.assert_allclose(robot.max_speed, [1.0, 2.0, 2 * np.pi])
+
+
+def test_gravity_compensated_arm_holds_still(arm: tuple[mujoco.MjModel, PA10]) -> None:
+    model, robot = arm
+    data = mujoco.MjData(model)
+    robot.reset(data, HOLD[list(ACTUATED)])
+    mujoco.mj_step(model, data, nstep=int(10.0 / model.opt.timestep))  # 10 s, zero command
+    np.testing.assert_allclose(data.qpos[:7], HOLD, atol=1e-6)
+
+
+def test_velocity_servo_lag_saturation_and_locked_joints(
+    arm: tuple[mujoco.MjModel, PA10],
+) -> None:
+    model, robot = arm
+    data = mujoco.MjData(model)
+    robot.reset(data, HOLD[list(ACTUATED)])
+    command = np.array([0.2, -0.4, 0.8])
+    robot.command(data, command)
+    mujoco.mj_step(model, data, nstep=int(0.005 / model.opt.timestep))
+    qdot = data.qvel[robot.dof_adr[list(ACTUATED)]]
+    assert np.all(np.abs(qdot) < 0.5 * np.abs(command))  # a lag: not there after 5 ms
+    mujoco.mj_step(model, data, nstep=int(0.2 / model.opt.timestep))
+    qdot = data.qvel[robot.dof_adr[list(ACTUATED)]]
+    np.testing.assert_allclose(qdot, command, rtol=0.02)  # ... but there after 0.2 s
+    locked = [i for i in range(len(JOINTS)) if i not in ACTUATED]
+    np.testing.assert_allclose(data.qpos[locked], HOLD[locked], atol=2e-3)
+    robot.command(data, np.array([50.0, 0.0, 0.0]))  # beyond the 1 rad/s limit of S2
+    mujoco.mj_step(model, data, nstep=int(0.3 / model.opt.timestep))
+    assert data.qvel[robot.dof_adr[1]] == pytest.approx(1.0, rel=0.02)
+
+
+def test_screw_jacobian_matches_finite_differences(arm: tuple[mujoco.MjModel, PA10]) -> None:
+    """The robot Jacobian of eq. 3.3: V of the body point at the origin, and Omega."""
+    model, robot = arm
+    data = mujoco.MjData(model)
+    body = model.body("plate").id
+    q = HOLD[list(ACTUATED)]
+    jac = robot.screw_jacobian(q, body)
+
+    def pose(qa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        data.qpos[:7] = robot.full_q(qa)
+        mujoco.mj_kinematics(model, data)
+        return data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
+
+    p0, r0 = pose(q)
+    h = 1e-6
+    for i in range(3):
+        dq = np.zeros(3)
+        dq[i] = h
+        p1, r1 = pose(q + dq)
+        omega_hat = (r1 - r0) @ r0.T / h
+        omega = np.array([omega_hat[2, 1], omega_hat[0, 2], omega_hat[1, 0]])
+        v_origin = (p1 - p0) / h - np.cross(omega, p0)  # velocity of the point at the origin
+        np.testing.assert_allclose(jac[:, i], np.concatenate([v_origin, omega]), atol=1e-5)
