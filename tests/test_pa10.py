@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uvs_gym.sim.pa10 import JOINTS, PA10
-from uvs_gym.sim.scene import build_pa10_scene
+from uvs_gym.sim.scene import DARK, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
 
 ACTUATED = (1, 3, 5)
@@ -16,7 +16,7 @@ HOLD = np.deg2rad([10.0, -50.9, 5.0, 97.6, -5.0, -46.7, 3.0])
 
 @pytest.fixture(scope="module")
 def arm() -> tuple[mujoco.MjModel, PA10]:
-    scene = build_pa10_scene(three_concavity_shape(), ACTUATED, HOLD)
+    scene = build_pa10_scene((Plate(three_concavity_shape(), DARK),), ACTUATED, HOLD)
     return scene.model, PA10(scene.model, ACTUATED, HOLD)
 
 

@@ -270,3 +270,34 @@ def test_render_modes() -> None:
     env.close()
     depth_env.close()
     env.close()  # closing twice is harmless
+
+
+def test_latency_delays_the_measured_features() -> None:
+    """With latency_frames=L the features seen at step k are those of step k - L."""
+    actions = np.tile([0.05, -0.1, 0.3], (8, 1))
+    seen = {}
+    for latency in (0, 2):
+        env = gym.make(ENV_ID, noise_px=0.0, latency_frames=latency)
+        obs, _ = env.reset(seed=4)
+        seen[latency] = [obs["achieved_goal"]]
+        for a in actions:
+            obs, *_ = env.step(a)
+            seen[latency].append(obs["achieved_goal"])
+        env.close()
+    np.testing.assert_array_equal(seen[2][2:], seen[0][:-2])
+    np.testing.assert_array_equal(seen[2][0], seen[2][1])  # before any image arrives: the first
+
+
+def test_noise_has_the_requested_std_and_true_error_ignores_it() -> None:
+    env = gym.make(ENV_ID, noise_px=0.5, latency_frames=0, terminate_on_success=False)
+    obs, _ = env.reset(seed=9)
+    u = env.unwrapped
+    residuals = []
+    for _ in range(200):
+        obs, _, _, _, info = env.step(np.zeros(3))
+        true = u.task.true_features(u.data)
+        residuals.append(obs["achieved_goal"] - true)
+        expected = np.linalg.norm(true - u.task.desired(0.0)[1])
+        assert info["true_error_px"] == pytest.approx(expected)
+    assert np.std(residuals) == pytest.approx(0.5, rel=0.1)
+    assert abs(np.mean(residuals)) < 0.05

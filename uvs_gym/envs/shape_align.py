@@ -13,8 +13,8 @@ from numpy.typing import NDArray
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
 from uvs_gym.sim.pa10 import PA10
-from uvs_gym.sim.scene import PA10Scene, build_pa10_scene
-from uvs_gym.sim.shapes import PlanarShape, three_concavity_shape
+from uvs_gym.sim.scene import DARK, PA10Scene, Plate, build_pa10_scene
+from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import bitangents, midpoints, shape_contour
 
 FloatArray = NDArray[np.float64]
@@ -39,12 +39,12 @@ class ShapeAlignTask(Task):
     without re-running hull extraction per frame (a test checks both routes agree).
     """
 
-    def __init__(self, scene: PA10Scene, robot: PA10, shape: PlanarShape) -> None:
+    def __init__(self, scene: PA10Scene, robot: PA10, plate: Plate) -> None:
         self.scene = scene
         self.robot = robot
         self.camera = scene.camera
-        self.shape = shape
-        front = 0.5 * shape.thickness
+        front = plate.front
+        shape = plate.shape
         # bitangents() finds concavities on integer pixels: work in 0.1 mm units. The plate is
         # the outline polygon, so its exact tangent points are outline vertices: snap to them.
         approx = (bitangents(shape.outline * 1e4) / 1e4).reshape(-1, 1, 2)
@@ -235,9 +235,9 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     def __init__(self, **kwargs: Any) -> None:
         check_kwargs(type(self).__name__, kwargs)
         EzPickle.__init__(self, **kwargs)
-        shape = three_concavity_shape()
-        scene = build_pa10_scene(shape, ACTUATED, START_Q)
+        plate = Plate(three_concavity_shape(), DARK)
+        scene = build_pa10_scene((plate,), ACTUATED, START_Q)
         robot = PA10(scene.model, ACTUATED, START_Q)
-        task = ShapeAlignTask(scene, robot, shape)
+        task = ShapeAlignTask(scene, robot, plate)
         frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
         super().__init__(scene.model, robot, task, scene.camera, frame_skip, **kwargs)

@@ -56,22 +56,40 @@ def _light_scene(spec: mujoco.MjSpec) -> None:
 
 
 @dataclass(frozen=True)
+class Plate:
+    """A flat plate on the PA10's tool: its shape, colour and lift along the tool normal (m,
+    towards the camera); its front face is at lift + thickness / 2."""
+
+    shape: PlanarShape
+    rgba: tuple[float, float, float, float]
+    lift: float = 0.0
+
+    @property
+    def front(self) -> float:
+        return self.lift + 0.5 * self.shape.thickness
+
+
+DARK = (0.12, 0.12, 0.13, 1.0)
+WHITE = (0.98, 0.98, 0.98, 1.0)
+
+
+@dataclass(frozen=True)
 class PA10Scene:
     """A compiled PA10 cell: the model and the names a task needs."""
 
     model: mujoco.MjModel
     camera: PinholeCamera
-    plate_body: int
+    plate_body: int  # the tool body carrying the plates (plate frame: u, v, normal)
     flange_body: int
 
 
 def build_pa10_scene(
-    shape: PlanarShape,
+    plates: tuple[Plate, ...],
     actuated: tuple[int, ...],
     hold: FloatArray,
     camera: PinholeCamera = PA10_CAMERA,
 ) -> PA10Scene:
-    """Compile the cell: arm, plate (dark, in front of the wrist), wall, eye-to-hand camera."""
+    """Compile the cell: arm, tool plates (in front of the wrist), wall, eye-to-hand camera."""
     spec = mujoco.MjSpec()
     spec.modelname = "pa10_cell"
     spec.compiler.degree = False
@@ -80,8 +98,6 @@ def build_pa10_scene(
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     _light_scene(spec)
     flange = add_pa10(spec, actuated, hold)
-    verts, faces = shape.mesh()
-    spec.add_mesh(name="plate", uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, PLATE_AXES.ravel())
     flange.add_geom(
@@ -92,16 +108,21 @@ def build_pa10_scene(
         rgba=list(LIGHT_GREY),
         mass=0.2,
     )
-    plate = flange.add_body(name="plate", pos=PLATE_OFFSET, quat=quat, gravcomp=1.0)
-    plate.add_geom(
-        name="plate",
-        type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname="plate",
-        rgba=[0.12, 0.12, 0.13, 1],
-        mass=0.4,
-        contype=0,
-        conaffinity=0,
-    )
+    tool = flange.add_body(name="plate", pos=PLATE_OFFSET, quat=quat, gravcomp=1.0)
+    for plate in plates:
+        verts, faces = plate.shape.mesh()
+        name = plate.shape.name
+        spec.add_mesh(name=name, uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
+        tool.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=name,
+            pos=[0, 0, plate.lift],
+            rgba=list(plate.rgba),
+            mass=0.4,
+            contype=0,
+            conaffinity=0,
+        )
     camera.add_to(spec)
     model = spec.compile()
     tune_servos(model, hold, actuated)
