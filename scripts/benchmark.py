@@ -2,7 +2,8 @@
 
 - step-cost ratio: ``env.step`` time in model mode / (frame_skip x ``mj_step`` time) on the same
   model (target <= 1.25); Gymnasium's Reacher-v5 measured the same way for reference;
-- pixel mode: render and vision milliseconds per frame (vision target <= 1 ms at 320x240).
+- pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
+  (vision target <= 1 ms at 320x240).
 
 Prints a table and writes ``results/benchmark.json``.
 
@@ -28,7 +29,6 @@ import mujoco
 import numpy as np
 
 import uvs_gym
-from uvs_gym.vision import shape_features
 
 gym.register_envs(uvs_gym)
 
@@ -86,13 +86,14 @@ def step_ratio(
 
 
 def pixel_costs(env_id: str, n: int) -> dict[str, float]:
-    """Milliseconds per frame of rendering the sensor camera and of the vision pipeline."""
+    """Milliseconds per frame of rendering the sensor camera and of the task's vision
+    (bitangent pipeline or window tracker) on that frame."""
     env = gym.make(env_id, features="pixels", render_mode="rgb_array")
     env.reset(seed=0)
     u = env.unwrapped
-    render = per_call(lambda: u._renderer.rgb(u.data), n, repeats=3)
-    image = u._renderer.rgb(u.data).copy()
-    vision = per_call(lambda: shape_features(image), n * 5, repeats=3)
+    render = per_call(u.camera_image, n, repeats=3)
+    image = u.camera_image().copy()
+    vision = per_call(lambda: u.task.image_features(image), n * 5, repeats=3)
     step = per_call(lambda: env.step(np.zeros(env.action_space.shape)), n, repeats=3)
     env.close()
     return {"render_ms": render * 1e3, "vision_ms": vision * 1e3, "pixel_step_ms": step * 1e3}

@@ -24,6 +24,7 @@ from uvs_gym.sim.camera import CameraRenderer, PinholeCamera
 FloatArray = NDArray[np.float64]
 
 FEATURE_MODES = ("model", "pixels")
+LIMIT_SLACK = 0.1  # rad (or m) beyond the axis limits that the observation space allows
 REWARD_TYPES = ("dense", "sparse")
 RENDER_MODES = ("rgb_array", "depth_array")
 
@@ -75,6 +76,15 @@ class Task(ABC):
     def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
         """True composite Jacobian ds/dq of the actuated axes (m x n), eq. 3.4-3.5."""
 
+    def truncated(self, time_s: float) -> bool:
+        """True once the task's time is up (a trajectory's lap); the registered step limit
+        truncates the others."""
+        return False
+
+    def info(self, time_s: float) -> dict[str, Any]:
+        """Task-specific ``info`` entries added to the common ones."""
+        return {}
+
 
 COMMON_KWARGS = (
     "features",
@@ -99,7 +109,7 @@ def check_kwargs(env_name: str, kwargs: dict[str, Any], extra: tuple[str, ...] =
 
 def _norm(v: FloatArray) -> float:
     """Euclidean norm of a vector (a cheaper np.linalg.norm for the step's hot path)."""
-    return math.sqrt(float(v @ v))
+    return math.sqrt(float((v * v).sum()))  # the same sum as compute_reward's
 
 
 def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
@@ -107,12 +117,15 @@ def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
         raise ValueError(f"{name}={value!r} is not valid; choose one of {valid}")
 
 
-def _check_number(name: str, value: float, low: float, integer: bool = False) -> None:
-    kind = int if integer else (int, float)
+def check_number(
+    name: str, value: object, low: float, integer: bool = False, strict: bool = False
+) -> None:
+    """Raise ValueError unless ``value`` is a finite number (integer) >= ``low`` (> if strict)."""
+    kind = int if integer else (int, float, np.floating, np.integer)
     if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
         raise ValueError(f"{name}={value!r} must be a finite {'integer' if integer else 'number'}")
-    if value < low:
-        raise ValueError(f"{name}={value!r} must be >= {low}")
+    if value < low or (strict and value == low):
+        raise ValueError(f"{name}={value!r} must be {'>' if strict else '>='} {low}")
 
 
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
@@ -147,10 +160,10 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         _check_choice("reward_type", reward_type, REWARD_TYPES)
         _check_choice("render_mode", render_mode, (None, *RENDER_MODES))
         _check_choice("terminate_on_success", terminate_on_success, (True, False))
-        _check_number("noise_px", noise_px, 0.0)
-        _check_number("latency_frames", latency_frames, 0, integer=True)
-        _check_number("success_px", success_px, 1e-9)
-        _check_number("calibration_error", calibration_error, 0.0)
+        check_number("noise_px", noise_px, 0.0)
+        check_number("latency_frames", latency_frames, 0, integer=True)
+        check_number("success_px", success_px, 0.0, strict=True)
+        check_number("calibration_error", calibration_error, 0.0)
         self.model = model
         self.data = mujoco.MjData(model)
         self.robot = robot
@@ -179,7 +192,10 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         feature_box = spaces.Box(-0.5 * img, 1.5 * img, dtype=np.float64)
         self.observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(-robot.limits, robot.limits, dtype=np.float64),
+                # joint limits are soft in MuJoCo: readings may pass them by a little
+                "observation": spaces.Box(
+                    -(robot.limits + LIMIT_SLACK), robot.limits + LIMIT_SLACK, dtype=np.float64
+                ),
                 "achieved_goal": feature_box,
                 "desired_goal": feature_box,
             }
@@ -201,14 +217,19 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         return self._calibration
 
     # -- measurement ------------------------------------------------------------------------
+    def camera_image(self) -> NDArray[np.uint8]:
+        """Render the sensor camera at the current state (kept for ``render``)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        self._frame = self._renderer.rgb(self.data)
+        return self._frame
+
     def measure(self) -> tuple[FloatArray | None, FloatArray | None]:
         """(measured, true) features of the current state; measured is what the camera gives
         (noisy model projection, or the vision pipeline on the rendered image)."""
         mujoco.mj_kinematics(self.model, self.data)
         true = self.task.true_features(self.data)
         if self.features == "pixels":
-            self._frame = self._renderer.rgb(self.data)
-            return self.task.image_features(self._frame), true
+            return self.task.image_features(self.camera_image()), true
         if true is None:
             return None, None
         noise = self.np_random.normal(0.0, self.noise_px, true.shape) if self.noise_px else 0.0
@@ -265,7 +286,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         lost = info["features_lost"]
         reward = float(self._reward(info["error_px"]))
         terminated = lost or (self.terminate_on_success and info["is_success"])
-        return obs, reward, bool(terminated), False, info
+        truncated = not terminated and self.task.truncated(info["time_s"])
+        return obs, reward, bool(terminated), truncated, info
 
     def _result(
         self, features: FloatArray, true: FloatArray | None, valid: bool, clipped: bool
@@ -289,6 +311,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             "features_lost": lost,
             "time_s": time_s,
             "action_clipped": clipped,
+            **self.task.info(time_s),
         }
         return obs, info
 
@@ -296,7 +319,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self, achieved_goal: FloatArray, desired_goal: FloatArray, info: Any
     ) -> FloatArray | float:
         """Dense: -||s - s*|| in px; sparse: -(||s - s*|| > success_px). Works on batches."""
-        distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        diff = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal)
+        distance = np.sqrt((diff * diff).sum(axis=-1))
         return self._reward(distance)
 
     def _reward(self, distance: Any) -> Any:

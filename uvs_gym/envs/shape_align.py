@@ -12,15 +12,15 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
-from uvs_gym.sim.pa10 import PA10
+from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import bitangents, midpoints, shape_contour
 
 FloatArray = NDArray[np.float64]
 
-ACTUATED = (1, 3, 5)  # joints 2, 4, 6: the pitch joints that move the tool in the xz-plane
-START_Q = np.deg2rad([0.0, -50.9, 0.0, 97.6, 0.0, -46.7, 0.0])  # plate centred in the image
+ACTUATED = XZ_JOINTS  # joints 2, 4, 6: the pitch joints that move the tool in the xz-plane
+START_Q = XZ_START_Q  # plate centred in the image
 NOMINAL_DEPTH_M = 2.0  # thesis 5.1.1: the coarse calibration's Z = 2000 mm
 TEACH_V_MAX = np.array([0.06, 0.05, 0.25])  # |V_x| m/s, |V_z| m/s, |Omega_y| rad/s
 TEACH_DURATION_S = (0.5, 1.5)
@@ -133,22 +133,11 @@ class ShapeAlignTask(Task):
     def taught_pose(self, motion: FloatArray) -> FloatArray:
         """Actuated joint angles after moving the plate from the start pose with the screw
         (V_x, V_z, Omega_y) = motion[:3] in the robot frame for motion[3] seconds (thesis
-        5.1.1), integrated by resolved rates on the true kinematics."""
-        d, model, body = self._data, self.scene.model, self.scene.plate_body
-        q = START_Q[list(ACTUATED)].copy()
-        steps = max(1, int(np.ceil(motion[3] / 0.01)))
-        h = motion[3] / steps
-        for _ in range(steps):
-            self.robot.reset(d, q)
-            mujoco.mj_kinematics(model, d)
-            mujoco.mj_comPos(model, d)
-            jacp = np.zeros((3, model.nv))
-            jacr = np.zeros((3, model.nv))
-            mujoco.mj_jacBody(model, d, jacp, jacr, body)
-            cols = self.robot.dof_adr[list(ACTUATED)]
-            planar = np.vstack([jacp[0, cols], jacp[2, cols], jacr[1, cols]])
-            q = q + h * np.linalg.solve(planar, motion[:3])
-        return q
+        5.1.1): the plate centre moves by V t and turns by Omega_y t about the robot y axis."""
+        start = START_Q[list(ACTUATED)]
+        body = self.scene.plate_body
+        target = self.robot.planar_pose(start, body) + motion[:3] * motion[3]
+        return self.robot.planar_ik(target, body, start)
 
     def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
         unknown = set(options) - {"teach_motion"}

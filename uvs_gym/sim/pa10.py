@@ -47,6 +47,10 @@ JOINTS: tuple[Joint, ...] = (
     Joint("W2", (0, 0, 1), 255.0, 2 * np.pi, 14.7, 0.05, 0.0, 0.07, 0.04, 0.6),
 )
 FLANGE_OFFSET = 0.07  # W2 axis point to tool flange, m
+# The thesis's xz-plane configuration (5.1.1): joints 2, 4, 6 actuated, the others locked at 0,
+# starting with the tool upright at 1 m height in front of the camera axis.
+XZ_JOINTS = (1, 3, 5)
+XZ_START_Q = np.deg2rad([0.0, -50.9, 0.0, 97.6, 0.0, -46.7, 0.0])
 LIGHT_GREY = (0.86, 0.86, 0.82, 1.0)  # the real PA10 is light-coloured
 
 
@@ -145,6 +149,7 @@ class PA10:
         self.max_speed = np.array([JOINTS[i].max_speed for i in self.actuated])
         self.limits = np.deg2rad([JOINTS[i].limit_deg for i in self.actuated])
         self._scratch = mujoco.MjData(model)
+        self._zero_rotation: dict[int, FloatArray] = {}
 
     @property
     def n_actuated(self) -> int:
@@ -178,6 +183,42 @@ class PA10:
         jacp = np.zeros((3, self.model.nv))
         mujoco.mj_jac(self.model, data, jacp, None, point, body)
         return jacp[:, self.dof_adr[list(self.actuated)]]
+
+    def _planar(self, q_actuated: FloatArray, body: int) -> FloatArray:
+        """(x, z, pitch) of ``body`` in the scratch data, pitch = its rotation about the robot
+        y axis from its orientation with the actuated joints at zero."""
+        d = self._scratch
+        if body not in self._zero_rotation:
+            d.qpos[self.qpos_adr] = self.full_q(np.zeros(self.n_actuated))
+            mujoco.mj_kinematics(self.model, d)
+            self._zero_rotation[body] = d.xmat[body].reshape(3, 3).copy()
+        d.qpos[self.qpos_adr] = self.full_q(q_actuated)
+        mujoco.mj_kinematics(self.model, d)
+        m = d.xmat[body].reshape(3, 3) @ self._zero_rotation[body].T
+        return np.array([d.xpos[body][0], d.xpos[body][2], np.arctan2(m[0, 2], m[2, 2])])
+
+    def planar_pose(self, q_actuated: FloatArray, body: int) -> FloatArray:
+        """(x, z, pitch) of ``body`` in the robot xz-plane at actuated joint angles."""
+        return self._planar(q_actuated, body)
+
+    def planar_ik(
+        self, target: FloatArray, body: int, q_start: FloatArray, iterations: int = 30
+    ) -> FloatArray:
+        """Actuated angles of three pitch joints (2, 4, 6) that put ``body`` at ``target`` =
+        (x, z, pitch), Newton iterations on the true kinematics from ``q_start``."""
+        model, d = self.model, self._scratch
+        cols = self.dof_adr[list(self.actuated)]
+        q = np.asarray(q_start, dtype=float).copy()
+        for _ in range(iterations):
+            error = self._planar(q, body) - target
+            if np.abs(error).max() < 1e-12:
+                break
+            mujoco.mj_comPos(model, d)
+            jacp = np.zeros((3, model.nv))
+            jacr = np.zeros((3, model.nv))
+            mujoco.mj_jacBody(model, d, jacp, jacr, body)
+            q -= np.linalg.solve(np.vstack([jacp[0, cols], jacp[2, cols], jacr[1, cols]]), error)
+        return q
 
     def screw_jacobian(self, q_actuated: FloatArray, body: int) -> FloatArray:
         """Robot Jacobian (eq. 3.3), (6, n): the screw (V, Omega) of ``body`` in the robot frame,

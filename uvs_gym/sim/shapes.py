@@ -133,3 +133,17 @@ def three_concavity_shape(scale: float = 0.12, spacing: float = 0.0005) -> Plana
     ]
     verts, radii = polar_vertices(spec)
     return PlanarShape("three_concavity", rounded_polygon(verts, radii, spacing), 0.006)
+
+
+def disc_shape(radius: float, name: str = "disc", spacing: float = 0.0005) -> PlanarShape:
+    """A round plate of ``radius`` metres (a point marker: its image centre is the feature)."""
+    count = max(16, int(np.ceil(2 * np.pi * radius / spacing)))
+    phi = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+    return PlanarShape(name, radius * np.column_stack([np.cos(phi), np.sin(phi)]), 0.002)
+
+
+def square_shape(side: float, corner: float, name: str = "square") -> PlanarShape:
+    """A square plate of ``side`` metres with corners rounded to ``corner`` metres."""
+    h = side / 2.0
+    verts = np.array([[h, h], [-h, h], [-h, -h], [h, -h]])
+    return PlanarShape(name, rounded_polygon(verts, np.full(4, corner), 0.002), 0.004)

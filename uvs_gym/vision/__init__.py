@@ -1,4 +1,5 @@
-"""Pure NumPy/OpenCV vision: camera models, bitangents, invariants (no MuJoCo here)."""
+"""Pure NumPy/OpenCV vision: camera models, bitangents, invariants, window tracking (no MuJoCo
+here)."""
 
 from uvs_gym.vision.bitangents import (
     bitangents,
@@ -14,8 +15,10 @@ from uvs_gym.vision.camera import (
     velocity_transform,
 )
 from uvs_gym.vision.invariants import canonical_homography, cross_ratio
+from uvs_gym.vision.tracking import WindowTracker
 
 __all__ = [
+    "WindowTracker",
     "bitangents",
     "canonical_homography",
     "cross_ratio",

@@ -1,0 +1,186 @@
+"""PA10Trajectory-v0: the PA10's tool point follows square, circle and sine references (5.1.2)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from uvs_gym.calibration import Calibration
+from uvs_gym.envs.base import ServoEnv, Task, check_kwargs, check_number
+from uvs_gym.envs.schedule import TrajectorySchedule
+from uvs_gym.envs.shape_align import NOMINAL_DEPTH_M
+from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
+from uvs_gym.sim.scene import DARK, WHITE, PA10Scene, Plate, build_pa10_scene
+from uvs_gym.sim.shapes import disc_shape, square_shape
+from uvs_gym.trajectories import REFERENCES, reference_path
+from uvs_gym.vision import WindowTracker
+
+FloatArray = NDArray[np.float64]
+
+MARKER = Plate(disc_shape(0.012, name="marker"), DARK, lift=0.003)  # 12 mm: ~6.4 px radius
+BACKING = Plate(square_shape(0.13, 0.01, name="backing"), WHITE)  # fills the 50x50 window
+WINDOW_PX = 50  # the thesis's tracking window
+LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
+START_OFFSET_PX = 3.0  # the tool starts within this many px (per axis) of the start point
+
+
+class PointTrajectoryTask(Task):
+    """One tracked point (a marker at the tool centre) and midway targets along a reference.
+
+    Model features project the marker's centre through the true camera; pixel features come
+    from a 50x50 window tracker started on the marker at reset (thesis 5.1.2). The marker stays
+    fronto-parallel (joints 2, 4, 6 turn it about its own normal), so its image is a disc
+    centred on the projected centre. The feature is lost once it comes within half a window
+    of the image border (the tracker's window would leave the image).
+    """
+
+    n_features = 2
+
+    def __init__(self, scene: PA10Scene, robot: PA10, schedule: TrajectorySchedule) -> None:
+        self.scene = scene
+        self.robot = robot
+        self.camera = scene.camera
+        self.schedule = schedule
+        self.tracker = WindowTracker(window=WINDOW_PX)
+        self._marker = np.array([[0.0, 0.0, MARKER.front]])  # in the plate frame
+
+    def _marker_world(self, data: mujoco.MjData) -> FloatArray:
+        b = self.scene.plate_body
+        return data.xpos[b] + self._marker @ data.xmat[b].reshape(3, 3).T
+
+    def true_features(self, data: mujoco.MjData) -> FloatArray | None:
+        pixel = self.camera.project(self._marker_world(data))
+        return pixel.ravel() if self.camera.in_image(pixel, WINDOW_PX / 2) else None
+
+    def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        return self.tracker.update(image)
+
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        target = self.schedule.target(time_s)
+        return target, target
+
+    def truncated(self, time_s: float) -> bool:
+        return self.schedule.over(time_s)
+
+    def info(self, time_s: float) -> dict[str, Any]:
+        return {"on_trajectory": self.schedule.on_path(time_s)}
+
+    def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
+        p = self._marker_world(data)[0]
+        dp_dq = self.robot.point_jacobian(data, p, self.scene.plate_body)
+        return self.camera.projection_jacobian(p) @ dp_dq
+
+    def metres_per_pixel(self, data: mujoco.MjData) -> float:
+        depth = self.camera.R[2] @ self._marker_world(data)[0] + self.camera.t[2]
+        return float(depth / self.camera.K[0, 0])
+
+    def calibration(self) -> Calibration:
+        body = self.scene.plate_body
+        return Calibration(
+            K=self.camera.K.copy(),
+            R=self.camera.R.copy(),
+            t=self.camera.t.copy(),
+            depth_m=NOMINAL_DEPTH_M,
+            robot_jacobian=lambda q: self.robot.screw_jacobian(q, body),
+        )
+
+    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+        start_q = XZ_START_Q[list(XZ_JOINTS)]
+        self.robot.reset(env.data, start_q)
+        mujoco.mj_kinematics(env.model, env.data)
+        offset = env.np_random.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
+        goal = self._point_at_pixel(env.data, self.schedule.target(0.0) + offset)
+        body = self.scene.plate_body
+        pose = self.robot.planar_pose(start_q, body)
+        pose[:2] += goal[[0, 2]] - self._marker_world(env.data)[0, [0, 2]]
+        self.robot.reset(env.data, self.robot.planar_ik(pose, body, start_q))
+        if env.features == "pixels":
+            mujoco.mj_kinematics(env.model, env.data)
+            true = self.true_features(env.data)
+            assert true is not None, "the start point is inside the image by construction"
+            self.tracker.init(env.camera_image(), true)
+
+    def _point_at_pixel(self, data: mujoco.MjData, pixel: FloatArray) -> FloatArray:
+        """The world point at the marker's depth that projects onto ``pixel``."""
+        depth = self.camera.R[2] @ self._marker_world(data)[0] + self.camera.t[2]
+        ray = np.linalg.solve(self.camera.K, [*pixel, 1.0]) * depth
+        return self.camera.R.T @ (ray - self.camera.t)
+
+
+class PA10TrajectoryEnv(ServoEnv, EzPickle):
+    """The PA10's tool point follows a reference in the image (thesis 5.1.2, Table 5.1).
+
+    The arm, camera and joints are those of ``PA10ShapeAlign-v0``; the tool carries a white
+    plate with a dark 12 mm marker at its centre, the one feature (tracked with a 50x50 window
+    in pixel mode). A linear interpolator moves the desired feature (the midway target)
+    ``n_p`` px per frame along the reference (v_mid = n_p * fps, eq. 5.1); the tracking error of
+    a frame is the distance from the feature to the current midway target.
+
+    **Action space**: ``Box(-v_max, v_max, (3,), float32)``, joint 2, 4, 6 velocities in rad/s
+    (v_max = 1, 2, 2 pi): a redundant 2x3 image Jacobian.
+
+    **Observation space**: ``Dict`` of ``observation`` (3,) joint 2, 4, 6 angles in rad;
+    ``achieved_goal`` (2,) the marker in px; ``desired_goal`` (2,) the current midway target in
+    px (consecutive ones give the target's motion, eq. 3.56).
+
+    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+
+    **Start state**: the tool upright at the reference's start point (within 3 px per axis,
+    drawn from the env's random generator), at rest.
+
+    **Episode**: a 1 s lead-in at the start point, then one lap of the reference (to its end
+    for the sine); then truncated. ``info["on_trajectory"]`` marks the frames of the lap (the
+    frames Table 5.1's accuracy and precision are computed over). Terminated early only if the
+    marker comes within 25 px of the border (``features_lost``), or on success when
+    ``terminate_on_success`` (default False here).
+
+    **References** (``uvs_gym.trajectories``, 320x240 defaults): square of side 90 px, circle of
+    radius 45 px, one period of a sine 160 px long with a 30 px amplitude, centred in the image.
+    ``error_m`` is the error in metres on the marker plane (about 1.9 mm per px at 1.88 m).
+
+    Arguments: ``trajectory`` ("square" | "circle" | "sine", default "circle"), ``n_p`` (px per
+    frame, default 1.0: 30 px/s), ``reference_size`` (px: the square's side, the circle's
+    radius or the sine's amplitude; default as above), and the common ones: ``features``,
+    ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
+    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
+    """
+
+    def __init__(
+        self,
+        trajectory: str = "circle",
+        n_p: float = 1.0,
+        reference_size: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs(type(self).__name__, kwargs, extra=("trajectory", "n_p", "reference_size"))
+        if trajectory not in REFERENCES:
+            raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
+        check_number("n_p", n_p, 0.0, strict=True)
+        if reference_size is not None:
+            check_number("reference_size", reference_size, 0.0, strict=True)
+        kwargs.setdefault("terminate_on_success", False)
+        EzPickle.__init__(
+            self, trajectory=trajectory, n_p=n_p, reference_size=reference_size, **kwargs
+        )
+        scene = build_pa10_scene((BACKING, MARKER), XZ_JOINTS, XZ_START_Q)
+        robot = PA10(scene.model, XZ_JOINTS, XZ_START_Q)
+        frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
+        period = frame_skip * scene.model.opt.timestep
+        cam = scene.camera
+        path = reference_path(trajectory, width=cam.width, height=cam.height, size=reference_size)
+        if not path.fits(cam.width, cam.height, margin=WINDOW_PX / 2):
+            raise ValueError(
+                f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
+                f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
+            )
+        schedule = TrajectorySchedule(path, n_p, 1.0 / period, round(LEAD_IN_S / period))
+        self.trajectory = trajectory
+        self.n_p = float(n_p)
+        task = PointTrajectoryTask(scene, robot, schedule)
+        super().__init__(scene.model, robot, task, scene.camera, frame_skip, **kwargs)

@@ -1,0 +1,129 @@
+"""Window (template) tracker of a feature point (thesis 5.1.2, 5.2: a 50x50 window).
+
+The thesis tracks a 50x50 window with ESM; this is a normalized cross-correlation tracker with a
+sub-pixel peak, which suffices for translating features. Pixel convention: OpenCV's (pixel
+(i, j) has its centre at x = i, y = j; x right, y down).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def _check_image(image: np.ndarray) -> None:
+    """ValueError unless ``image`` is a non-empty gray (H, W) or RGB (H, W, 3) uint8 array."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise ValueError(f"image must be a uint8 array, got {getattr(image, 'dtype', type(image))}")
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)) or image.size == 0:
+        raise ValueError(f"image must be gray (H, W) or RGB (H, W, 3), got shape {image.shape}")
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    """Gray (H, W) uint8 version of a validated gray or RGB image."""
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+
+
+def _vertex(a: float, b: float, c: float) -> float:
+    """Abscissa in [-0.5, 0.5] of the vertex of the parabola through (-1, a), (0, b), (1, c)."""
+    curv = a - 2.0 * b + c
+    return 0.0 if curv >= 0.0 else float(np.clip(0.5 * (a - c) / curv, -0.5, 0.5))
+
+
+class WindowTracker:
+    """Track a ``window`` x ``window`` template by normalized cross-correlation.
+
+    :meth:`init` stores the template centred exactly on a sub-pixel point; :meth:`update`
+    searches +-``search`` px (+1 for the sub-pixel fit) around the last position with
+    ``cv2.matchTemplate``
+    (TM_CCOEFF_NORMED), refines the peak to sub-pixel and returns the new centre, or None if the
+    best score is below ``min_score`` or the window leaves the image (the correlation peak is
+    pinned to the image border; the feature is lost, the last position is kept and the search
+    resumes there next frame). The template is not updated.
+    """
+
+    def __init__(self, window: int = 50, search: int = 20, min_score: float = 0.6) -> None:
+        if int(window) != window or window < 3:
+            raise ValueError(f"window must be an integer >= 3 px, got {window}")
+        if int(search) != search or search <= 0:
+            raise ValueError(f"search must be a positive integer (px), got {search}")
+        if not -1.0 <= min_score <= 1.0:
+            raise ValueError(f"min_score must be in [-1, 1], got {min_score}")
+        self.window, self.search, self.min_score = int(window), int(search), float(min_score)
+        self._template: np.ndarray | None = None
+        self._center = np.full(2, np.nan)
+        self._score = math.nan
+
+    @property
+    def center(self) -> FloatArray:
+        """Last tracked centre (x, y) in px (NaN before :meth:`init`)."""
+        return self._center.copy()
+
+    @property
+    def score(self) -> float:
+        """Best correlation score of the last :meth:`update` (1.0 after :meth:`init`)."""
+        return self._score
+
+    def _fits(self, c: FloatArray, shape: tuple[int, ...]) -> bool:
+        half = (self.window - 1) / 2.0  # template samples span c +- half
+        h, w = shape[:2]
+        return bool(
+            c[0] - half >= 0 and c[1] - half >= 0 and c[0] + half <= w - 1 and c[1] + half <= h - 1
+        )
+
+    def init(self, image: np.ndarray, center: ArrayLike) -> None:
+        """Store the template centred on the sub-pixel point ``center`` (x, y) of ``image``."""
+        _check_image(image)
+        gray = _gray(image)
+        c = np.asarray(center, dtype=np.float64)
+        if c.shape != (2,) or not np.isfinite(c).all():
+            raise ValueError(f"center must be a finite (x, y) pair, got {center!r}")
+        if not self._fits(c, gray.shape):
+            raise ValueError(
+                f"a {self.window}x{self.window} window at {tuple(c)} does not fit in the "
+                f"{gray.shape[1]}x{gray.shape[0]} image"
+            )
+        size = (self.window, self.window)
+        self._template = cv2.getRectSubPix(gray, size, (c[0], c[1]), patchType=cv2.CV_32F)
+        self._center, self._score = c, 1.0
+
+    def update(self, image: np.ndarray) -> FloatArray | None:
+        """New centre (2,) of the feature in ``image``, or None if it is lost."""
+        if self._template is None:
+            raise RuntimeError("call init() before update()")
+        _check_image(image)
+        win, h, w = self.window, image.shape[0], image.shape[1]
+        half = (win - 1) / 2.0
+        # Template top-left corners u (integers) within +-(search + 1) of the current one (the
+        # extra pixel gives a peak at +-search its 3x3 neighbourhood), clipped to the image.
+        reach = self.search + 1
+        u0 = np.rint(self._center - half).astype(int)
+        lo = np.maximum(u0 - reach, 0)
+        hi = np.minimum(u0 + reach, np.array([w, h]) - win)
+        if (hi < lo).any():
+            self._score = math.nan
+            return None
+        # Only the search region is converted to gray.
+        region = _gray(image[lo[1] : hi[1] + win, lo[0] : hi[0] + win])
+        res = cv2.matchTemplate(region.astype(np.float32), self._template, cv2.TM_CCOEFF_NORMED)
+        res = np.nan_to_num(res, nan=-1.0)
+        _, best, _, (px, py) = cv2.minMaxLoc(res)
+        self._score = float(best)
+        peak = np.array([px, py])
+        clipped_lo, clipped_hi = lo > u0 - reach, hi < u0 + reach
+        at_border = (clipped_lo & (peak == 0)) | (clipped_hi & (peak == hi - lo))
+        if best < self.min_score or at_border.any():  # lost, or pinned to the image border
+            return None
+        # Sub-pixel peak: separable parabola fit through the 3x3 neighbourhood, per axis.
+        dx = _vertex(*res[py, px - 1 : px + 2]) if 0 < px < res.shape[1] - 1 else 0.0
+        dy = _vertex(*res[py - 1 : py + 2, px]) if 0 < py < res.shape[0] - 1 else 0.0
+        c = lo + peak + np.array([dx, dy]) + half
+        if not self._fits(c, image.shape):
+            return None
+        self._center = c
+        return c.copy()
