@@ -40,9 +40,9 @@ class WindowTracker:
 
     :meth:`init` stores the template centred exactly on a sub-pixel point; :meth:`update`
     searches +-``search`` px (+1 for the sub-pixel fit) around the last position with
-    ``cv2.matchTemplate``
-    (TM_CCOEFF_NORMED), refines the peak to sub-pixel and returns the new centre, or None if the
-    best score is below ``min_score`` or the window leaves the image (the correlation peak is
+    ``cv2.matchTemplate`` (TM_CCOEFF_NORMED), refines the peak to sub-pixel (separable parabola on
+    its 3x3 neighbourhood, clipped to +-0.5 px) and returns the new centre, or None if the best
+    score is below ``min_score`` or the window leaves the image (the correlation peak is
     pinned to the image border; the feature is lost, the last position is kept and the search
     resumes there next frame). The template is not updated.
     """

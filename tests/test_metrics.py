@@ -1,0 +1,93 @@
+"""Tests of the thesis's performance metrics (uvs_gym.metrics)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.typing import ArrayLike
+
+from uvs_gym.metrics import accuracy_precision, settling_time
+
+TAU = 0.4
+TS = TAU * math.log(1 / 0.03)  # 3 % settling time of 1 - exp(-t / tau)
+
+
+def test_accuracy_precision_of_norms() -> None:
+    assert accuracy_precision([[3.0, 4.0], [0.0, 0.0]]) == pytest.approx((2.5, 2.5))
+    assert accuracy_precision([3.0, 4.0]) == pytest.approx((3.5, 0.5))
+    assert accuracy_precision([-3.0, 3.0]) == pytest.approx((3.0, 0.0))  # norms of scalars
+    assert accuracy_precision([0.0, 2.0]) == pytest.approx((1.0, 1.0))  # population std
+    acc, prec = accuracy_precision(np.tile([1.0, -2.0, 2.0], (50, 1)))
+    assert acc == pytest.approx(3.0)
+    assert prec == pytest.approx(0.0, abs=1e-12)
+    assert isinstance(acc, float) and isinstance(prec, float)
+
+
+@pytest.mark.parametrize(
+    "bad", [[], np.zeros((0, 2)), [1.0, np.nan], [[np.inf, 0.0]], np.ones((2, 2, 2))]
+)
+def test_accuracy_precision_bad_inputs(bad: ArrayLike) -> None:
+    with pytest.raises(ValueError):
+        accuracy_precision(bad)
+
+
+def test_first_order_step_settles_at_tau_ln_33() -> None:
+    dt = 1e-3
+    t = np.arange(0.0, 10 * TAU, dt)
+    y = 1.0 - np.exp(-t / TAU)
+    ts = settling_time(t, y, final=1.0)
+    assert ts is not None and abs(ts - TS) <= dt
+    ts_default = settling_time(
+        np.arange(0.0, 25 * TAU, dt), 1.0 - np.exp(-np.arange(0.0, 25 * TAU, dt) / TAU)
+    )
+    assert ts_default is not None and abs(ts_default - TS) <= dt
+    # absolute time, any step size and sign, and vector responses (norms of differences)
+    assert settling_time(t + 100.0, 5.0 - 70.8 * y, final=5.0 - 70.8) == pytest.approx(100.0 + ts)
+    yv = np.array([3.0, -1.0]) + np.outer(y, [50.0, 50.0])
+    assert settling_time(t, yv, final=[53.0, 49.0]) == pytest.approx(ts)
+
+
+def test_wider_band_settles_earlier() -> None:
+    t = np.arange(0.0, 10 * TAU, 1e-3)
+    y = 1.0 - np.exp(-t / TAU)
+    ts = settling_time(t, y, band=0.05, final=1.0)
+    assert ts is not None and abs(ts - TAU * math.log(20.0)) <= 1e-3
+
+
+def test_late_excursion_settles_late_and_unsettled_is_none() -> None:
+    t = np.arange(500) * 0.01
+    y = 1.0 - np.exp(-t / TAU)
+    y[300:320] += 0.1  # leaves the 3 % band between 3.0 and 3.2 s
+    ts = settling_time(t, y, final=1.0)
+    assert ts == t[320]
+    assert settling_time(t, y, final=1.2) is None  # ends outside the band around 1.2
+    z = y.copy()
+    z[-1] = 0.5
+    assert settling_time(t, z, final=1.0) is None
+    assert settling_time(t, z) == pytest.approx(t[-1])  # final = y[-1]: only the last sample
+
+
+def test_settling_time_bad_inputs() -> None:
+    t = np.linspace(0.0, 1.0, 11)
+    y = np.linspace(0.0, 1.0, 11)
+    with pytest.raises(ValueError, match="increasing"):
+        settling_time(t[::-1], y)
+    with pytest.raises(ValueError, match="increasing"):
+        settling_time(np.r_[t[:5], t[4:10]], y)
+    with pytest.raises(ValueError, match="y must"):
+        settling_time(t, y[:-1])
+    with pytest.raises(ValueError, match="y must"):
+        settling_time(t, np.ones((11, 2, 2)))
+    with pytest.raises(ValueError, match="t must"):
+        settling_time(np.ones((11, 1)), y)
+    for band in (0.0, 1.0, -0.1, math.nan):
+        with pytest.raises(ValueError, match="band"):
+            settling_time(t, y, band=band)
+    with pytest.raises(ValueError, match="final"):
+        settling_time(t, y, final=[1.0, 1.0])
+    with pytest.raises(ValueError, match="finite"):
+        settling_time(t, np.r_[y[:-1], np.nan])
+    with pytest.raises(ValueError, match="step"):
+        settling_time(t, np.ones(11))
