@@ -5,8 +5,8 @@ flange 0.07 m; joints S1 S2 S3 E1 E2 W1 W2 alternate vertical (roll) and pitch a
 upright zero pose every pitch axis is the robot y axis, so joints 2, 4, 6 move the tool in the
 robot xz-plane (thesis 5.1.1). Each actuated joint has a joint-velocity servo (first-order lag on
 the command, a stiff velocity loop, saturation at the joint speed and torque limits); joints a
-task does not actuate are held at their configured angles by stiff position servos. Gravity is
-compensated, as on the real controller.
+task does not actuate are held at their configured angles by stiff position servos
+(``uvs_gym.sim.axes``). Gravity is compensated, as on the real controller.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+
+from uvs_gym.sim.axes import ServoAxes, add_servo
 
 FloatArray = NDArray[np.float64]
 
@@ -95,94 +97,25 @@ def add_pa10(
                 mass=j.link_mass,
                 rgba=list(LIGHT_GREY),
             )
-        act = spec.add_actuator(name=j.name, target=j.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.forcerange = [-j.max_torque, j.max_torque]
-        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        if i in actuated:
-            act.set_to_velocity(kv=1.0)
-            act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
-            act.dynprm[0] = lag_s
-            act.ctrlrange = [-j.max_speed, j.max_speed]
-            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        else:
-            act.set_to_position(kp=1.0, kv=1.0)
-            act.ctrlrange = [-np.pi * 2, np.pi * 2]
+        add_servo(spec, j.name, i in actuated, j.max_speed, j.max_torque, 2 * np.pi, lag_s)
         parent = body
     return parent.add_body(name="flange", pos=[0, 0, FLANGE_OFFSET], gravcomp=1.0)
 
 
-def tune_servos(
-    model: mujoco.MjModel, q: FloatArray, actuated: tuple[int, ...], bandwidth: float = 100.0
-) -> None:
-    """Set servo gains from the joint-space inertia at pose ``q``: velocity loops get
-    kv = bandwidth x M_ii (a 1/bandwidth time constant), position holds a critically damped
-    loop at a quarter of that bandwidth."""
-    data = mujoco.MjData(model)
-    data.qpos[: len(q)] = q
-    mujoco.mj_forward(model, data)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, full)
-    inertia = np.diag(full)[: len(JOINTS)]
-    for i, m_ii in enumerate(inertia):
-        if i in actuated:
-            kv = bandwidth * m_ii
-            model.actuator_gainprm[i, 0] = kv
-            model.actuator_biasprm[i, :3] = [0.0, 0.0, -kv]
-        else:
-            kp = (bandwidth / 4.0) ** 2 * m_ii
-            kv = 2.0 * np.sqrt(kp * m_ii)
-            model.actuator_gainprm[i, 0] = kp
-            model.actuator_biasprm[i, :3] = [0.0, -kp, -kv]
-
-
-class PA10:
-    """The compiled arm in a model: joint indices, encoders, commands and Jacobians."""
+class PA10(ServoAxes):
+    """The compiled arm in a model: joint indices, encoders (fine enough to be exact),
+    joint-velocity commands, Jacobians and the xz-plane kinematics of the thesis's tasks."""
 
     def __init__(self, model: mujoco.MjModel, actuated: tuple[int, ...], hold: FloatArray):
-        self.model = model
-        self.actuated = tuple(actuated)
-        self.hold = np.asarray(hold, dtype=float).copy()
-        names = [j.name for j in JOINTS]
-        self.qpos_adr = np.array([model.jnt_qposadr[model.joint(n).id] for n in names])
-        self.dof_adr = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
-        self.act_ids = np.array([model.actuator(n).id for n in names])
-        self.max_speed = np.array([JOINTS[i].max_speed for i in self.actuated])
-        self.limits = np.deg2rad([JOINTS[i].limit_deg for i in self.actuated])
-        self._scratch = mujoco.MjData(model)
+        super().__init__(
+            model,
+            [j.name for j in JOINTS],
+            actuated,
+            hold,
+            max_speed=np.array([j.max_speed for j in JOINTS]),
+            limits=np.deg2rad([j.limit_deg for j in JOINTS]),
+        )
         self._zero_rotation: dict[int, FloatArray] = {}
-
-    @property
-    def n_actuated(self) -> int:
-        return len(self.actuated)
-
-    def full_q(self, q_actuated: FloatArray) -> FloatArray:
-        """All 7 joint angles from the actuated ones and the held ones."""
-        q = self.hold.copy()
-        q[list(self.actuated)] = q_actuated
-        return q
-
-    def encoders(self, data: mujoco.MjData) -> FloatArray:
-        """Actuated joint angles in rad (the PA10's encoders are fine enough to be exact)."""
-        return data.qpos[self.qpos_adr[list(self.actuated)]].copy()
-
-    def command(self, data: mujoco.MjData, qdot: FloatArray) -> None:
-        """Send joint-velocity commands (rad/s) to the actuated joints."""
-        data.ctrl[self.act_ids[list(self.actuated)]] = qdot
-
-    def reset(self, data: mujoco.MjData, q_actuated: FloatArray) -> None:
-        """Put the arm at rest at ``q_actuated`` (held joints at their angles), servos settled."""
-        q = self.full_q(q_actuated)
-        data.qpos[self.qpos_adr] = q
-        data.qvel[self.dof_adr] = 0.0
-        data.act[:] = 0.0
-        data.ctrl[self.act_ids] = q  # position servos hold q; velocity commands overwritten next
-        data.ctrl[self.act_ids[list(self.actuated)]] = 0.0
-
-    def point_jacobian(self, data: mujoco.MjData, point: FloatArray, body: int) -> FloatArray:
-        """d(world point)/d(actuated q), (3, n), for a point fixed to ``body``."""
-        jacp = np.zeros((3, self.model.nv))
-        mujoco.mj_jac(self.model, data, jacp, None, point, body)
-        return jacp[:, self.dof_adr[list(self.actuated)]]
 
     def _planar(self, q_actuated: FloatArray, body: int) -> FloatArray:
         """(x, z, pitch) of ``body`` in the scratch data, pitch = its rotation about the robot
@@ -219,16 +152,3 @@ class PA10:
             mujoco.mj_jacBody(model, d, jacp, jacr, body)
             q -= np.linalg.solve(np.vstack([jacp[0, cols], jacp[2, cols], jacr[1, cols]]), error)
         return q
-
-    def screw_jacobian(self, q_actuated: FloatArray, body: int) -> FloatArray:
-        """Robot Jacobian (eq. 3.3), (6, n): the screw (V, Omega) of ``body`` in the robot frame,
-        V being the velocity of the body point at the robot-frame origin (as eq. 3.22 needs)."""
-        d = self._scratch
-        d.qpos[self.qpos_adr] = self.full_q(q_actuated)
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_comPos(self.model, d)
-        jacp = np.zeros((3, self.model.nv))
-        jacr = np.zeros((3, self.model.nv))
-        mujoco.mj_jac(self.model, d, jacp, jacr, np.zeros(3), body)
-        cols = self.dof_adr[list(self.actuated)]
-        return np.vstack([jacp[:, cols], jacr[:, cols]])

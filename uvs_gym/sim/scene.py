@@ -8,8 +8,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from uvs_gym.sim.axes import tune_servos
 from uvs_gym.sim.camera import PinholeCamera
-from uvs_gym.sim.pa10 import LIGHT_GREY, add_pa10, tune_servos
+from uvs_gym.sim.pa10 import LIGHT_GREY, add_pa10
 from uvs_gym.sim.shapes import PlanarShape
 
 FloatArray = NDArray[np.float64]
@@ -125,7 +126,7 @@ def build_pa10_scene(
         )
     camera.add_to(spec)
     model = spec.compile()
-    tune_servos(model, hold, actuated)
+    tune_servos(model, hold, actuated, bandwidth=100.0)
     return PA10Scene(
         model=model,
         camera=camera,
