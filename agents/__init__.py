@@ -1,8 +1,32 @@
 """Agents for the uvs_gym envs, all behind one policy interface (DESIGN.md §3).
 
-They see observations (and the actions they sent) only; model-based ones also read the env's
-``uvs_gym.Calibration``. The estimators and controllers of thesis chapter 3 land here next
-(issue 5); nothing is exported yet.
+They see observations (and the actions they sent) only; the model-based one (IBVS) also reads
+the env's ``uvs_gym.Calibration``. Thesis chapter 3:
+
+- :class:`Agent`: ``reset(obs, info)``, ``act(obs, info)`` and SB3's ``predict`` (single or
+  batched observations, one internal state per env), so ``evaluate_policy`` runs any agent;
+- Jacobian estimators :class:`RLSEstimator` (eq. 3.54-3.55), :class:`BroydenEstimator`
+  (eq. 3.50), :class:`KalmanEstimator` (Qian & Su), initial Jacobian by probing (5.2.1);
+- controllers :class:`GaussNewtonAgent` (eq. 3.39), :class:`OptimalAgent` (eq. 3.42) and the
+  calibrated :class:`IBVSAgent` (eq. 3.26);
+- :func:`make` builds one by name (:data:`AGENT_NAMES`) with per-task defaults.
 """
 
-__all__: list[str] = []
+from agents.base import Agent
+from agents.controllers import GaussNewtonAgent, OptimalAgent
+from agents.estimators import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
+from agents.factory import AGENT_NAMES, make
+from agents.ibvs import IBVSAgent
+
+__all__ = [
+    "AGENT_NAMES",
+    "Agent",
+    "BroydenEstimator",
+    "GaussNewtonAgent",
+    "IBVSAgent",
+    "KalmanEstimator",
+    "OptimalAgent",
+    "RLSEstimator",
+    "make",
+    "probe_jacobian",
+]

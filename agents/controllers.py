@@ -1,0 +1,268 @@
+"""Model-free visual controllers on an online Jacobian estimate (thesis 3.2.2).
+
+``GaussNewtonAgent`` (dynamic Gauss-Newton, eq. 3.39) and ``OptimalAgent`` (eq. 3.42) see only
+observations: encoders theta_k, features s_k and desired features s*_k, plus the info flag
+``features_valid`` when given. Each frame they
+
+1. update the estimator with ``h_theta = theta_k - theta_{k-1}``, ``Delta e = e_k - e_{k-1}``
+   and the dynamic term ``de/dt = -(s*_k - s*_{k-1}) / h_t`` (eq. 3.56; None when s* did not
+   move), unless the features of this frame are not valid (the estimate is then held);
+2. compute the joint velocity command from the current estimate.
+
+Both output joint VELOCITIES (the env's action, axis units / s). The thesis's gains are rates
+per second: eq. 3.39 is written for ``u = theta_dot`` and eq. 3.42 for ``u_k`` with the camera
+period T in the model eq. 3.40, so no division by T is applied (a per-frame reading of
+``Kp = 4`` at 1X, thesis Table 5.3, would overshoot by 3x each frame). See ``agents.factory``
+for the per-task gains and the measured stability margin.
+
+Episodes start by probing the Jacobian (thesis 5.2.1, ``agents.probing``) unless ``J0`` is
+given. ``feature_delay`` pairs ``Delta e`` with the joint motion that caused it when the camera
+lags the encoders by that many frames (``h_theta = theta_{k-d} - theta_{k-d-1}``).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from agents.base import Agent
+from agents.estimators import JacobianEstimator
+from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe
+
+FloatArray = NDArray[np.float64]
+
+PROBE_FRACTION = 0.1  # default probe speed: this fraction of each axis's speed bound
+RCOND = 1e-6  # pseudo-inverse: singular values below RCOND x the largest count as zero
+
+
+def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
+    """A scalar, diagonal (size,) or full (size, size) weight as a (size, size) matrix."""
+    a = np.asarray(w, dtype=np.float64)
+    if a.ndim == 0:
+        a = a * np.eye(size)
+    elif a.ndim == 1 and a.shape == (size,):
+        a = np.diag(a)
+    if a.shape != (size, size) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be a finite scalar, ({size},) or ({size}, {size})")
+    return a
+
+
+def _check_weight(name: str, w: ArrayLike, allow_zero: bool = False) -> ArrayLike:
+    a = np.asarray(w, dtype=np.float64)
+    if a.ndim > 2 or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be a finite scalar, vector or matrix, got {w!r}")
+    if a.ndim == 0 and (a < 0 or (a == 0 and not allow_zero)):
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {w!r}")
+    return w
+
+
+@dataclass
+class ServoState:
+    """Per-episode memory of a model-free agent."""
+
+    estimator: JacobianEstimator
+    probe: Probe | None
+    q_hist: deque[FloatArray] = field(default_factory=deque)  # encoders of valid frames
+    prev_e: FloatArray | None = None  # e_{k-1} of the last valid frame
+    prev_sd: FloatArray | None = None  # s*_{k-1}
+    prev_t: float = 0.0
+    t: float = 0.0  # time since the episode start (frames x T)
+
+
+class ModelFreeAgent(Agent):
+    """Shared loop of the model-free controllers: probing, estimation, then a control law.
+
+    Args:
+        estimator: a ``JacobianEstimator`` used as the template of every episode's estimator
+            (deep-copied per episode and env).
+        dt: camera period T = h_t (s).
+        action_space: the env's action Box (actions are clipped into it).
+        J0: initial Jacobian (m x n); None = probe it at the start of every episode.
+        P0: initial covariance with ``J0`` (None: the estimator's default).
+        probe_speed: speed per axis for probing (scalar or (n,)); None = 10 % of the action
+            bound (needs ``action_space``).
+        probe_frames, settle_frames: probing schedule (``agents.probing``).
+        feature_delay: frames by which the features lag the encoders (0 = thesis).
+    """
+
+    def __init__(
+        self,
+        estimator: JacobianEstimator,
+        *,
+        dt: float = 1.0 / 30.0,
+        action_space: spaces.Box | None = None,
+        J0: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
+        probe_speed: ArrayLike | None = None,
+        probe_frames: int = MOVE_FRAMES,
+        settle_frames: int = SETTLE_FRAMES,
+        feature_delay: int = 0,
+        rcond: float = RCOND,
+    ) -> None:
+        super().__init__(action_space)
+        if not isinstance(estimator, JacobianEstimator):
+            raise ValueError(f"estimator must be a JacobianEstimator, got {estimator!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite period > 0, got {dt!r}")
+        for name, v, low in (
+            ("probe_frames", probe_frames, 1),
+            ("settle_frames", settle_frames, 0),
+            ("feature_delay", feature_delay, 0),
+        ):
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        self.estimator_template = estimator
+        self.dt = float(dt)
+        self.J0 = None if J0 is None else np.array(J0, dtype=np.float64)
+        self.P0 = None if P0 is None else np.array(P0, dtype=np.float64)
+        if self.J0 is not None:
+            copy.deepcopy(estimator).reset(self.J0, self.P0)  # validate now
+            self._n_features, self._n_actions = self.J0.shape
+        if probe_speed is None and self.J0 is None:
+            if self._bounds is None:
+                raise ValueError("give J0, probe_speed or action_space (to probe the Jacobian)")
+            probe_speed = PROBE_FRACTION * self._bounds[1]
+        self.probe_speed = None if probe_speed is None else np.asarray(probe_speed, float)
+        if self.probe_speed is not None and (
+            not np.all(np.isfinite(self.probe_speed)) or np.any(self.probe_speed == 0)
+        ):
+            raise ValueError(f"probe_speed must be finite and non-zero, got {probe_speed!r}")
+        self.probe_frames, self.settle_frames = probe_frames, settle_frames
+        self.feature_delay = feature_delay
+        self.rcond = float(rcond)
+
+    @property
+    def estimator(self) -> JacobianEstimator:
+        """The estimator of the current episode (the template before the first reset)."""
+        return self._state.estimator if self._state is not None else self.estimator_template
+
+    # -- per-episode state -----------------------------------------------------------------
+    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        est = copy.deepcopy(self.estimator_template)
+        probe = None
+        if self.J0 is not None:
+            est.reset(self.J0, self.P0)
+        else:
+            assert self.probe_speed is not None
+            n = obs["observation"].size
+            speed = np.broadcast_to(self.probe_speed, (n,)).astype(float)
+            probe = Probe(speed, self.probe_frames, self.settle_frames)
+        return ServoState(est, probe, deque(maxlen=self.feature_delay + 2))
+
+    def _act(
+        self, state: ServoState, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
+    ) -> FloatArray:
+        q, s, sd = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
+        e = s - sd  # eq. 3.27
+        valid = info is None or bool(info.get("features_valid", True))
+        t = state.t
+        state.t += self.dt
+        if state.probe is not None:
+            u = state.probe.step(q, s)
+            if u is not None:
+                return u
+            J0, P0 = state.probe.result()
+            state.estimator.reset(J0, P0 if state.estimator.P is not None else None)
+            state.probe = None
+            state.q_hist.clear()
+            state.prev_e = None
+        de_dt = None
+        if valid:
+            state.q_hist.append(q.copy())
+            if state.prev_e is not None and state.prev_sd is not None:
+                h_t = t - state.prev_t
+                if np.any(sd != state.prev_sd):
+                    de_dt = -(sd - state.prev_sd) / h_t  # eq. 3.56
+                if len(state.q_hist) == state.q_hist.maxlen:
+                    d = self.feature_delay
+                    dq = state.q_hist[-1 - d] - state.q_hist[-2 - d]  # h_theta
+                    state.estimator.update(dq, e - state.prev_e, de_dt, h_t)  # Delta e
+            state.prev_e, state.prev_sd, state.prev_t = e, sd, t
+        return self._law(state.estimator.J, e, sd, de_dt, state)
+
+    def _law(
+        self,
+        J: FloatArray,
+        e: FloatArray,
+        sd: FloatArray,
+        de_dt: FloatArray | None,
+        state: ServoState,
+    ) -> FloatArray:
+        raise NotImplementedError
+
+
+class GaussNewtonAgent(ModelFreeAgent):
+    """Dynamic Gauss-Newton controller, thesis eq. 3.39:
+
+        u_{k+1} = theta_dot = -Kp J_k^+ (e_k + (de_k/dt) h_t)
+
+    ``J_k^+`` is numpy.linalg.pinv of the estimate; ``de/dt`` the dynamic term of eq. 3.56.
+    The output is the joint VELOCITY theta_dot (axis units / s); ``kp`` is a rate in 1/s
+    (scalar or n x n matrix), the thesis's Kp (0.6 on the PA10, thesis 5.1.1). Other arguments:
+    ``ModelFreeAgent``.
+    """
+
+    def __init__(self, estimator: JacobianEstimator, kp: ArrayLike = 0.6, **kwargs: Any) -> None:
+        super().__init__(estimator, **kwargs)
+        self.kp = _check_weight("kp", kp)
+
+    def _law(
+        self,
+        J: FloatArray,
+        e: FloatArray,
+        sd: FloatArray,
+        de_dt: FloatArray | None,
+        state: ServoState,
+    ) -> FloatArray:
+        predicted = e if de_dt is None else e + de_dt * self.dt  # e_k + de/dt h_t
+        Kp = _weight("kp", self.kp, J.shape[1])
+        return -Kp @ np.linalg.pinv(J, rcond=self.rcond) @ predicted  # eq. 3.39
+
+
+class OptimalAgent(ModelFreeAgent):
+    """Optimal controller, thesis eq. 3.42 (minimises eq. 3.41 on the model eq. 3.40):
+
+        u_k = -(T J^T Q T J + L)^-1 T J^T Q (s_k - s*_{k+1})
+
+    with T the camera period and s*_{k+1} = 2 s*_k - s*_{k-1} the linearly predicted next
+    target (s*_k for a static one). ``u_k`` is the joint VELOCITY (axis units / s) and the
+    thesis law gives it directly (T enters through the model eq. 3.40). ``q`` (m x m) weighs
+    the squared pixel error, ``l`` (n x n) the squared velocity (u^T L u); each a scalar, a
+    diagonal (vector) or a full matrix. Other arguments: ``ModelFreeAgent``.
+    """
+
+    def __init__(
+        self,
+        estimator: JacobianEstimator,
+        q: ArrayLike = 1.0,
+        l: ArrayLike = 1.0,  # noqa: E741  (the thesis's L, eq. 3.41-3.42)
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(estimator, **kwargs)
+        self.q = _check_weight("q", q)
+        self.l = _check_weight("l", l, allow_zero=True)
+
+    def _law(
+        self,
+        J: FloatArray,
+        e: FloatArray,
+        sd: FloatArray,
+        de_dt: FloatArray | None,
+        state: ServoState,
+    ) -> FloatArray:
+        T = self.dt
+        m, n = J.shape
+        Q, L = _weight("q", self.q, m), _weight("l", self.l, n)
+        sd_next = sd if de_dt is None else sd - de_dt * T  # s*_{k+1} = s*_k + (s*_k - s*_{k-1})
+        s = e + sd
+        A = T * J.T @ Q @ (T * J) + L  # T J^T Q T J + L (eq. 3.42)
+        b = T * J.T @ Q @ (s - sd_next)  # T J^T Q (s_k - s*_{k+1})
+        u = np.linalg.lstsq(A, b, rcond=self.rcond)[0]
+        return np.asarray(-u, dtype=np.float64)  # eq. 3.42

@@ -1,0 +1,315 @@
+"""Online estimators of the composite image-joint Jacobian J = de/dtheta (thesis 3.2.3).
+
+All three share one API: ``reset(J0, P0=None)``, ``update(dq, de, de_dt=None, dt=None) -> J``
+with ``dq = h_theta = theta_k - theta_{k-1}``, ``de = Delta e = e_k - e_{k-1}``, ``de_dt`` the
+dynamic term of eq. 3.56 (``-(s*_k - s*_{k-1}) / h_t`` for a moving target, None for a static
+one) and ``dt = h_t``; property ``J`` (m x n). Each update removes the target's motion first,
+``y = Delta e - (de/dt) h_t``, then corrects J with the innovation ``y - J h_theta``.
+
+Guards a real robot needs (the same in all three, thresholds are constructor arguments):
+
+- *no excitation*: no update when ``||h_theta|| < min_step`` (the joints barely moved: the
+  feature change is then pixel noise, and RLS's covariance would wind up; default 1e-6 in the
+  axes' units, the factory sets a per-robot value). Such a step is not thrown away but
+  accumulated: the next update uses ``h_theta`` and ``Delta e - (de/dt) h_t`` summed since the
+  last update, which telescope to ``theta_k - theta_j`` and ``e_k - e_j + (s*_k - s*_j)``: the
+  secant over the longer baseline, whose pixel noise does not grow with its length;
+- *bad data*: an update that would give a NaN/inf Jacobian or covariance is rejected;
+- *conditioning*: an updated J whose condition number exceeds ``max_cond`` (default 1e6) is
+  rejected and the last good estimate (and covariance) kept;
+- *covariance* (RLS, Kalman): symmetrised after every update, eigenvalues clipped into
+  ``[p_max * 1e-12, p_max]`` (``p_max`` default ``1e3 x`` the largest eigenvalue of P0), so it
+  stays symmetric, bounded and positive definite; a non-finite one is reset to P0.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+MIN_STEP = 1e-6  # ||h_theta|| below this: no update (axis units, e.g. rad)
+MAX_COND = 1e6  # condition number of J above this: keep the last good estimate
+P_MAX_RATIO = 1e3  # covariance eigenvalues are kept <= P_MAX_RATIO * max eig(P0)
+P_MIN_RATIO = 1e-12  # ... and >= P_MIN_RATIO * p_max
+
+
+def _finite(name: str, a: ArrayLike, shape: tuple[int, ...] | None = None) -> FloatArray:
+    arr = np.array(a, dtype=np.float64)
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def _positive(name: str, value: float) -> float:
+    if isinstance(value, bool) or not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def condition_number(J: FloatArray) -> float:
+    """2-norm condition number of J (inf for a rank-deficient or zero J)."""
+    sv = np.linalg.svd(J, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+def probe_jacobian(dq: ArrayLike, ds: ArrayLike) -> FloatArray:
+    """Initial Jacobian from probing moves (thesis 5.2.1): ``J0 = DS DQ^+``.
+
+    ``dq`` (k, n) are the encoder changes of k >= n probe moves (each axis moved in turn),
+    ``ds`` (k, m) the feature changes they caused; J0 (m, n) is their least-squares fit
+    ``ds_i ~ J0 dq_i`` (numpy.linalg.lstsq), exact ``ds_i / dq_i`` column by column when each
+    probe moved one axis only.
+    """
+    q = _finite("dq", dq)
+    s = _finite("ds", ds)
+    if q.ndim != 2 or s.ndim != 2 or q.shape[0] != s.shape[0]:
+        raise ValueError(f"dq (k, n) and ds (k, m) must have the same k, got {q.shape}, {s.shape}")
+    sol, *_ = np.linalg.lstsq(q, s, rcond=None)  # DQ J0^T = DS
+    return np.asarray(sol.T)
+
+
+def probe_covariance(dq: ArrayLike, floor: float = 1e-12) -> FloatArray:
+    """RLS covariance after the probe data: ``P0 = (DQ^T DQ)^-1`` (eq. 3.55 with lambda = 1),
+    regularised by ``floor`` x trace so it is always positive definite."""
+    q = _finite("dq", dq)
+    G = q.T @ q
+    G = G + floor * max(float(np.trace(G)), 1e-300) * np.eye(G.shape[0])
+    P = np.linalg.inv(G)
+    return 0.5 * (P + P.T)
+
+
+class JacobianEstimator(ABC):
+    """Shared state and guards of the Jacobian estimators (see the module docstring)."""
+
+    def __init__(
+        self,
+        min_step: float = MIN_STEP,
+        max_cond: float = MAX_COND,
+        p_max: float | None = None,
+    ) -> None:
+        self.min_step = _positive("min_step", min_step)
+        self.max_cond = _positive("max_cond", max_cond)
+        self.p_max = None if p_max is None else _positive("p_max", p_max)
+        self._J: FloatArray | None = None
+        self._P: FloatArray | None = None
+        self._P0: FloatArray | None = None
+        self._pending: tuple[FloatArray, FloatArray] | None = None  # accumulated (h, y)
+        self.n_updates = 0  # accepted updates since reset
+        self.n_rejected = 0  # updates refused by a guard (other than "no excitation")
+
+    @property
+    def J(self) -> FloatArray:
+        """The current estimate (m x n), a copy."""
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before using the estimate")
+        return self._J.copy()
+
+    @property
+    def P(self) -> FloatArray | None:
+        """The covariance (n x n) for RLS and Kalman, None for Broyden; a copy."""
+        return None if self._P is None else self._P.copy()
+
+    def _default_P0(self, n: int) -> FloatArray | None:
+        return None
+
+    def reset(self, J0: ArrayLike, P0: ArrayLike | None = None) -> None:
+        """Start from the estimate J0 (m x n) and, for RLS / Kalman, covariance P0 (n x n)."""
+        J = _finite("J0", J0)
+        if J.ndim != 2 or J.size == 0:
+            raise ValueError(f"J0 must be a non-empty m x n matrix, got shape {J.shape}")
+        n = J.shape[1]
+        P = self._default_P0(n) if P0 is None else _finite("P0", P0, (n, n))
+        if P is not None:
+            P = 0.5 * (P + P.T)
+            if np.linalg.eigvalsh(P)[0] <= 0:
+                raise ValueError("P0 must be symmetric positive definite")
+        self._J, self._P0 = J, P
+        self._P = None if P is None else self._bounded(P.copy())
+        self._pending = None
+        self.n_updates = self.n_rejected = 0
+
+    def _bounded(self, P: FloatArray) -> FloatArray:
+        """Symmetric, eigenvalues clipped into [p_min, p_max] (positive definite, bounded)."""
+        assert self._P0 is not None
+        p_max = self.p_max or P_MAX_RATIO * float(np.linalg.eigvalsh(self._P0)[-1])
+        w, V = np.linalg.eigh(0.5 * (P + P.T))
+        w = np.clip(w, P_MIN_RATIO * p_max, p_max)
+        B = (V * w) @ V.T
+        return np.asarray(0.5 * (B + B.T))
+
+    def update(
+        self,
+        dq: ArrayLike,
+        de: ArrayLike,
+        de_dt: ArrayLike | None = None,
+        dt: float | None = None,
+    ) -> FloatArray:
+        """One estimation step (the subclass's equation); returns the current J.
+
+        ``dq`` (n,), ``de`` (m,) and ``de_dt`` (m,) must be finite (ValueError otherwise);
+        ``de_dt`` needs ``dt`` (h_t, s).
+        """
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before update()")
+        m, n = self._J.shape
+        h = _finite("dq", dq, (n,))
+        y = _finite("de", de, (m,))
+        if de_dt is not None:
+            if dt is None:
+                raise ValueError("de_dt needs dt (h_t)")
+            y = y - _finite("de_dt", de_dt, (m,)) * _positive("dt", dt)  # Delta e - de/dt h_t
+        if self._pending is not None:  # steps too small to use on their own, accumulated
+            h, y = h + self._pending[0], y + self._pending[1]
+            self._pending = None
+        if float(np.linalg.norm(h)) < self.min_step:
+            self._pending = (h, y)  # the joints barely moved: hold, keep the secant
+            return self.J
+        with np.errstate(all="ignore"):  # overflow is caught below: the update is rejected
+            J, P = self._step(self._J, self._P, h, y)
+        if P is not None:
+            if not np.all(np.isfinite(P)):
+                P = self._P0.copy() if self._P0 is not None else None
+            if P is not None:
+                P = self._bounded(P)
+        if not np.all(np.isfinite(J)) or condition_number(J) > self.max_cond:
+            self.n_rejected += 1  # keep the last good estimate and its covariance
+            return self.J
+        self._J, self._P = J, P
+        self.n_updates += 1
+        return self.J
+
+    @abstractmethod
+    def _step(
+        self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """(J_k, P_k) from (J_{k-1}, P_{k-1}), h = h_theta and y = Delta e - (de/dt) h_t."""
+
+
+class RLSEstimator(JacobianEstimator):
+    """Exponentially weighted recursive least squares (thesis eq. 3.51-3.55, Piepmeier).
+
+    ``J_k`` minimises ``sum_i lambda^(k-i) ||y_i - J h_i||^2`` (plus the prior P0^-1 term),
+    i.e. the affine-model change of eq. 3.51-3.53.
+
+    Args:
+        forgetting: lambda in (0, 1]; 0.96 on the PA10 (thesis 5.1.1), closer to 1 = longer
+            memory.
+        p0: P0 = p0 I when ``reset`` gets no P0 (units: 1 / axis unit^2, so p0 ~ 1 / step^2).
+        min_step, max_cond, p_max: guards (module docstring).
+    """
+
+    def __init__(
+        self,
+        forgetting: float = 0.96,
+        p0: float = 1e4,
+        min_step: float = MIN_STEP,
+        max_cond: float = MAX_COND,
+        p_max: float | None = None,
+    ) -> None:
+        super().__init__(min_step, max_cond, p_max)
+        if not (0.0 < forgetting <= 1.0):
+            raise ValueError(f"forgetting must be in (0, 1], got {forgetting!r}")
+        self.forgetting = float(forgetting)
+        self.p0 = _positive("p0", p0)
+
+    def _default_P0(self, n: int) -> FloatArray:
+        return self.p0 * np.eye(n)
+
+    def _step(
+        self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        assert P is not None
+        lam = self.forgetting
+        Ph = P @ h
+        denom = lam + h @ Ph  # lambda + h^T P h (eq. 3.54-3.55)
+        innovation = y - J @ h  # Delta e - J h_theta - de/dt h_t (eq. 3.54)
+        J_new = J + np.outer(innovation, Ph) / denom  # eq. 3.54
+        P_new = (P - np.outer(Ph, Ph) / denom) / lam  # eq. 3.55
+        return J_new, P_new
+
+
+class BroydenEstimator(JacobianEstimator):
+    """Dynamic Broyden update (thesis eq. 3.50, Jagersand / Piepmeier).
+
+    ``J_k = J_{k-1} + alpha (Delta e - J_{k-1} h_theta - de/dt h_t) h_theta^T / h_theta^T h_theta``;
+    with ``alpha = 1`` (the thesis) the secant equation eq. 3.47 holds after each update.
+    ``alpha`` in (0, 1] relaxes the step against pixel noise.
+
+    Args:
+        alpha: step size in (0, 1]; 1 = eq. 3.50 exactly.
+        min_step, max_cond: guards (module docstring). Broyden divides by ``||h_theta||^2``,
+            so ``min_step`` should be above the noise level of the motion.
+    """
+
+    def __init__(
+        self,
+        alpha: float = 1.0,
+        min_step: float = MIN_STEP,
+        max_cond: float = MAX_COND,
+    ) -> None:
+        super().__init__(min_step, max_cond, None)
+        if not (0.0 < alpha <= 1.0):
+            raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
+        self.alpha = float(alpha)
+
+    def _step(
+        self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, None]:
+        innovation = y - J @ h  # Delta e - J_{k-1} h_theta - de/dt h_t (eq. 3.50)
+        return J + self.alpha * np.outer(innovation, h) / (h @ h), None  # eq. 3.50
+
+
+class KalmanEstimator(JacobianEstimator):
+    """Kalman filter on the Jacobian's elements (Qian & Su; thesis 1.2).
+
+    State x = vec(J) (row-major, m n elements), random walk ``x_k = x_{k-1} + w``,
+    ``w ~ N(0, q I)``; measurement ``y = Delta e - de/dt h_t = C_k x + v`` with
+    ``C_k = I_m (x) h_theta^T`` and ``v ~ N(0, r I_m)``. With these isotropic noises the state
+    covariance stays ``I_m (x) P`` (every row of J has the same n x n covariance P), so the
+    filter is carried exactly by P:
+
+        P^- = P + q I                                  (predict)
+        K = P^- h / (h^T P^- h + r)                    (gain)
+        J <- J + (y - J h) K^T,  P <- P^- - K h^T P^-  (correct)
+
+    Args:
+        q: process-noise variance per Jacobian element per step ((px / axis unit)^2).
+        r: measurement-noise variance per feature difference (px^2); 2 x 0.2^2 for
+            0.2 px noise on both frames.
+        p0: P0 = p0 I when ``reset`` gets no P0.
+        min_step, max_cond, p_max: guards (module docstring).
+    """
+
+    def __init__(
+        self,
+        q: float = 1.0,
+        r: float = 0.08,
+        p0: float = 1e4,
+        min_step: float = MIN_STEP,
+        max_cond: float = MAX_COND,
+        p_max: float | None = None,
+    ) -> None:
+        super().__init__(min_step, max_cond, p_max)
+        self.q = _positive("q", q)
+        self.r = _positive("r", r)
+        self.p0 = _positive("p0", p0)
+
+    def _default_P0(self, n: int) -> FloatArray:
+        return self.p0 * np.eye(n)
+
+    def _step(
+        self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        assert P is not None
+        P_pred = P + self.q * np.eye(len(h))  # P^- = P + Q
+        Ph = P_pred @ h
+        K = Ph / (h @ Ph + self.r)  # Kalman gain (same for every row of J)
+        J_new = J + np.outer(y - J @ h, K)  # x <- x + K (y - C x)
+        P_new = P_pred - np.outer(K, Ph)  # P <- (I - K C) P^-
+        return J_new, P_new

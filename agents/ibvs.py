@@ -1,0 +1,106 @@
+"""Calibrated image-based visual servoing (thesis 3.1, eq. 3.14-3.26).
+
+The only model-based agent: besides observations it reads the env's ``uvs_gym.Calibration``
+(so ``calibration_error`` degrades it, as a coarse calibration does on a real set-up).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from agents.base import Agent
+from uvs_gym.calibration import Calibration
+from uvs_gym.vision import point_interaction_matrix, velocity_transform
+
+FloatArray = NDArray[np.float64]
+
+INTERACTIONS = ("current", "desired", "mean")
+RCOND = 1e-6  # pseudo-inverse cut-off relative to the largest singular value
+
+
+class IBVSAgent(Agent):
+    """IBVS, eq. 3.26 mapped to the actuated joints through the calibrated robot Jacobian:
+
+        J = J_I T J_R,   theta_dot = -gain J^+ (s - s*)
+
+    - J_I (2N x 6): ``point_interaction_matrix`` at the features (eq. 3.19, 3.24), every
+      point at the calibration's nominal depth ``depth_m``; evaluated at the current features
+      s, at the desired s*, or the mean of both (``interaction``);
+    - T (6 x 6): robot-to-camera screw transform of eq. 3.22 from the calibration's R, t;
+    - J_R (6 x n): ``calibration.jacobian(q)``, the robot screw of the actuated axes (eq. 3.3).
+
+    Orthographic microscope (``calibration.pixel_size_m`` set): a point moving with V (robot
+    frame) moves in the image by ``s_dot = (1 / pixel_size) [R_x; R_y] V`` (rows x, y of R),
+    the same 2 x 3 block for every point; rotations are not modelled (the stages translate
+    only), so J = blocks x the translational rows of J_R.
+
+    ``gain`` (1/s, scalar or n x n) is the thesis's Lambda (0.3, thesis 5.1.1); the output is
+    the joint VELOCITY theta_dot.
+    """
+
+    def __init__(
+        self,
+        calibration: Calibration,
+        gain: float | FloatArray = 0.3,
+        interaction: str = "current",
+        *,
+        action_space: spaces.Box | None = None,
+        rcond: float = RCOND,
+    ) -> None:
+        super().__init__(action_space)
+        if not isinstance(calibration, Calibration):
+            raise ValueError(f"calibration must be a uvs_gym.Calibration, got {calibration!r}")
+        if interaction not in INTERACTIONS:
+            raise ValueError(
+                f"interaction={interaction!r} is not valid; choose one of {INTERACTIONS}"
+            )
+        g = np.asarray(gain, dtype=np.float64)
+        if not np.all(np.isfinite(g)) or (g.ndim == 0 and g <= 0) or g.ndim > 2:
+            raise ValueError(f"gain must be a finite scalar > 0 or an n x n matrix, got {gain!r}")
+        self.calibration = calibration
+        self.gain = g
+        self.interaction = interaction
+        self.rcond = float(rcond)
+        self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
+
+    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        return None  # IBVS is memoryless
+
+    def image_jacobian(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
+        """J_I T (2N x 6): feature motion per robot-frame screw (V, Omega) (eq. 3.19-3.24)."""
+        c = self.calibration
+        if c.pixel_size_m is not None:  # orthographic microscope
+            block = np.zeros((2, 6))
+            block[:, :3] = c.R[:2] / c.pixel_size_m
+            return np.tile(block, (s.size // 2, 1))
+
+        def J_I(points: FloatArray) -> FloatArray:
+            p = points.reshape(-1, 2)
+            return point_interaction_matrix(p, np.full(len(p), c.depth_m), c.K)
+
+        if self.interaction == "current":
+            L = J_I(s)
+        elif self.interaction == "desired":
+            L = J_I(s_star)
+        else:
+            L = 0.5 * (J_I(s) + J_I(s_star))
+        return L @ self._T  # J_I T (eq. 3.23)
+
+    def jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
+        """The calibrated composite Jacobian ds/dq = J_I T J_R (m x n)."""
+        return self.image_jacobian(s, s_star) @ self.calibration.jacobian(q)
+
+    def _act(
+        self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
+    ) -> FloatArray:
+        q, s, s_star = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
+        if s.size % 2:
+            raise ValueError("IBVS needs point features (x1, y1, x2, y2, ...)")
+        J = self.jacobian(q, s, s_star)
+        gain = self.gain * np.eye(J.shape[1]) if self.gain.ndim == 0 else self.gain
+        return -gain @ np.linalg.pinv(J, rcond=self.rcond) @ (s - s_star)  # eq. 3.26

@@ -1,0 +1,309 @@
+"""Agents in closed loop on PA10ShapeAlign-v0, SB3's evaluate_policy, IBVS models, bad input."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+import agents
+from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
+from agents.estimators import BroydenEstimator
+from uvs_gym.calibration import Calibration
+from uvs_gym.vision.camera import project_points, skew
+
+ENV_ID = "uvs_gym/PA10ShapeAlign-v0"
+SEEDS = range(5)
+
+
+def _episode(
+    name: str, seed: int, steps: int = 300, params: dict | None = None, **env_kwargs: Any
+) -> tuple[float, int | None]:
+    """(final true error in px, first step with success) of one closed-loop episode."""
+    env = gym.make(ENV_ID, terminate_on_success=False, **env_kwargs)
+    obs, info = env.reset(seed=seed)
+    agent = agents.make(name, env, **(params or {}))
+    agent.reset(obs, info)
+    first = None
+    for k in range(steps):
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        if first is None and info["is_success"]:
+            first = k + 1
+        if terminated or truncated:
+            break
+    env.close()
+    return float(info["true_error_px"]), first
+
+
+@pytest.mark.parametrize(
+    ("name", "limit_px", "env_kwargs"),
+    [
+        ("ibvs", 1.0, {}),  # thesis 5.1.1 A: below 1 px
+        ("rls-gauss-newton", 1.5, {}),  # thesis 5.1.1 B: below 1.5 px
+        ("broyden-gauss-newton", 1.5, {}),
+        ("rls-optimal", 1.5, {}),
+        ("ibvs", 1.0, {"calibration_error": 0.1}),
+    ],
+)
+def test_closed_loop_shape_alignment(name: str, limit_px: float, env_kwargs: dict) -> None:
+    finals = [_episode(name, seed, **env_kwargs)[0] for seed in SEEDS]
+    assert np.all(np.isfinite(finals)), finals
+    assert max(finals) < limit_px, finals
+
+
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+def test_ibvs_interaction_choices_converge(interaction: str) -> None:
+    final, first = _episode("ibvs", 0, params={"interaction": interaction})
+    assert final < 1.0 and first is not None
+
+
+def test_features_lost_or_done_is_never_an_exception_with_a_bad_jacobian() -> None:
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    obs, info = env.reset(seed=0)
+    J_bad = np.ones((6, 3)) + 1e-9 * np.eye(6, 3)  # rank ~1: pinv amplifies noise
+    agent = GaussNewtonAgent(
+        RLSEstimator(), 0.6, J0=J_bad, dt=env.unwrapped.dt, action_space=env.action_space
+    )
+    agent.reset(obs, info)
+    for _ in range(60):
+        a = agent.act(obs, info)
+        assert np.all(np.isfinite(a)) and env.action_space.contains(a)
+        obs, _, terminated, _, info = env.step(a)
+        if terminated:
+            break
+
+
+# -- SB3 -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", agents.AGENT_NAMES)
+def test_evaluate_policy_runs_every_agent_on_a_dummy_vec_env(name: str) -> None:
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    def make_env() -> gym.Env:
+        return Monitor(gym.make(ENV_ID, max_episode_steps=40))
+
+    vec = DummyVecEnv([make_env, make_env])
+    vec.seed(0)
+    agent = agents.make(name, make_env())
+    rewards, lengths = evaluate_policy(
+        agent, vec, n_eval_episodes=4, return_episode_rewards=True, warn=False
+    )
+    assert len(rewards) == 4 and np.all(np.isfinite(rewards))
+    assert all(0 < n <= 40 for n in lengths)
+    vec.close()
+
+
+def test_predict_batches_keep_one_state_per_env_and_match_act() -> None:
+    envs = [gym.make(ENV_ID) for _ in range(2)]
+    starts = [env.reset(seed=s) for s, env in enumerate(envs)]
+    proto = agents.make("rls-gauss-newton", envs[0])
+    singles = [agents.make("rls-gauss-newton", envs[0]) for _ in envs]
+    for agent, (obs, info) in zip(singles, starts, strict=True):
+        agent.reset(obs, info)
+    obs_list = [o for o, _ in starts]
+    state = None
+    episode_start = np.ones(2, dtype=bool)
+    for _ in range(25):
+        batch = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+        actions, state = proto.predict(batch, state, episode_start)
+        assert actions.shape == (2, 3) and state is not None and len(state) == 2
+        for i, (agent, env) in enumerate(zip(singles, envs, strict=True)):
+            np.testing.assert_allclose(actions[i], agent.act(obs_list[i]), rtol=0, atol=0)
+            obs_list[i] = env.step(actions[i])[0]
+        episode_start = np.zeros(2, dtype=bool)
+    # episode_start resets that env's state only: its next action is the first probe again.
+    batch = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+    actions, _ = proto.predict(batch, state, np.array([True, False]))
+    first_probe = 0.1 * envs[0].action_space.high * np.eye(3)[0]
+    np.testing.assert_allclose(actions[0], first_probe, rtol=1e-6)
+    single, _ = proto.predict({k: v[0] for k, v in batch.items()})
+    assert single.shape == (3,)
+
+
+# -- IBVS models -----------------------------------------------------------------------------
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    return Q if np.linalg.det(Q) > 0 else -Q
+
+
+def test_ibvs_perspective_jacobian_matches_finite_differences() -> None:
+    """J_I T J_R (eq. 3.19, 3.22, 3.24) against moving points with a robot-frame screw."""
+    rng = np.random.default_rng(0)
+    K = np.array([[900.0, 0, 320], [0, 950.0, 240], [0, 0, 1]])
+    R, t, Z = _random_rotation(rng), np.array([0.1, -0.2, 1.5]), 1.5
+    # Points at depth Z in the camera, expressed in the robot frame.
+    cam = np.column_stack([rng.uniform(-0.3, 0.3, (4, 2)), np.full(4, Z)])
+    robot_pts = (cam - t) @ R  # p = R^T (p_cam - t)
+    calib = Calibration(K=K, R=R, t=t, depth_m=Z, robot_jacobian=lambda q: np.eye(6))
+    agent = IBVSAgent(calib)
+    s = project_points(cam, K).ravel()
+    J = agent.jacobian(np.zeros(6), s, s)
+    screw = rng.normal(size=6) * [0.1, 0.1, 0.1, 0.2, 0.2, 0.2]
+    h = 1e-6
+    moved = robot_pts + h * (screw[:3] + robot_pts @ skew(screw[3:]).T)  # V + Omega x p
+    s_moved = project_points(moved @ R.T + t, K).ravel()
+    np.testing.assert_allclose((s_moved - s) / h, J @ screw, rtol=1e-4, atol=1e-3)
+
+
+def test_ibvs_orthographic_microscope_model_and_convergence() -> None:
+    rng = np.random.default_rng(1)
+    R, pixel = _random_rotation(rng), 6.18e-6
+    stage = np.vstack([np.eye(3), np.zeros((3, 3))])  # x-y-z stages: translation only
+    calib = Calibration(
+        K=np.array([[1.0, 0, 320], [0, 1.0, 240], [0, 0, 1]]),
+        R=R,
+        t=np.zeros(3),
+        depth_m=0.1,
+        pixel_size_m=pixel,
+        robot_jacobian=lambda q: stage,
+    )
+    space = spaces.Box(-1e-3, 1e-3, (3,), np.float64)
+    agent = IBVSAgent(calib, gain=2.0, action_space=space)
+    s = np.array([300.0, 200.0, 350.0, 260.0])
+    J = agent.jacobian(np.zeros(3), s, s)
+    np.testing.assert_allclose(J, np.tile(R[:2] / pixel, (2, 1)))  # (1/dP) [R_x; R_y] V
+    # A weak-perspective plant with that model: the error decays at the gain's rate.
+    q, target, T = np.zeros(3), s + np.array([50.0, 50.0, 50.0, 50.0]), 1 / 33
+    agent.reset({"observation": q, "achieved_goal": s, "desired_goal": target})
+    for _ in range(200):
+        u = agent.act({"observation": q, "achieved_goal": J @ q + s, "desired_goal": target})
+        assert space.contains(u)
+        q = q + T * u
+    assert np.linalg.norm(J @ q + s - target) < 0.1
+
+
+# -- model-free details ----------------------------------------------------------------------
+def _obs(q: np.ndarray, s: np.ndarray, sd: np.ndarray) -> dict[str, np.ndarray]:
+    return {"observation": q, "achieved_goal": s, "desired_goal": sd}
+
+
+def test_estimate_held_on_frames_without_valid_features() -> None:
+    J = np.array([[300.0, 0, 0], [0, 200.0, 0], [0, 0, 100.0], [10.0, 20.0, 30.0]])
+    agent = GaussNewtonAgent(RLSEstimator(min_step=1e-6), 0.6, J0=J)
+    q, sd = np.zeros(3), np.zeros(4)
+    agent.reset(_obs(q, J @ q + 5, sd))
+    for k in range(10):
+        q = q + 0.01 * np.array([1.0, -1.0, 0.5]) * (1 + k % 3)
+        agent.act(_obs(q, 1.1 * J @ q + 5, sd), {"features_valid": False})
+    assert agent.estimator.n_updates == 0
+    for _ in range(3):
+        q = q + 0.01
+        agent.act(_obs(q, 1.1 * J @ q + 5, sd), {"features_valid": True})
+    assert agent.estimator.n_updates > 0
+
+
+def test_gauss_newton_and_optimal_laws_and_dynamic_term() -> None:
+    J = np.array([[300.0, 10, 0], [0, 200.0, 5], [1, 0, 100.0], [10.0, 20.0, 30.0]])
+    T = 0.05
+    gn = GaussNewtonAgent(BroydenEstimator(), 0.6, J0=J, dt=T)
+    opt = OptimalAgent(BroydenEstimator(), 0.9, 0.05, J0=J, dt=T)
+    q, sd0, s = np.zeros(3), np.zeros(4), np.array([5.0, -3.0, 2.0, 1.0])
+    sd1 = sd0 + np.array([1.0, 1.0, 0.0, -1.0])  # the target moved by sd1 - sd0 in one frame
+    for agent in (gn, opt):
+        agent.reset(_obs(q, s, sd0))
+        agent.act(_obs(q, s, sd0))
+    u_gn = gn.act(_obs(q, s, sd1))
+    e_pred = (s - sd1) - (sd1 - sd0)  # e_k + de/dt h_t with de/dt = -(s*_k - s*_{k-1})/h_t
+    np.testing.assert_allclose(u_gn, -0.6 * np.linalg.pinv(J) @ e_pred)  # eq. 3.39
+    u_opt = opt.act(_obs(q, s, sd1))
+    sd_next = 2 * sd1 - sd0
+    A = T * J.T @ (0.9 * np.eye(4)) @ (T * J) + 0.05 * np.eye(3)
+    expected = -np.linalg.solve(A, T * J.T @ (0.9 * np.eye(4)) @ (s - sd_next))  # eq. 3.42
+    np.testing.assert_allclose(u_opt, expected, rtol=1e-9)
+    # Matrix weights: the same law with Q, L as matrices (and a diagonal given as a vector).
+    opt_m = OptimalAgent(BroydenEstimator(), 0.9 * np.eye(4), [0.05] * 3, J0=J, dt=T)
+    opt_m.reset(_obs(q, s, sd0))
+    opt_m.act(_obs(q, s, sd0))
+    np.testing.assert_allclose(opt_m.act(_obs(q, s, sd1)), expected, rtol=1e-9)
+
+
+# -- bad input -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def env() -> gym.Env:
+    return gym.make(ENV_ID)
+
+
+@pytest.mark.parametrize("name", agents.AGENT_NAMES)
+def test_bad_observations_raise(env: gym.Env, name: str) -> None:
+    obs, info = env.reset(seed=0)
+    agent = agents.make(name, env)
+    agent.reset(obs, info)
+    bad_nan = {**obs, "achieved_goal": np.where(np.arange(6) == 2, np.nan, obs["achieved_goal"])}
+    bad_inf = {**obs, "observation": np.array([0.0, np.inf, 0.0])}
+    bad_shape = {**obs, "achieved_goal": obs["achieved_goal"][:4]}
+    bad_q = {**obs, "observation": np.zeros(4)}
+    for bad in (bad_nan, bad_inf, bad_shape, bad_q, {"observation": obs["observation"]}):
+        with pytest.raises(ValueError):
+            agent.act(bad, info)
+        with pytest.raises(ValueError):
+            agent.predict(bad)
+    with pytest.raises(ValueError):
+        agent.predict({k: np.stack([v, v]) for k, v in bad_nan.items()})
+
+
+@pytest.mark.parametrize(
+    "J0",
+    [np.zeros((6, 3)), np.ones((6, 3)), np.diag([1e6, 1e-9, 1e-12]).repeat(2, axis=0)],
+)
+@pytest.mark.parametrize("law", ["gn", "opt"])
+def test_singular_estimates_give_finite_bounded_actions(
+    env: gym.Env, J0: np.ndarray, law: str
+) -> None:
+    space = env.action_space
+    est = RLSEstimator()
+    agent = (
+        GaussNewtonAgent(est, 0.6, J0=J0, action_space=space)
+        if law == "gn"
+        else OptimalAgent(est, 1.0, 0.0, J0=J0, action_space=space)
+    )
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    agent.reset(obs)
+    for scale in (1.0, 1e3, 1e150):
+        o = {**obs, "achieved_goal": obs["achieved_goal"] + scale * rng.normal(size=6)}
+        a = agent.act(o)
+        assert a.dtype == space.dtype and np.all(np.isfinite(a)) and space.contains(a)
+
+
+def test_unknown_names_and_parameters_raise(env: gym.Env) -> None:
+    with pytest.raises(ValueError, match="rls-gauss-newton"):
+        agents.make("pid", env)
+    with pytest.raises(ValueError, match="forgetting"):
+        agents.make("rls-gauss-newton", env, gain=1.0)
+    with pytest.raises(ValueError, match="interaction"):
+        agents.make("ibvs", env, kp=1.0)
+    with pytest.raises(ValueError):
+        agents.make("ibvs", env, interaction="sideways")
+    with pytest.raises(ValueError):
+        agents.make("rls-optimal", env, forgetting=2.0)
+
+
+def test_factory_defaults_per_task(env: gym.Env) -> None:
+    assert set(agents.AGENT_NAMES) == {
+        "rls-gauss-newton",
+        "rls-optimal",
+        "broyden-gauss-newton",
+        "ibvs",
+    }
+    gn = agents.make("rls-gauss-newton", env)
+    assert isinstance(gn, GaussNewtonAgent) and gn.kp == 0.6  # thesis 5.1.1
+    assert isinstance(gn.estimator, RLSEstimator) and gn.estimator.forgetting == 0.96
+    assert gn.dt == pytest.approx(1 / 30)
+    assert agents.make("rls-gauss-newton", env, kp=0.2).kp == 0.2
+    box = spaces.Box(-1e-3, 1e-3, (3,), np.float32)
+    for zoom, kp, q, weight_l in ((1, 4.0, 0.9, 0.05), (4, 2.0, 0.6, 0.4)):  # thesis Tables 5.3-5.4
+        micro = SimpleNamespace(
+            spec=SimpleNamespace(id="uvs_gym/MicroPosition-v0", kwargs={"zoom": zoom}),
+            unwrapped=SimpleNamespace(dt=1 / 33, calibration=None),
+            action_space=box,
+        )
+        m_gn = agents.make("rls-gauss-newton", micro)
+        m_opt = agents.make("rls-optimal", micro)
+        assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp
+        assert isinstance(m_opt, OptimalAgent) and (m_opt.q, m_opt.l) == (q, weight_l)

@@ -1,0 +1,225 @@
+"""Jacobian estimators on synthetic systems (thesis eq. 3.47, 3.50, 3.54-3.55; Qian & Su)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
+from agents.estimators import JacobianEstimator, condition_number, probe_covariance
+from agents.probing import Probe
+
+M, N = 6, 3
+
+
+def _estimators() -> list[JacobianEstimator]:
+    return [
+        RLSEstimator(forgetting=0.96, min_step=1e-9),
+        BroydenEstimator(alpha=1.0, min_step=1e-9),
+        KalmanEstimator(q=1.0, r=1e-4, min_step=1e-9),
+    ]
+
+
+def _spd(P: np.ndarray) -> bool:
+    return bool(np.allclose(P, P.T, atol=0) and np.linalg.eigvalsh(P)[0] > 0)
+
+
+def test_rls_equals_weighted_least_squares_in_closed_form() -> None:
+    rng = np.random.default_rng(0)
+    lam, p0 = 0.96, 2.0
+    J0 = rng.normal(size=(M, N))
+    est = RLSEstimator(forgetting=lam, p0=p0, min_step=1e-12)
+    est.reset(J0)
+    H, Y = [], []
+    for k in range(1, 61):
+        h = rng.normal(size=N)
+        de, de_dt, dt = rng.normal(size=M), rng.normal(size=M), 0.03
+        est.update(h, de, de_dt, dt)
+        H.append(h)
+        Y.append(de - de_dt * dt)  # Delta e - de/dt h_t (eq. 3.53)
+        w = lam ** (k - 1 - np.arange(k))  # lambda^(k-i), eq. 3.51
+        A = (np.array(H).T * w) @ np.array(H) + lam**k * np.eye(N) / p0
+        B = (np.array(Y).T * w) @ np.array(H) + lam**k * J0 / p0
+        J_closed = np.linalg.solve(A, B.T).T  # A symmetric: J = B A^-1
+        np.testing.assert_allclose(est.J, J_closed, atol=1e-9, rtol=0)
+        assert est.P is not None
+        np.testing.assert_allclose(est.P, np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+
+
+def test_broyden_satisfies_the_secant_equation_after_each_update() -> None:
+    rng = np.random.default_rng(1)
+    est = BroydenEstimator(alpha=1.0, min_step=1e-9)
+    est.reset(rng.normal(size=(M, N)))
+    for _ in range(30):
+        h, de, de_dt, dt = rng.normal(size=N), rng.normal(size=M), rng.normal(size=M), 0.03
+        J = est.update(h, de, de_dt, dt)
+        np.testing.assert_allclose(J @ h + de_dt * dt, de, atol=1e-9)  # eq. 3.47
+
+
+def test_broyden_relaxed_step_moves_a_fraction_of_the_way() -> None:
+    rng = np.random.default_rng(2)
+    J0 = rng.normal(size=(M, N))
+    est = BroydenEstimator(alpha=0.5, min_step=1e-9)
+    est.reset(J0)
+    h, de = rng.normal(size=N), rng.normal(size=M)
+    J = est.update(h, de)
+    np.testing.assert_allclose(J @ h, 0.5 * (J0 @ h + de), atol=1e-9)
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_converges_to_a_constant_jacobian_under_persistent_excitation(index: int) -> None:
+    rng = np.random.default_rng(3)
+    J_true = rng.normal(scale=300.0, size=(M, N))
+    est = _estimators()[index]
+    est.reset(J_true + rng.normal(scale=100.0, size=(M, N)))
+    for _ in range(400):
+        h = rng.normal(scale=0.01, size=N)
+        est.update(h, J_true @ h + rng.normal(scale=0.01, size=M))
+    rel = np.linalg.norm(est.J - J_true) / np.linalg.norm(J_true)
+    assert rel < 0.02, rel
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_tracks_a_slowly_changing_jacobian(index: int) -> None:
+    rng = np.random.default_rng(4)
+    Ja, Jb = rng.normal(scale=300.0, size=(M, N)), rng.normal(scale=100.0, size=(M, N))
+    est = _estimators()[index]
+    est.reset(Ja)
+    errors = []
+    for k in range(1000):
+        J_true = Ja + np.sin(k / 150.0) * Jb  # changes by ~0.7 px/rad per step
+        h = rng.normal(scale=0.01, size=N)
+        est.update(h, J_true @ h + rng.normal(scale=0.01, size=M))
+        errors.append(np.linalg.norm(est.J - J_true) / np.linalg.norm(J_true))
+    drift = np.linalg.norm(Jb) / np.linalg.norm(Ja)  # the change a frozen estimate would miss
+    assert max(errors[200:]) < 0.3 * drift, (max(errors[200:]), drift)
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_zero_motion_holds_the_estimate(index: int) -> None:
+    rng = np.random.default_rng(5)
+    est = _estimators()[index]
+    J0 = rng.normal(size=(M, N))
+    est.reset(J0)
+    for _ in range(200):
+        est.update(np.zeros(N), rng.normal(size=M))  # no motion, pixel noise only
+    np.testing.assert_array_equal(est.J, J0)
+    assert est.n_updates == 0
+    if est.P is not None:
+        assert _spd(est.P)
+
+
+@pytest.mark.parametrize("index", range(3))
+@pytest.mark.parametrize("scale", [1e-8, 1e8, 1e150])
+def test_noise_and_huge_motion_keep_everything_finite(index: int, scale: float) -> None:
+    rng = np.random.default_rng(6)
+    est = _estimators()[index]
+    est.min_step = 1e-300
+    est.reset(rng.normal(scale=100.0, size=(M, N)))
+    for _ in range(300):
+        est.update(rng.normal(scale=scale, size=N), rng.normal(scale=scale, size=M))
+        assert np.all(np.isfinite(est.J))
+        assert condition_number(est.J) <= est.max_cond
+        if est.P is not None:
+            assert np.all(np.isfinite(est.P)) and _spd(est.P)
+            assert np.linalg.eigvalsh(est.P)[-1] <= 1e3 * est.p0 * (1 + 1e-9)  # p_max
+
+
+def test_no_excitation_does_not_wind_up_the_covariance() -> None:
+    est = RLSEstimator(forgetting=0.96, p0=1.0, min_step=1e-6)
+    est.reset(np.ones((M, N)) + np.eye(M, N))
+    rng = np.random.default_rng(7)
+    for _ in range(2000):  # one axis excited, two never: P grows 1/lambda per step there
+        est.update(np.array([rng.normal(), 0.0, 0.0]), rng.normal(size=M))
+    assert est.P is not None and _spd(est.P)
+    assert np.linalg.eigvalsh(est.P)[-1] <= 1e3 * (1 + 1e-9)
+
+
+def test_small_steps_accumulate_into_one_secant() -> None:
+    rng = np.random.default_rng(8)
+    J_true = rng.normal(size=(M, N))
+    est = BroydenEstimator(min_step=1.0)
+    est.reset(np.zeros((M, N)) + np.eye(M, N))
+    h = np.array([0.3, 0.0, 0.0])
+    for _ in range(3):  # 0.3, 0.6, 0.9 < 1: held
+        est.update(h, J_true @ h)
+    assert est.n_updates == 0
+    est.update(h, J_true @ h)  # 1.2 >= 1: one update over the whole secant
+    assert est.n_updates == 1
+    np.testing.assert_allclose(est.J @ (4 * h), J_true @ (4 * h), atol=1e-12)
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_ill_conditioned_update_falls_back_to_the_last_good_estimate(index: int) -> None:
+    est = _estimators()[index]
+    J0 = np.eye(M, N)
+    est.reset(J0)
+    P_before = est.P
+    h = np.array([1.0, 0.0, 0.0])
+    for _ in range(5):  # claims the first axis moves nothing: J would lose rank
+        est.update(h, np.zeros(M))
+    J = est.J
+    assert np.all(np.isfinite(J)) and condition_number(J) <= est.max_cond
+    if index == 1:  # Broyden's exact step zeroes the column: rejected, J0 kept
+        np.testing.assert_array_equal(J, J0)
+        assert est.n_rejected == 5
+    if P_before is not None and est.n_rejected:
+        assert est.P is not None and _spd(est.P)
+
+
+def test_bad_arguments_raise() -> None:
+    est = RLSEstimator()
+    with pytest.raises(RuntimeError):
+        est.update(np.ones(N), np.ones(M))
+    with pytest.raises(ValueError):
+        est.reset(np.full((M, N), np.nan))
+    est.reset(np.eye(M, N))
+    with pytest.raises(ValueError):
+        est.update(np.array([np.nan, 0, 0]), np.ones(M))
+    with pytest.raises(ValueError):
+        est.update(np.ones(N + 1), np.ones(M))
+    with pytest.raises(ValueError):
+        est.update(np.ones(N), np.ones(M), de_dt=np.ones(M))  # no dt
+    with pytest.raises(ValueError):
+        est.reset(np.eye(M, N), P0=-np.eye(N))
+    for bad in (
+        lambda: RLSEstimator(forgetting=1.5),
+        lambda: BroydenEstimator(alpha=0.0),
+        lambda: KalmanEstimator(r=-1.0),
+        lambda: RLSEstimator(min_step=float("nan")),
+    ):
+        with pytest.raises(ValueError):
+            bad()
+
+
+def test_probe_jacobian_recovers_the_columns() -> None:
+    rng = np.random.default_rng(9)
+    J = rng.normal(size=(M, N))
+    dq = np.diag([0.01, 0.02, 0.04]) + 1e-4 * rng.normal(size=(N, N))  # a little cross motion
+    np.testing.assert_allclose(probe_jacobian(dq, dq @ J.T), J, atol=1e-9)
+    P0 = probe_covariance(dq)
+    assert _spd(P0)
+    np.testing.assert_allclose(P0, np.linalg.inv(dq.T @ dq), rtol=1e-6)
+    with pytest.raises(ValueError):
+        probe_jacobian(dq, np.ones((N + 1, M)))
+
+
+def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant() -> None:
+    """A linear plant whose camera lags one frame: the probe still reads J exactly."""
+    rng = np.random.default_rng(10)
+    J, T = rng.normal(scale=300.0, size=(M, N)), 1 / 30
+    speed = np.array([0.1, 0.2, 0.6])
+    probe = Probe(speed)
+    q, seen = np.zeros(N), [np.zeros(M)]
+    commands = []
+    while (u := probe.step(q, seen[0])) is not None:
+        commands.append(u)
+        q = q + u * T
+        seen = [seen[-1], J @ q]  # one frame of latency
+        seen = seen[-2:]
+    assert len(commands) == N * (probe.move_frames + probe.settle_frames)
+    moving = np.array([np.flatnonzero(c) for c in commands if np.any(c)]).ravel()
+    np.testing.assert_array_equal(moving, np.repeat(np.arange(N), probe.move_frames))
+    J0, P0 = probe.result()
+    np.testing.assert_allclose(J0, J, rtol=1e-9, atol=1e-9)
+    assert _spd(P0)
