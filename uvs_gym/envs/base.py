@@ -19,12 +19,12 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.sim.camera import CameraRenderer, PinholeCamera
+from uvs_gym.sim.camera import CameraRenderer
 
 FloatArray = NDArray[np.float64]
 
 FEATURE_MODES = ("model", "pixels")
-LIMIT_SLACK = 0.1  # rad (or m) beyond the axis limits that the observation space allows
+LIMIT_SLACK = 0.05  # fraction beyond the axis limits that the observation space allows
 REWARD_TYPES = ("dense", "sparse")
 RENDER_MODES = ("rgb_array", "depth_array")
 
@@ -41,6 +41,19 @@ class Robot(Protocol):
     def encoders(self, data: mujoco.MjData) -> FloatArray: ...
 
     def command(self, data: mujoco.MjData, qdot: FloatArray) -> None: ...
+
+
+class SensorCamera(Protocol):
+    """What the base env needs of the sensor camera (pinhole or microscope)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def width(self) -> int: ...
+
+    @property
+    def height(self) -> int: ...
 
 
 class Task(ABC):
@@ -75,6 +88,9 @@ class Task(ABC):
     @abstractmethod
     def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
         """True composite Jacobian ds/dq of the actuated axes (m x n), eq. 3.4-3.5."""
+
+    def on_frame(self, env: ServoEnv) -> None:  # noqa: B027 (an optional hook)
+        """Called after each physics step, before measuring (e.g. to change the zoom)."""
 
     def truncated(self, time_s: float) -> bool:
         """True once the task's time is up (a trajectory's lap); the registered step limit
@@ -144,7 +160,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         model: mujoco.MjModel,
         robot: Robot,
         task: Task,
-        camera: PinholeCamera,
+        camera: SensorCamera,
         frame_skip: int,
         *,
         features: str = "model",
@@ -188,14 +204,13 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self._closed = False
 
         n, m = robot.n_actuated, task.n_features
+        reach = robot.limits * (1.0 + LIMIT_SLACK)
         img = np.tile([camera.width, camera.height], m // 2).astype(float)
         feature_box = spaces.Box(-0.5 * img, 1.5 * img, dtype=np.float64)
         self.observation_space = spaces.Dict(
             {
                 # joint limits are soft in MuJoCo: readings may pass them by a little
-                "observation": spaces.Box(
-                    -(robot.limits + LIMIT_SLACK), robot.limits + LIMIT_SLACK, dtype=np.float64
-                ),
+                "observation": spaces.Box(-reach, reach, dtype=np.float64),
                 "achieved_goal": feature_box,
                 "desired_goal": feature_box,
             }
@@ -280,6 +295,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         clipped = a.clip(self._low, self._high)
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self.task.on_frame(self)
         measured, true = self.measure()
         features, valid = self._observe(measured)
         obs, info = self._result(features, true, valid, bool((clipped != a).any()))

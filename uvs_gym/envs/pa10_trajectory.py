@@ -11,19 +11,18 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, Task, check_kwargs, check_number
+from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
 from uvs_gym.envs.schedule import TrajectorySchedule
 from uvs_gym.envs.shape_align import NOMINAL_DEPTH_M
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, WHITE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import disc_shape, square_shape
 from uvs_gym.trajectories import REFERENCES, reference_path
-from uvs_gym.vision import WindowTracker
 
 FloatArray = NDArray[np.float64]
 
 MARKER = Plate(disc_shape(0.012, name="marker"), DARK, lift=0.003)  # 12 mm: ~6.4 px radius
 BACKING = Plate(square_shape(0.13, 0.01, name="backing"), WHITE)  # fills the 50x50 window
-WINDOW_PX = 50  # the thesis's tracking window
 LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
 START_OFFSET_PX = 3.0  # the tool starts within this many px (per axis) of the start point
 
@@ -34,8 +33,7 @@ class PointTrajectoryTask(Task):
     Model features project the marker's centre through the true camera; pixel features come
     from a 50x50 window tracker started on the marker at reset (thesis 5.1.2). The marker stays
     fronto-parallel (joints 2, 4, 6 turn it about its own normal), so its image is a disc
-    centred on the projected centre. The feature is lost once it comes within half a window
-    of the image border (the tracker's window would leave the image).
+    centred on the projected centre.
     """
 
     n_features = 2
@@ -45,19 +43,13 @@ class PointTrajectoryTask(Task):
         self.robot = robot
         self.camera = scene.camera
         self.schedule = schedule
-        self.tracker = WindowTracker(window=WINDOW_PX)
-        self._marker = np.array([[0.0, 0.0, MARKER.front]])  # in the plate frame
-
-    def _marker_world(self, data: mujoco.MjData) -> FloatArray:
-        b = self.scene.plate_body
-        return data.xpos[b] + self._marker @ data.xmat[b].reshape(3, 3).T
+        self.point = TrackedPoint(scene.camera, scene.plate_body, [0.0, 0.0, MARKER.front])
 
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:
-        pixel = self.camera.project(self._marker_world(data))
-        return pixel.ravel() if self.camera.in_image(pixel, WINDOW_PX / 2) else None
+        return self.point.true(data)
 
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        return self.tracker.update(image)
+        return self.point.measure(image)
 
     def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
         target = self.schedule.target(time_s)
@@ -70,12 +62,10 @@ class PointTrajectoryTask(Task):
         return {"on_trajectory": self.schedule.on_path(time_s)}
 
     def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
-        p = self._marker_world(data)[0]
-        dp_dq = self.robot.point_jacobian(data, p, self.scene.plate_body)
-        return self.camera.projection_jacobian(p) @ dp_dq
+        return self.point.jacobian(data, self.robot)
 
     def metres_per_pixel(self, data: mujoco.MjData) -> float:
-        depth = self.camera.R[2] @ self._marker_world(data)[0] + self.camera.t[2]
+        depth = self.camera.R[2] @ self.point.world(data) + self.camera.t[2]
         return float(depth / self.camera.K[0, 0])
 
     def calibration(self) -> Calibration:
@@ -98,17 +88,14 @@ class PointTrajectoryTask(Task):
         goal = self._point_at_pixel(env.data, self.schedule.target(0.0) + offset)
         body = self.scene.plate_body
         pose = self.robot.planar_pose(start_q, body)
-        pose[:2] += goal[[0, 2]] - self._marker_world(env.data)[0, [0, 2]]
+        pose[:2] += goal[[0, 2]] - self.point.world(env.data)[[0, 2]]
         self.robot.reset(env.data, self.robot.planar_ik(pose, body, start_q))
         if env.features == "pixels":
-            mujoco.mj_kinematics(env.model, env.data)
-            true = self.true_features(env.data)
-            assert true is not None, "the start point is inside the image by construction"
-            self.tracker.init(env.camera_image(), true)
+            self.point.start_tracking(env)
 
     def _point_at_pixel(self, data: mujoco.MjData, pixel: FloatArray) -> FloatArray:
         """The world point at the marker's depth that projects onto ``pixel``."""
-        depth = self.camera.R[2] @ self._marker_world(data)[0] + self.camera.t[2]
+        depth = self.camera.R[2] @ self.point.world(data) + self.camera.t[2]
         ray = np.linalg.solve(self.camera.K, [*pixel, 1.0]) * depth
         return self.camera.R.T @ (ray - self.camera.t)
 

@@ -1,4 +1,5 @@
-"""Camera sensors in MuJoCo: a pinhole (eye-to-hand) camera with exact intrinsics.
+"""Camera sensors in MuJoCo: a pinhole (eye-to-hand) camera with exact intrinsics, and an
+orthographic microscope camera with zoom.
 
 Pixel convention (shared with ``uvs_gym.vision``): OpenCV's, pixel (i, j) has its centre at
 x = i, y = j, x right, y down. MuJoCo's rasteriser puts the optical axis at the centre of the
@@ -80,13 +81,97 @@ class PinholeCamera:
 
     def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
         """True when every pixel lies inside the image, ``margin`` px away from its border."""
-        low, high = pixels.min(axis=0), pixels.max(axis=0)
-        return bool(
-            low[0] >= margin - 0.5
-            and low[1] >= margin - 0.5
-            and high[0] <= self.width - 0.5 - margin
-            and high[1] <= self.height - 0.5 - margin
+        return inside_image(pixels, self.width, self.height, margin)
+
+
+def inside_image(pixels: FloatArray, width: int, height: int, margin: float = 0.0) -> bool:
+    """True when every pixel (N, 2) lies inside a width x height image, ``margin`` px in."""
+    low, high = pixels.min(axis=0), pixels.max(axis=0)
+    return bool(
+        low[0] >= margin - 0.5
+        and low[1] >= margin - 0.5
+        and high[0] <= width - 0.5 - margin
+        and high[1] <= height - 0.5 - margin
+    )
+
+
+PIXEL_SIZE_1X = 6.18e-6  # m per pixel at zoom 1X (thesis 5.2: 4 x 3 mm field at 640x480)
+ZOOM_RANGE = (0.75, 11.25)  # Nikon SMZ1500
+
+
+class MicroscopeCamera:
+    """A microscope camera looking down the world -z axis with orthographic projection.
+
+    Weak perspective (thesis 5.2): a world point p maps to ``c + (R p)[:2] / pixel_size`` with
+    pixel_size = 6.18 um / zoom (1.55 um at 4X) and c the image centre; ``R`` rotates the stage
+    frame into the camera frame (OpenCV axes: x right, y down, z along the optical axis) by
+    ``angle`` about the optical axis. ``zoom`` and ``angle`` may change between frames;
+    :meth:`apply` writes them into the model for rendering.
+    """
+
+    def __init__(
+        self, width: int = 640, height: int = 480, name: str = "microscope", height_m: float = 0.005
+    ) -> None:
+        self.width, self.height, self.name = width, height, name
+        self.height_m = height_m  # camera above the stage origin (orthographic: only clipping)
+        self.principal = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+        self.zoom = 1.0
+        self.angle = 0.0
+
+    @staticmethod
+    def check_zoom(zoom: float, name: str = "zoom") -> float:
+        low, high = ZOOM_RANGE
+        if isinstance(zoom, bool) or not isinstance(zoom, (int, float)) or not low <= zoom <= high:
+            raise ValueError(f"{name}={zoom!r} is outside the microscope's range {low}-{high}X")
+        return float(zoom)
+
+    @property
+    def pixel_size(self) -> float:
+        """Metres per pixel on the object plane at the current zoom."""
+        return PIXEL_SIZE_1X / self.zoom
+
+    @property
+    def R(self) -> FloatArray:
+        """World (stage) frame -> camera frame rotation, OpenCV axes, camera looking down."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+
+    @property
+    def K(self) -> FloatArray:
+        """The affine camera's intrinsics: 1 / pixel_size px per metre, principal point c."""
+        f = 1.0 / self.pixel_size
+        return np.array([[f, 0.0, self.principal[0]], [0.0, f, self.principal[1]], [0, 0, 1.0]])
+
+    def project(self, points_world: FloatArray) -> FloatArray:
+        """World points (N, 3) -> pixels (N, 2), orthographic (weak perspective)."""
+        return self.principal + points_world @ self.R[:2].T / self.pixel_size
+
+    def projection_jacobian(self, point_world: FloatArray) -> FloatArray:
+        """d(pixel)/d(world point), (2, 3): constant for an orthographic camera."""
+        return self.R[:2] / self.pixel_size
+
+    def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
+        return inside_image(pixels, self.width, self.height, margin)
+
+    def _quat(self) -> FloatArray:
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, (self.R.T @ _CV_FROM_MJ).ravel())  # MuJoCo camera -> world
+        return quat
+
+    def add_to(self, spec: mujoco.MjSpec) -> None:
+        """Add the camera (orthographic; fovy is then the view height in metres)."""
+        cam = spec.worldbody.add_camera(
+            name=self.name, pos=[0.0, 0.0, self.height_m], quat=self._quat()
         )
+        cam.proj = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
+        cam.fovy = self.height * self.pixel_size
+        cam.resolution = [self.width, self.height]
+
+    def apply(self, model: mujoco.MjModel) -> None:
+        """Write the current zoom and angle into ``model`` (the renderer reads them there)."""
+        cam = model.camera(self.name).id
+        model.cam_fovy[cam] = self.height * self.pixel_size
+        model.cam_quat[cam] = self._quat()
 
 
 class CameraRenderer:

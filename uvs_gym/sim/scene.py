@@ -1,4 +1,5 @@
-"""MuJoCo scenes: the PA10 work cell with a shape plate on the tool and an eye-to-hand camera."""
+"""MuJoCo scenes: the PA10 work cell (tool plates, eye-to-hand camera) and the microassembly
+workstation (x-y-z stage, microgripper, microscope)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvs_gym.sim.axes import tune_servos
-from uvs_gym.sim.camera import PinholeCamera
+from uvs_gym.sim.camera import MicroscopeCamera, PinholeCamera
 from uvs_gym.sim.pa10 import LIGHT_GREY, add_pa10
 from uvs_gym.sim.shapes import PlanarShape
+from uvs_gym.sim.stage import GripperPoints, add_stage
 
 FloatArray = NDArray[np.float64]
 
@@ -133,3 +135,47 @@ def build_pa10_scene(
         plate_body=model.body("plate").id,
         flange_body=model.body("flange").id,
     )
+
+
+@dataclass(frozen=True)
+class MicroScene:
+    """A compiled microassembly workstation: the model, its microscope and the gripper."""
+
+    model: mujoco.MjModel
+    camera: MicroscopeCamera
+    gripper_body: int
+    points: GripperPoints
+
+
+MICRO_TIMESTEP = 1.0 / 990.0  # s; 30 physics steps per 33 Hz camera frame
+
+
+def build_micro_scene(actuated: tuple[int, ...], hold: FloatArray) -> MicroScene:
+    """Compile the workstation: x-y-z stage, gripper, bright-field backlight, microscope."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "microassembly"
+    spec.compiler.degree = False
+    spec.option.timestep = MICRO_TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    spec.stat.extent = 0.01  # the clipping planes scale with it: a 1 cm world
+    spec.visual.map.znear = 0.01
+    spec.visual.quality.shadowsize = 0
+    spec.visual.headlight.ambient = [0.8, 0.8, 0.8]
+    spec.visual.headlight.diffuse = [0.2, 0.2, 0.2]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.worldbody.add_geom(  # the bright-field backlight under the gripper
+        name="backlight",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[0, 0, -0.5e-3],
+        size=[0.02, 0.02, 1e-5],
+        rgba=[0.86, 0.86, 0.84, 1],
+        contype=0,
+        conaffinity=0,
+    )
+    _, points = add_stage(spec, actuated)
+    camera = MicroscopeCamera()
+    camera.add_to(spec)
+    model = spec.compile()
+    tune_servos(model, hold, actuated, bandwidth=60.0)
+    return MicroScene(model, camera, model.body("gripper").id, points)

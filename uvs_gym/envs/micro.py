@@ -1,0 +1,151 @@
+"""What the microassembly tasks share: the stage, the zoomable microscope, the tracked tip."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from uvs_gym.calibration import Calibration
+from uvs_gym.envs.base import ServoEnv, Task, check_number
+from uvs_gym.envs.point import TrackedPoint
+from uvs_gym.sim.camera import MicroscopeCamera
+from uvs_gym.sim.scene import MicroScene, build_micro_scene
+from uvs_gym.sim.stage import Stage
+
+FloatArray = NDArray[np.float64]
+
+XY_AXES = (0, 1)  # x and y actuated, z held (thesis 5.2.2)
+STAGE_ANGLE_MAX_DEG = 20.0  # the stage axes are turned by U(-20, 20) deg against the image's
+MICRO_FPS = 33.0  # camera rate (thesis 5.2)
+TRACKER_SEARCH_PX = 30  # +-30 px per frame: the stage's 1.5 mm/s is 32 px/frame at 4X
+
+
+def check_zoom_schedule(schedule: object) -> tuple[tuple[float, float], ...]:
+    """``[(time_s, zoom), ...]`` with increasing times > 0 and zooms in range, or ValueError."""
+    if schedule is None:
+        return ()
+    if not isinstance(schedule, Sequence) or isinstance(schedule, str):
+        raise ValueError(f"zoom_schedule must be a list of (time_s, zoom) pairs, got {schedule!r}")
+    out: list[tuple[float, float]] = []
+    for entry in schedule:
+        if not isinstance(entry, Sequence) or len(entry) != 2:
+            raise ValueError(f"zoom_schedule entries must be (time_s, zoom) pairs, got {entry!r}")
+        time_s, zoom = entry
+        check_number("zoom_schedule time", time_s, 0.0, strict=True)
+        zoom = MicroscopeCamera.check_zoom(zoom, "zoom_schedule zoom")
+        if out and time_s <= out[-1][0]:
+            raise ValueError(f"zoom_schedule times must increase, got {time_s} after {out[-1][0]}")
+        out.append((float(time_s), zoom))
+    return tuple(out)
+
+
+class MicroTask(Task):
+    """The gripper tip seen through the microscope at zoom ``zoom`` (thesis 5.2).
+
+    Each episode turns the stage axes against the image axes by an angle drawn uniformly in
+    +-20 deg (unknown to the agents: the nominal calibration assumes aligned axes), and starts
+    at the initial zoom; ``zoom_schedule`` changes the zoom during the episode while the
+    :class:`Calibration` stays that of the initial zoom, as a calibrated system's would.
+    In pixel mode the tracker's template is taken again after a zoom change, around the last
+    position scaled about the image centre by the zoom ratio (the optics change, not the scene).
+    """
+
+    n_features = 2
+
+    def __init__(self, zoom: float, zoom_schedule: object) -> None:
+        self.zoom0 = MicroscopeCamera.check_zoom(zoom)
+        self.schedule = check_zoom_schedule(zoom_schedule)
+        self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3))
+        self.stage = Stage(self.scene.model, XY_AXES, np.zeros(3))
+        self.camera = self.scene.camera
+        self.camera.zoom = self.zoom0
+        self.point = TrackedPoint(
+            self.camera, self.scene.gripper_body, self.scene.points.tip, search=TRACKER_SEARCH_PX
+        )
+        self._nominal = self._calibration()
+
+    # -- camera state ----------------------------------------------------------------------
+    def zoom_at(self, time_s: float) -> float:
+        zoom = self.zoom0
+        for start, z in self.schedule:
+            if time_s >= start - 1e-9:
+                zoom = z
+        return zoom
+
+    def _set_camera(self, model: mujoco.MjModel, zoom: float, angle: float) -> None:
+        self.camera.zoom, self.camera.angle = zoom, angle
+        self.camera.apply(model)
+
+    def on_frame(self, env: ServoEnv) -> None:
+        zoom = self.zoom_at(float(env.data.time))
+        if zoom == self.camera.zoom:
+            return
+        ratio = zoom / self.camera.zoom
+        self._set_camera(env.model, zoom, self.camera.angle)
+        if env.features == "pixels":
+            centre = self.camera.principal
+            self.point.start_tracking(env, at=centre + (self.point.tracker.center - centre) * ratio)
+
+    def place_tip(self, env: ServoEnv, pixel: FloatArray) -> None:
+        """Put the stage at rest where the tip images onto ``pixel`` (and, in pixel mode,
+        start the tracker there)."""
+        self.stage.reset(env.data, np.zeros(2))
+        mujoco.mj_kinematics(env.model, env.data)
+        target = self.pixel_to_plane(pixel)
+        tip = self.point.world(env.data)
+        self.stage.reset(env.data, target[:2] - tip[:2])
+        if env.features == "pixels":
+            self.point.start_tracking(env)
+
+    def pixel_to_plane(self, pixel: FloatArray) -> FloatArray:
+        """The point of the tip's plane (z = 0 of the stage frame) imaged at ``pixel``."""
+        r2 = self.camera.R[:2, :2]
+        xy = np.linalg.solve(
+            r2, (np.asarray(pixel) - self.camera.principal) * self.camera.pixel_size
+        )
+        return np.array([xy[0], xy[1], 0.0])
+
+    def start(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        """Draw the episode's stage angle and set the initial zoom."""
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+        angle = np.deg2rad(env.np_random.uniform(-STAGE_ANGLE_MAX_DEG, STAGE_ANGLE_MAX_DEG))
+        self._set_camera(env.model, self.zoom0, float(angle))
+
+    # -- Task ------------------------------------------------------------------------------
+    def true_features(self, data: mujoco.MjData) -> FloatArray | None:
+        return self.point.true(data)
+
+    def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        return self.point.measure(image)
+
+    def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
+        return self.point.jacobian(data, self.stage)
+
+    def metres_per_pixel(self, data: mujoco.MjData) -> float:
+        return self.camera.pixel_size
+
+    def info(self, time_s: float) -> dict[str, Any]:
+        return {"zoom": self.camera.zoom}
+
+    def _calibration(self) -> Calibration:
+        nominal = MicroscopeCamera(
+            self.camera.width, self.camera.height, height_m=self.camera.height_m
+        )
+        nominal.zoom = self.zoom0  # the nominal set-up: stage axes aligned with the image
+        body = self.scene.gripper_body
+        return Calibration(
+            K=nominal.K,
+            R=nominal.R,
+            t=np.array([0.0, 0.0, nominal.height_m]),
+            depth_m=nominal.height_m,
+            pixel_size_m=nominal.pixel_size,
+            robot_jacobian=lambda q: self.stage.screw_jacobian(q, body),
+        )
+
+    def calibration(self) -> Calibration:
+        return self._nominal

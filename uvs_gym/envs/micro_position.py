@@ -1,0 +1,108 @@
+"""MicroPosition-v0: 50 px steps of the microgripper under the microscope (thesis 5.2.2)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.micro import MICRO_FPS, MicroTask
+from uvs_gym.envs.point import WINDOW_PX
+
+FloatArray = NDArray[np.float64]
+
+START_MARGIN_PX = WINDOW_PX  # start and goal stay this far inside the image
+
+
+class MicroPositionTask(MicroTask):
+    """Step the tip by ``step_px`` in the image from a random start (thesis 5.2.2).
+
+    The goal is a fixed point of the workspace: the point imaged ``step_px`` away from the
+    start at the initial zoom. Its image ``desired_goal`` follows the optics, so a zoom change
+    moves (and scales) it about the image centre just as it moves the tip.
+    """
+
+    def __init__(self, zoom: float, zoom_schedule: object, step_px: FloatArray) -> None:
+        super().__init__(zoom, zoom_schedule)
+        self.step_px = step_px
+        self._goal = np.zeros(3)
+
+    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        self.start(env, options)
+        w, h = self.camera.width, self.camera.height
+        low = START_MARGIN_PX + np.maximum(-self.step_px, 0.0)
+        high = np.array([w - 1, h - 1]) - START_MARGIN_PX - np.maximum(self.step_px, 0.0)
+        start = env.np_random.uniform(low, high)
+        self.place_tip(env, start)
+        self._goal = self.pixel_to_plane(start + self.step_px)
+
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        target = self.camera.project(self._goal[None])[0]
+        return target, target
+
+
+class MicroPositionEnv(ServoEnv, EzPickle):
+    """Micropositioning: step the microgripper 50 px in x and in y (70.8 px) in the image.
+
+    The workstation of thesis 5.2: a Zyvex-style two-finger microgripper on PI M-111.1 x-y-z
+    stages under a Nikon SMZ1500 microscope, 640x480 camera at 33 Hz, orthographic (weak
+    perspective) with 6.18 um/px at 1X and 1.55 um/px at 4X (pixel size 6.18 um / zoom over
+    0.75-11.25X). The feature is the tip of the gripper's left finger (window-tracked in pixel
+    mode). The stage axes are turned against the image axes by an angle drawn per episode in
+    +-20 deg, which the nominal ``calibration`` does not know.
+
+    **Action space**: ``Box(-1.5e-3, 1.5e-3, (2,), float32)``: x and y stage velocities in m/s
+    (z is held).
+
+    **Observation space**: ``Dict`` of ``observation`` (2,) x, y encoder readings in m (50 nm
+    steps); ``achieved_goal`` (2,) the tip in px; ``desired_goal`` (2,) the goal in px.
+
+    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+
+    **Start and goal**: the tip starts at rest at a uniformly drawn pixel such that both it and
+    the goal (start + ``step_px``) lie at least 50 px inside the image; the goal is a fixed
+    point of the workspace (it follows zoom changes).
+
+    **Episode end**: success (true error within ``success_px``, 1 px) when
+    ``terminate_on_success``; the tip coming within 25 px of the border (``features_lost``);
+    truncated after 200 steps (6 s). ``info["error_m"]`` is the true error in metres on the
+    object plane (px x pixel size; the thesis tables report um); ``info["zoom"]`` the zoom.
+
+    Arguments: ``zoom`` (1.0; the thesis used 1 and 4), ``step_px`` ((50, 50); a number means
+    the same step in x and y), ``zoom_schedule`` (``[(time_s, zoom), ...]``, increasing times,
+    zoom changes during the episode), and the common ones: ``features``, ``noise_px`` (0.2),
+    ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0), ``terminate_on_success``
+    (True), ``render_mode``, ``calibration_error``.
+    """
+
+    metadata = {**ServoEnv.metadata, "render_fps": 33}  # noqa: RUF012
+
+    def __init__(
+        self,
+        zoom: float = 1.0,
+        step_px: float | tuple[float, float] = (50.0, 50.0),
+        zoom_schedule: list[tuple[float, float]] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs(type(self).__name__, kwargs, extra=("zoom", "step_px", "zoom_schedule"))
+        EzPickle.__init__(self, zoom=zoom, step_px=step_px, zoom_schedule=zoom_schedule, **kwargs)
+        task = MicroPositionTask(zoom, zoom_schedule, np.zeros(2))
+        task.step_px = _check_step(step_px, task.camera.width, task.camera.height)
+        model = task.scene.model
+        frame_skip = round((1.0 / MICRO_FPS) / model.opt.timestep)
+        super().__init__(model, task.stage, task, task.camera, frame_skip, **kwargs)
+
+
+def _check_step(step_px: object, width: int, height: int) -> FloatArray:
+    """One or two finite steps in px (a number: the same in x and y) that fit the image."""
+    try:
+        step = np.broadcast_to(np.asarray(step_px, dtype=float), (2,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f"step_px={step_px!r} must be a number or an (x, y) pair") from None
+    room = np.array([width - 1, height - 1]) - 2 * START_MARGIN_PX
+    if not np.isfinite(step).all() or np.any(np.abs(step) > room):
+        raise ValueError(f"step_px={step_px!r} must be finite and at most {room.tolist()} px")
+    return step

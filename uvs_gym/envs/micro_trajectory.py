@@ -1,0 +1,106 @@
+"""MicroTrajectory-v0: the microgripper follows square, circle and sine references (5.2.3)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from uvs_gym.envs.base import ServoEnv, check_kwargs, check_number
+from uvs_gym.envs.micro import MICRO_FPS, MicroTask
+from uvs_gym.envs.point import WINDOW_PX
+from uvs_gym.envs.schedule import TrajectorySchedule
+from uvs_gym.trajectories import REFERENCES, reference_path
+
+FloatArray = NDArray[np.float64]
+
+LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
+START_OFFSET_PX = 3.0  # the tip starts within this many px (per axis) of the start point
+
+
+class MicroTrajectoryTask(MicroTask):
+    """Midway targets along an image reference (pixels: the reference lives in the image,
+    so a zoom change does not move it; the tip's image does)."""
+
+    def __init__(self, zoom: float, zoom_schedule: object, schedule: TrajectorySchedule) -> None:
+        super().__init__(zoom, zoom_schedule)
+        self.trajectory = schedule
+
+    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+        self.start(env, options)
+        offset = env.np_random.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
+        self.place_tip(env, self.trajectory.target(0.0) + offset)
+
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        target = self.trajectory.target(time_s)
+        return target, target
+
+    def truncated(self, time_s: float) -> bool:
+        return self.trajectory.over(time_s)
+
+    def info(self, time_s: float) -> dict[str, Any]:
+        return {**super().info(time_s), "on_trajectory": self.trajectory.on_path(time_s)}
+
+
+class MicroTrajectoryEnv(ServoEnv, EzPickle):
+    """Trajectory following with the microgripper (thesis 5.2.3, Tables 5.5 and 5.6).
+
+    The workstation, feature, spaces and stage angle of ``MicroPosition-v0``; the desired
+    feature is the midway target of a linear interpolator moving ``n_p`` px per frame along
+    a reference in the 640x480 image (v_mid = n_p x 33 Hz, eq. 5.1). The episode is a 1 s
+    lead-in at the start point and one lap of the reference (to its end for the sine), then
+    truncated; ``info["on_trajectory"]`` marks the lap's frames (those Tables 5.5-5.6 use).
+
+    **References** (``uvs_gym.trajectories`` at 640x480): square of side 180 px, circle of
+    radius 90 px, one 320 px period of a sine of amplitude 60 px, centred in the image (at 1X
+    a 90 px radius is 556 um; at 4X 139 um).
+
+    Arguments: ``zoom`` (1.0), ``trajectory`` ("square" | "circle" | "sine", default
+    "circle"), ``n_p`` (px per frame, default 1.0: 33 px/s), ``reference_size`` (px),
+    ``zoom_schedule`` (``[(time_s, zoom), ...]``), and the common ones: ``features``,
+    ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
+    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
+    """
+
+    metadata = {**ServoEnv.metadata, "render_fps": 33}  # noqa: RUF012
+
+    def __init__(
+        self,
+        zoom: float = 1.0,
+        trajectory: str = "circle",
+        n_p: float = 1.0,
+        reference_size: float | None = None,
+        zoom_schedule: list[tuple[float, float]] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        extra = ("zoom", "trajectory", "n_p", "reference_size", "zoom_schedule")
+        check_kwargs(type(self).__name__, kwargs, extra=extra)
+        if trajectory not in REFERENCES:
+            raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
+        check_number("n_p", n_p, 0.0, strict=True)
+        if reference_size is not None:
+            check_number("reference_size", reference_size, 0.0, strict=True)
+        kwargs.setdefault("terminate_on_success", False)
+        EzPickle.__init__(
+            self,
+            zoom=zoom,
+            trajectory=trajectory,
+            n_p=n_p,
+            reference_size=reference_size,
+            zoom_schedule=zoom_schedule,
+            **kwargs,
+        )
+        path = reference_path(trajectory, width=640, height=480, size=reference_size)
+        if not path.fits(640, 480, margin=WINDOW_PX / 2):
+            raise ValueError(
+                f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
+                f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
+            )
+        schedule = TrajectorySchedule(path, n_p, MICRO_FPS, round(LEAD_IN_S * MICRO_FPS))
+        task = MicroTrajectoryTask(zoom, zoom_schedule, schedule)
+        self.trajectory, self.n_p = trajectory, float(n_p)
+        model = task.scene.model
+        frame_skip = round((1.0 / MICRO_FPS) / model.opt.timestep)
+        super().__init__(model, task.stage, task, task.camera, frame_skip, **kwargs)

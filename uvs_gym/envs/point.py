@@ -1,0 +1,68 @@
+"""A point feature on a moving body: projected in model mode, window-tracked in pixel mode."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvs_gym.sim.axes import ServoAxes
+from uvs_gym.vision import WindowTracker
+
+if TYPE_CHECKING:
+    from uvs_gym.envs.base import ServoEnv
+
+FloatArray = NDArray[np.float64]
+WINDOW_PX = 50  # the thesis's tracking window (5.1.2, 5.2)
+
+
+class Projector(Protocol):
+    """What a point feature needs of a camera (pinhole or microscope)."""
+
+    def project(self, points_world: FloatArray) -> FloatArray: ...
+
+    def projection_jacobian(self, point_world: FloatArray) -> FloatArray: ...
+
+    def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool: ...
+
+
+class TrackedPoint:
+    """One image point: the projection of ``local`` (a point of ``body``) through the true
+    camera, and its measurement by a 50x50 window tracker (thesis 5.1.2, 5.2).
+
+    The feature is lost once it comes within half a window of the image border (the window
+    would leave the image), in both feature modes.
+    """
+
+    def __init__(self, camera: Projector, body: int, local: ArrayLike, search: int = 20) -> None:
+        self.camera = camera
+        self.body = body
+        self.local = np.asarray(local, dtype=float).reshape(1, 3)
+        self.tracker = WindowTracker(window=WINDOW_PX, search=search)
+
+    def world(self, data: mujoco.MjData) -> FloatArray:
+        """The point in the world frame, (3,)."""
+        return (data.xpos[self.body] + self.local @ data.xmat[self.body].reshape(3, 3).T)[0]
+
+    def true(self, data: mujoco.MjData) -> FloatArray | None:
+        pixel = self.camera.project(self.world(data)[None])
+        return pixel.ravel() if self.camera.in_image(pixel, WINDOW_PX / 2) else None
+
+    def start_tracking(self, env: ServoEnv, at: FloatArray | None = None) -> None:
+        """Take the tracker's template from the current image, around ``at`` (default: the
+        true point, as an operator selecting the feature would)."""
+        mujoco.mj_kinematics(env.model, env.data)
+        centre = self.true(env.data) if at is None else at
+        if centre is None:
+            raise RuntimeError("the tracked point is not in view at the start")
+        self.tracker.init(env.camera_image(), centre)
+
+    def measure(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        return self.tracker.update(image)
+
+    def jacobian(self, data: mujoco.MjData, axes: ServoAxes) -> FloatArray:
+        """True d(pixel)/d(actuated q), (2, n)."""
+        p = self.world(data)
+        return self.camera.projection_jacobian(p) @ axes.point_jacobian(data, p, self.body)
