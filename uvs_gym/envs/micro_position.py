@@ -30,12 +30,24 @@ class MicroPositionTask(MicroTask):
         self.step_px = step_px
         self._goal = np.zeros(3)
 
+    def start_region(self) -> tuple[FloatArray, FloatArray]:
+        """Pixels where the tip may start: it and the goal stay 50 px inside the image, also
+        after the schedule's largest zoom-in (which scales offsets from the centre)."""
+        centre = self.camera.principal
+        ratio = max([1.0] + [z / self.zoom0 for _, z in self.schedule])
+        reach = (centre - START_MARGIN_PX) / ratio  # |offset from the centre| allowed
+        low = centre - reach + np.maximum(-self.step_px, 0.0)
+        high = centre + reach - np.maximum(self.step_px, 0.0)
+        if np.any(high < low):
+            raise ValueError(
+                f"step_px={self.step_px.tolist()} does not fit the view (at most "
+                f"{(2 * reach).round(1).tolist()} px with this zoom schedule)"
+            )
+        return low, high
+
     def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
         self.start(env, options)
-        w, h = self.camera.width, self.camera.height
-        low = START_MARGIN_PX + np.maximum(-self.step_px, 0.0)
-        high = np.array([w - 1, h - 1]) - START_MARGIN_PX - np.maximum(self.step_px, 0.0)
-        start = env.np_random.uniform(low, high)
+        start = env.np_random.uniform(*self.start_region())
         self.place_tip(env, start)
         self._goal = self.pixel_to_plane(start + self.step_px)
 
@@ -63,8 +75,9 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
 
     **Start and goal**: the tip starts at rest at a uniformly drawn pixel such that both it and
-    the goal (start + ``step_px``) lie at least 50 px inside the image; the goal is a fixed
-    point of the workspace (it follows zoom changes).
+    the goal (start + ``step_px``) lie at least 50 px inside the image, also after the zoom
+    schedule's largest zoom-in (zooming in scales offsets from the image centre, so the start
+    region shrinks towards the centre); the goal is a fixed point of the workspace.
 
     **Episode end**: success (true error within ``success_px``, 1 px) when
     ``terminate_on_success``; the tip coming within 25 px of the border (``features_lost``);
@@ -89,20 +102,19 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     ) -> None:
         check_kwargs(type(self).__name__, kwargs, extra=("zoom", "step_px", "zoom_schedule"))
         EzPickle.__init__(self, zoom=zoom, step_px=step_px, zoom_schedule=zoom_schedule, **kwargs)
-        task = MicroPositionTask(zoom, zoom_schedule, np.zeros(2))
-        task.step_px = _check_step(step_px, task.camera.width, task.camera.height)
+        task = MicroPositionTask(zoom, zoom_schedule, _check_step(step_px))
+        task.start_region()  # the step must fit the view (ValueError otherwise)
         model = task.scene.model
         frame_skip = round((1.0 / MICRO_FPS) / model.opt.timestep)
         super().__init__(model, task.stage, task, task.camera, frame_skip, **kwargs)
 
 
-def _check_step(step_px: object, width: int, height: int) -> FloatArray:
-    """One or two finite steps in px (a number: the same in x and y) that fit the image."""
+def _check_step(step_px: object) -> FloatArray:
+    """One or two finite steps in px (a number: the same in x and y)."""
     try:
         step = np.broadcast_to(np.asarray(step_px, dtype=float), (2,)).copy()
     except (TypeError, ValueError):
         raise ValueError(f"step_px={step_px!r} must be a number or an (x, y) pair") from None
-    room = np.array([width - 1, height - 1]) - 2 * START_MARGIN_PX
-    if not np.isfinite(step).all() or np.any(np.abs(step) > room):
-        raise ValueError(f"step_px={step_px!r} must be finite and at most {room.tolist()} px")
+    if not np.isfinite(step).all():
+        raise ValueError(f"step_px={step_px!r} must be finite")
     return step

@@ -1,0 +1,238 @@
+"""MicroPosition-v0 and MicroTrajectory-v0: the microscope, the stage, the zoom, the contract."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from tests.conftest import INFO_KEYS
+from uvs_gym.metrics import accuracy_precision
+
+POSITION = "uvs_gym/MicroPosition-v0"
+TRAJECTORY = "uvs_gym/MicroTrajectory-v0"
+MICRO_IDS = (POSITION, TRAJECTORY)
+
+
+def true_jacobian_step(env: gym.Env, obs: dict, gain: float = 4.0) -> np.ndarray:
+    """Test-only proportional controller on the true Jacobian (m/s)."""
+    jac = env.unwrapped.true_jacobian()
+    return -gain * np.linalg.pinv(jac) @ (obs["achieved_goal"] - obs["desired_goal"])
+
+
+@pytest.mark.parametrize("env_id", MICRO_IDS)
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_env_checkers(env_id: str, features: str) -> None:
+    env = gym.make(env_id, features=features)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+        sb3_checker.check_env(env.unwrapped, warn=True)
+    env.close()
+    documented = "symmetric and normalized"  # the action is in m/s by contract
+    assert [str(w.message) for w in caught if documented not in str(w.message)] == []
+
+
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+def test_contract_and_calibration(zoom: float) -> None:
+    env = gym.make(POSITION, zoom=zoom)
+    obs, info = env.reset(seed=0)
+    assert set(info) == INFO_KEYS | {"zoom"} and info["zoom"] == zoom
+    np.testing.assert_allclose(env.action_space.high, 1.5e-3, rtol=1e-6)
+    assert env.unwrapped.dt == pytest.approx(1.0 / 33.0, rel=1e-3)
+    assert env.unwrapped.metadata["render_fps"] == 33
+    assert info["true_error_px"] == pytest.approx(np.hypot(50.0, 50.0))
+    pixel = 6.18e-6 / zoom
+    assert info["error_m"] == pytest.approx(info["true_error_px"] * pixel)
+    cal = env.unwrapped.calibration
+    assert cal.pixel_size_m == pytest.approx(pixel)
+    np.testing.assert_allclose(cal.jacobian(obs["observation"])[:3], np.eye(3)[:, :2], atol=1e-12)
+    # encoders read in 50 nm steps
+    np.testing.assert_allclose(obs["observation"] / 50e-9, np.round(obs["observation"] / 50e-9))
+
+
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_pixel_size_and_stage_angle(zoom: float, features: str) -> None:
+    """Moving the x stage by d moves the feature by d / pixel size, along the episode's
+    stage direction in the image (rotated by its unknown angle), within 1 %."""
+    env = gym.make(POSITION, zoom=zoom, features=features, noise_px=0.0, latency_frames=0)
+    obs, _ = env.reset(seed=3)
+    u = env.unwrapped
+    start_q, start_s = obs["observation"].copy(), obs["achieved_goal"].copy()
+    for _ in range(20):
+        obs, *_ = env.step(np.array([0.6e-3 / zoom, 0.0]))
+    for _ in range(10):
+        obs, *_ = env.step(np.zeros(2))
+    moved = obs["observation"] - start_q
+    shift = obs["achieved_goal"] - start_s
+    expected_px = abs(moved[0]) / (6.18e-6 / zoom)
+    assert expected_px > 50.0 and abs(moved[1]) < 1e-7
+    assert np.linalg.norm(shift) == pytest.approx(expected_px, rel=0.01)
+    angle = u.task.camera.angle
+    direction = np.array([np.cos(angle), np.sin(angle)])  # image of the stage x axis
+    np.testing.assert_allclose(shift / np.linalg.norm(shift), direction, atol=0.01)
+
+
+def test_stage_angles_differ_between_episodes() -> None:
+    env = gym.make(POSITION)
+    angles = set()
+    for seed in range(5):
+        env.reset(seed=seed)
+        angles.add(round(env.unwrapped.task.camera.angle, 6))
+    assert len(angles) == 5 and max(abs(a) for a in angles) <= np.deg2rad(20.0)
+
+
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+def test_model_and_pixel_feature_agree(zoom: float) -> None:
+    env = gym.make(POSITION, zoom=zoom, features="pixels", latency_frames=0)
+    obs, _ = env.reset(seed=1)
+    u = env.unwrapped
+    worst = 0.0
+    for _ in range(60):
+        obs, _, terminated, _, info = env.step(true_jacobian_step(env, obs, gain=2.0))
+        assert info["features_valid"] and not terminated
+        worst = max(worst, float(np.abs(obs["achieved_goal"] - u.task.true_features(u.data)).max()))
+    assert worst < 0.5
+
+
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_true_jacobian_step_settles_within_a_pixel(zoom: float, features: str) -> None:
+    env = gym.make(POSITION, zoom=zoom, features=features, terminate_on_success=False)
+    obs, info = env.reset(seed=2)
+    assert info["true_error_px"] == pytest.approx(70.71, abs=0.01)
+    errors = []
+    for _ in range(120):
+        obs, _, terminated, _, info = env.step(true_jacobian_step(env, obs))
+        errors.append(info["true_error_px"])
+        assert not terminated
+    assert max(errors[-30:]) < 1.0
+
+
+def test_zoom_schedule_changes_the_optics_not_the_calibration() -> None:
+    env = gym.make(POSITION, zoom=1.0, zoom_schedule=[(0.5, 4.0)], noise_px=0.0, latency_frames=0)
+    obs, info = env.reset(seed=4)
+    u = env.unwrapped
+    centre = u.task.camera.principal
+    calibration = u.calibration
+    before = None
+    for _ in range(40):
+        previous = obs
+        obs, _, terminated, _, info = env.step(np.zeros(2))
+        assert not terminated
+        if info["zoom"] == 4.0 and before is None:
+            before = previous
+            for key in ("achieved_goal", "desired_goal"):  # both scale about the centre
+                np.testing.assert_allclose(
+                    obs[key] - centre, 4.0 * (previous[key] - centre), atol=1e-6
+                )
+            assert info["time_s"] == pytest.approx(0.5, abs=1.0 / 33)
+    assert before is not None
+    assert u.calibration is calibration and calibration.pixel_size_m == pytest.approx(6.18e-6)
+
+
+def test_zoom_change_in_pixel_mode_keeps_tracking() -> None:
+    env = gym.make(POSITION, zoom=1.0, features="pixels", zoom_schedule=[(0.3, 4.0)])
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    for _ in range(30):
+        obs, _, terminated, _, info = env.step(np.zeros(2))
+        assert info["features_valid"] and not terminated
+    assert info["zoom"] == 4.0
+    assert np.abs(obs["achieved_goal"] - u.task.true_features(u.data)).max() < 1.0
+
+
+@pytest.mark.parametrize("trajectory", ["square", "circle", "sine"])
+def test_micro_trajectory_lap(trajectory: str) -> None:
+    env = gym.make(TRAJECTORY, trajectory=trajectory, zoom=4.0, n_p=2.0)
+    obs, _ = env.reset(seed=0)
+    previous = obs["desired_goal"]
+    errors, steps = [], 0
+    while True:
+        u = env.unwrapped
+        velocity = (obs["desired_goal"] - previous) / u.dt
+        previous = obs["desired_goal"]
+        error = obs["achieved_goal"] - obs["desired_goal"]
+        action = np.linalg.pinv(u.true_jacobian()) @ (velocity - 4.0 * error)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if info["on_trajectory"]:
+            errors.append(info["true_error_px"])
+        if terminated or truncated:
+            break
+    assert truncated and not info["features_lost"]
+    assert steps == 33 + u.task.trajectory.lap_frames
+    accuracy, _ = accuracy_precision(np.array(errors))
+    assert accuracy < 3.0  # 66 px/s behind a 1-frame latency and the stage's velocity lag
+
+
+def test_seeded_determinism_and_pickle() -> None:
+    actions = np.random.default_rng(0).uniform(-1e-3, 1e-3, (50, 2))
+
+    def rollout(env: gym.Env) -> bytes:
+        out = [env.reset(seed=8)]
+        out += [env.step(a) for a in actions]
+        return pickle.dumps(out)
+
+    for env_id in MICRO_IDS:
+        a = gym.make(env_id, zoom=4.0, zoom_schedule=[(0.5, 2.0)])
+        b = gym.make(env_id, zoom=4.0, zoom_schedule=[(0.5, 2.0)])
+        first = rollout(a)
+        assert first == rollout(b)
+        assert rollout(pickle.loads(pickle.dumps(a.unwrapped))) == first
+
+
+def test_bad_input() -> None:
+    for env_id in MICRO_IDS:
+        for kwargs, pattern in [
+            ({"zoom": 0.5}, "0.75-11.25"),
+            ({"zoom": 12.0}, "0.75-11.25"),
+            ({"zoom": "4X"}, "zoom"),
+            ({"zoom_schedule": [(2.0, 4.0), (1.0, 1.0)]}, "increase"),
+            ({"zoom_schedule": [(1.0, 20.0)]}, "0.75-11.25"),
+            ({"zoom_schedule": [(-1.0, 2.0)]}, "time"),
+            ({"zoom_schedule": [(1.0,)]}, "pairs"),
+            ({"zoom_schedule": "4X at 1 s"}, "list"),
+            ({"features": "ccd"}, "features"),
+            ({"trajectory_size": 3}, "unknown argument"),
+        ]:
+            with pytest.raises(ValueError, match=pattern):
+                gym.make(env_id, **kwargs)
+    for step in ((600.0, 0.0), (np.nan, 1.0), "big", (1.0, 2.0, 3.0)):
+        with pytest.raises(ValueError, match="step_px"):
+            gym.make(POSITION, step_px=step)
+    with pytest.raises(ValueError, match="trajectory"):
+        gym.make(TRAJECTORY, trajectory="zigzag")
+    env = gym.make(POSITION)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.inf, 0.0]))
+    _, _, _, _, info = env.step(np.array([1.0, 0.0]))  # 1 m/s: clipped to 1.5 mm/s
+    assert info["action_clipped"]
+
+
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_gripper_leaving_the_view_ends_the_episode_cleanly(features: str) -> None:
+    env = gym.make(POSITION, zoom=4.0, features=features)
+    env.reset(seed=0)
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = env.step(np.array([1.5e-3, 1.5e-3]))
+        assert np.isfinite(reward) and env.observation_space.contains(obs)
+        if terminated or truncated:
+            break
+    assert terminated and info["features_lost"] and not info["features_valid"]
+
+
+def test_step_size_argument() -> None:
+    env = gym.make(POSITION, step_px=30.0)
+    _, info = env.reset(seed=0)
+    assert info["true_error_px"] == pytest.approx(np.hypot(30.0, 30.0))
+    env = gym.make(POSITION, step_px=(-40.0, 10.0))
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs["desired_goal"] - obs["achieved_goal"], [-40, 10], atol=1.5)
