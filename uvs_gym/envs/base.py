@@ -111,6 +111,7 @@ COMMON_KWARGS = (
     "terminate_on_success",
     "render_mode",
     "calibration_error",
+    "dropout_prob",
 )
 
 
@@ -149,8 +150,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     Common keyword arguments (DESIGN.md §3): ``features`` ("model" | "pixels"), ``noise_px``,
     ``latency_frames``, ``reward_type`` ("dense" | "sparse"), ``success_px``,
-    ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array") and
-    ``calibration_error``.
+    ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array"),
+    ``calibration_error`` and ``dropout_prob`` (the chance that a frame's measurement is
+    dropped: ``info["features_valid"]`` False, the last valid features held, not lost).
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 30}  # noqa: RUF012
@@ -171,6 +173,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         terminate_on_success: bool = True,
         render_mode: str | None = None,
         calibration_error: float = 0.0,
+        dropout_prob: float = 0.0,
     ) -> None:
         _check_choice("features", features, FEATURE_MODES)
         _check_choice("reward_type", reward_type, REWARD_TYPES)
@@ -180,6 +183,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         check_number("latency_frames", latency_frames, 0, integer=True)
         check_number("success_px", success_px, 0.0, strict=True)
         check_number("calibration_error", calibration_error, 0.0)
+        check_number("dropout_prob", dropout_prob, 0.0)
+        if dropout_prob >= 1.0:
+            raise ValueError(f"dropout_prob={dropout_prob!r} must be in [0, 1)")
         self.model = model
         self.data = mujoco.MjData(model)
         self.robot = robot
@@ -194,12 +200,13 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
         self.calibration_error = float(calibration_error)
+        self.dropout_prob = float(dropout_prob)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
         self._frame: NDArray[np.uint8] | None = None  # the image of the current step, if any
         self._nominal = task.calibration()
         self._calibration = self._nominal
-        self._history: deque[FloatArray] = deque(maxlen=self.latency_frames + 1)
+        self._history: deque[tuple[FloatArray, bool]] = deque(maxlen=self.latency_frames + 1)
         self._last_valid = np.zeros(task.n_features)
         self._closed = False
 
@@ -252,12 +259,12 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     def _observe(self, measured: FloatArray | None) -> tuple[FloatArray, bool]:
         """Push a measurement through the latency line; return the delayed features and
-        whether they are valid (lost features hold the last valid value)."""
+        whether they were valid (an invalid frame holds the last valid value)."""
         valid = measured is not None
         if measured is not None:
             self._last_valid = measured
-        self._history.append(self._last_valid)
-        return self._history[0], valid
+        self._history.append((self._last_valid, valid))
+        return self._history[0]
 
     # -- gymnasium API ----------------------------------------------------------------------
     def reset(
@@ -276,8 +283,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self._history.clear()
         self._last_valid = measured
         for _ in range(self.latency_frames + 1):
-            self._history.append(measured)
-        obs, info = self._result(measured, true, True, False)
+            self._history.append((measured, True))
+        obs, info = self._result(measured, true, True, False, False)
         return obs, info
 
     def step(
@@ -297,20 +304,21 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         self.task.on_frame(self)
         measured, true = self.measure()
+        lost = true is None or measured is None  # out of view, or the vision pipeline failed
+        if not lost and self.dropout_prob and self.np_random.random() < self.dropout_prob:
+            measured = None  # a dropped frame: invalid, not lost
         features, valid = self._observe(measured)
-        obs, info = self._result(features, true, valid, bool((clipped != a).any()))
-        lost = info["features_lost"]
+        obs, info = self._result(features, true, valid, lost, bool((clipped != a).any()))
         reward = float(self._reward(info["error_px"]))
         terminated = lost or (self.terminate_on_success and info["is_success"])
         truncated = not terminated and self.task.truncated(info["time_s"])
         return obs, reward, bool(terminated), truncated, info
 
     def _result(
-        self, features: FloatArray, true: FloatArray | None, valid: bool, clipped: bool
+        self, features: FloatArray, true: FloatArray | None, valid: bool, lost: bool, clipped: bool
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         time_s = float(self.data.time)
         desired, true_desired = self.task.desired(time_s)
-        lost = true is None or not valid
         error_px = _norm(features - desired)
         true_error = np.inf if true is None else _norm(true - true_desired)
         obs = {
@@ -323,7 +331,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             "error_px": error_px,
             "true_error_px": true_error,
             "error_m": true_error * self.task.metres_per_pixel(self.data),
-            "features_valid": valid,
+            "features_valid": valid and not lost,
             "features_lost": lost,
             "time_s": time_s,
             "action_clipped": clipped,

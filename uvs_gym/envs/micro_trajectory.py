@@ -53,6 +53,14 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
     lead-in at the start point and one lap of the reference (to its end for the sine), then
     truncated; ``info["on_trajectory"]`` marks the lap's frames (those Tables 5.5-5.6 use).
 
+    **Action space**: ``Box(-1.5e-3, 1.5e-3, (2,), float32)``: x and y stage velocities in m/s.
+
+    **Observation space**: ``Dict`` of ``observation`` (2,) x, y encoder readings in m;
+    ``achieved_goal`` (2,) the tip in px; ``desired_goal`` (2,) the current midway target in px.
+
+    **Zoom changes** (``zoom_schedule``) scale the tip's image about the image centre while the
+    reference stays in the image: keep the reference small enough to stay in view.
+
     **References** (``uvs_gym.trajectories`` at 640x480): square of side 180 px, circle of
     radius 90 px, one 320 px period of a sine of amplitude 60 px, centred in the image (at 1X
     a 90 px radius is 556 um; at 4X 139 um).
