@@ -1,0 +1,80 @@
+"""Running the study's episodes: in this process or on a local process pool."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+
+import gymnasium as gym
+import numpy as np
+
+import uvs_gym  # registers the ids; headless rendering by default
+from agents.factory import make
+from agents.runner import Episode, run_episode
+from agents.study.plan import Run
+
+gym.register_envs(uvs_gym)
+
+Job = tuple[int, Run, int]  # (run index, run, seed)
+
+
+def run_job(job: Job) -> tuple[int, Episode]:
+    """One episode of one run; a failure to build the env or agent is an episode failure."""
+    index, run, seed = job
+    kwargs = dict(run.env_kwargs)
+    if run.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = run.max_episode_steps
+    try:
+        env = gym.make(run.env_id, **kwargs)
+    except Exception as exc:
+        return index, _failed(seed, f"{type(exc).__name__}: {exc}")
+    try:
+        agent = make(run.agent, env, **run.agent_params)
+        return index, run_episode(env, agent, seed, jacobian_error=hasattr(agent, "estimator"))
+    except Exception as exc:
+        return index, _failed(seed, f"{type(exc).__name__}: {exc}")
+    finally:
+        env.close()
+
+
+def _failed(seed: int, message: str) -> Episode:
+    empty = np.zeros(0)
+    return Episode(
+        seed,
+        empty,
+        empty.reshape(0, 0),
+        empty.reshape(0, 0),
+        empty.reshape(0, 0),
+        empty.reshape(0, 0),
+        empty,
+        empty,
+        np.zeros(0, bool),
+        None,
+        None,
+        failed=message,
+    )
+
+
+def run_all(
+    runs: list[Run],
+    seeds: list[int],
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> list[list[Episode]]:
+    """Episodes per run, in seed order; ``workers`` > 1 uses a local process pool (the
+    episodes are deterministic given their seed, so the results do not depend on it)."""
+    jobs = [(i, run, seed) for i, run in enumerate(runs) for seed in seeds]
+    results: list[list[Episode]] = [[] for _ in runs]
+
+    def outcomes() -> Iterator[tuple[int, Episode]]:
+        if workers <= 1:
+            yield from map(run_job, jobs)
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+
+    for index, episode in outcomes():
+        results[index].append(episode)
+        if progress is not None:
+            progress(1)
+    return results

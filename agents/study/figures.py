@@ -1,0 +1,316 @@
+"""The study's figures (PNG), after the thesis's Figs. 5.4-5.23, from each run's first seed."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse
+
+from agents.runner import Episode
+from agents.study.plan import Run
+
+Results = list[tuple[Run, list[Episode]]]
+Figure = tuple[str, str]  # (caption, file name)
+
+
+def _first(results: Results, **match: object) -> list[tuple[Run, Episode]]:
+    """(run, first-seed episode) of the default-condition runs matching ``match``."""
+    out = []
+    for run, episodes in results:
+        values = {
+            "task": run.task,
+            "agent": run.agent,
+            "condition": run.condition,
+            **run.env_kwargs,
+        }
+        if (
+            all(values.get(k) == v for k, v in match.items())
+            and episodes
+            and not episodes[0].failed
+        ):
+            out.append((run, episodes[0]))
+    return out
+
+
+def _legend(ax: plt.Axes) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+
+
+def _save(fig: plt.Figure, out: Path, name: str, caption: str, figures: list[Figure]) -> None:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    figures.append((caption, name))
+
+
+def _image_plane(ax: plt.Axes, ep: Episode, width: int, height: int, title: str) -> None:
+    for k in range(ep.s.shape[1] // 2):
+        line = ax.plot(ep.s[:, 2 * k], ep.s[:, 2 * k + 1], lw=1)[0]
+        ax.plot(ep.s_star[:, 2 * k], ep.s_star[:, 2 * k + 1], ":", color=line.get_color(), lw=1)
+        ax.plot(*ep.s[0, 2 * k : 2 * k + 2], "o", color=line.get_color(), ms=4)
+        ax.plot(*ep.s_star[-1, 2 * k : 2 * k + 2], "x", color="k", ms=6)
+    ax.set_xlim(0, width)
+    ax.set_ylim(height, 0)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px)")
+
+
+def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.4-5.6 and 5.8-5.10: feature trajectories, error norms, control signals."""
+    found = [_first(results, task="shape-align", agent=a) for a in ("ibvs", "rls-gauss-newton")]
+    runs = [f[0] for f in found if f]
+    if not runs:
+        return
+    fig, axes = plt.subplots(2, len(runs), figsize=(5 * len(runs), 7), squeeze=False)
+    for col, (run, ep) in enumerate(runs):
+        _image_plane(axes[0, col], ep, 320, 240, f"{run.agent}: midpoints s (lines) to s* (x)")
+        axes[1, col].semilogy(ep.time_s, np.maximum(ep.true_error_px, 1e-3))
+        axes[1, col].axhline(1.0, color="k", ls=":", lw=0.8)
+        axes[1, col].set_xlabel("t (s)")
+        axes[1, col].set_ylabel("true error norm (px)")
+    _save(
+        fig,
+        out,
+        "shape_align.png",
+        "Shape alignment: features and error (Figs. 5.4-5.5, 5.8-5.9)",
+        figures,
+    )
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3), squeeze=False)
+    for col, (run, ep) in enumerate(runs):
+        for j, name in enumerate(("joint 2", "joint 4", "joint 6")):
+            axes[0, col].plot(ep.time_s[1:], ep.actions[:, j], label=name, lw=1)
+        axes[0, col].set_title(f"{run.agent}: joint velocity commands", fontsize=9)
+        axes[0, col].set_xlabel("t (s)")
+        axes[0, col].set_ylabel("rad/s")
+        axes[0, col].legend(fontsize=7)
+    _save(
+        fig,
+        out,
+        "shape_align_controls.png",
+        "Shape alignment: control signals (Figs. 5.6, 5.10)",
+        figures,
+    )
+
+
+def _trajectories(
+    results: Results,
+    out: Path,
+    figures: list[Figure],
+    task: str,
+    agent: str,
+    size: tuple[int, int],
+    name: str,
+    caption: str,
+    **match: object,
+) -> None:
+    picked = [
+        p
+        for path in ("square", "circle", "sine")
+        for p in _first(results, task=task, agent=agent, trajectory=path, **match)[:1]
+    ]
+    if not picked:
+        return
+    fig, axes = plt.subplots(2, len(picked), figsize=(4.2 * len(picked), 6.5), squeeze=False)
+    for col, (run, ep) in enumerate(picked):
+        _image_plane(
+            axes[0, col], ep, *size, f"{run.env_kwargs['trajectory']}: feature and midway targets"
+        )
+        frames = ep.on_trajectory if ep.on_trajectory is not None else slice(None)
+        axes[1, col].plot(ep.time_s[frames], ep.true_error_px[frames], lw=1)
+        axes[1, col].set_xlabel("t (s)")
+        axes[1, col].set_ylabel("tracking error (px)")
+    _save(fig, out, name, caption, figures)
+
+
+def micro_steps(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.17-5.18: step responses and control signals at 1X and 4X."""
+    panels = [
+        (z, p)
+        for z in (1.0, 4.0)
+        for p in _first(results, task="micro-position", zoom=z)
+        if p[0].agent in ("rls-gauss-newton", "rls-optimal", "ibvs")
+    ]
+    if not panels:
+        return
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
+    for col, zoom in enumerate((1.0, 4.0)):
+        for z, (run, ep) in panels:
+            if z != zoom:
+                continue
+            axes[0, col].plot(ep.time_s, ep.true_error_px, label=run.agent, lw=1)
+            axes[1, col].plot(ep.time_s[1:], ep.actions[:, 0] * 1e3, label=f"{run.agent} v_x", lw=1)
+        axes[0, col].set_title(f"{zoom:.0f}X: distance to the goal", fontsize=9)
+        axes[0, col].set_ylabel("px")
+        axes[1, col].set_ylabel("x stage command (mm/s)")
+        axes[1, col].set_xlabel("t (s)")
+        axes[0, col].legend(fontsize=7)
+    _save(
+        fig,
+        out,
+        "micro_steps.png",
+        "Micropositioning step responses and control signals (Figs. 5.17-5.18)",
+        figures,
+    )
+
+
+def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.22-5.23: accuracy (centre) and precision (half axis) per task and controller."""
+    tasks = (
+        ("position", "micro-position", None),
+        ("square", "micro-trajectory", "square"),
+        ("circle", "micro-trajectory", "circle"),
+        ("sine", "micro-trajectory", "sine"),
+    )
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    drawn = False
+    for col, zoom in enumerate((1.0, 4.0)):
+        ax = axes[col]
+        for agent, style in (("rls-gauss-newton", ":"), ("rls-optimal", "-")):
+            for x, (_label, task, path) in enumerate(tasks):
+                match = {"task": task, "agent": agent, "zoom": zoom}
+                if path:
+                    match["trajectory"] = path
+                picked = [
+                    (r, eps)
+                    for r, eps in results
+                    if r.condition == "default"
+                    and all(
+                        {"task": r.task, "agent": r.agent, **r.env_kwargs}.get(k) == v
+                        for k, v in match.items()
+                    )
+                ]
+                errors = [
+                    ep.error_m[ep.on_trajectory]
+                    if ep.on_trajectory is not None
+                    else ep.error_m[-33:]
+                    for _, eps in picked
+                    for ep in eps
+                    if not ep.failed
+                ]
+                if not errors:
+                    continue
+                e = np.concatenate(errors) * 1e6
+                ax.add_patch(
+                    Ellipse(
+                        (x, e.mean()),
+                        0.5,
+                        2 * e.std(),
+                        fill=False,
+                        ls=style,
+                        label=agent if x == 0 else None,
+                    )
+                )
+                ax.plot(x, e.mean(), "k.", ms=3)
+                drawn = True
+        ax.set_xticks(range(len(tasks)), [t[0] for t in tasks])
+        ax.set_xlim(-0.6, len(tasks) - 0.4)
+        ax.autoscale(axis="y")
+        ax.set_ylim(bottom=0)
+        ax.set_ylabel("error (um)")
+        ax.set_title(f"{zoom:.0f}X", fontsize=9)
+        _legend(ax)
+    if drawn:
+        _save(
+            fig,
+            out,
+            "ellipses.png",
+            "Accuracy and precision ellipses, Gauss-Newton (dotted) "
+            "and optimal (solid) (Figs. 5.22-5.23)",
+            figures,
+        )
+    else:
+        plt.close(fig)
+
+
+def jacobian_error(results: Results, out: Path, figures: list[Figure]) -> None:
+    """How fast the online estimates approach the true composite Jacobian."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    drawn = False
+    for ax, (task, match) in zip(
+        axes, (("shape-align", {}), ("micro-position", {"zoom": 1.0})), strict=True
+    ):
+        for run, ep in _first(results, task=task, **match):
+            if ep.jacobian_error is not None and np.isfinite(ep.jacobian_error).any():
+                ax.semilogy(ep.time_s, ep.jacobian_error, label=run.agent, lw=1)
+                drawn = True
+        ax.set_title(f"{task}: ||J_est - J|| / ||J||", fontsize=9)
+        ax.set_xlabel("t (s)")
+        _legend(ax)
+    if drawn:
+        _save(fig, out, "jacobian_error.png", "Jacobian estimate error against time", figures)
+    else:
+        plt.close(fig)
+
+
+def speed(results: Results, out: Path, figures: list[Figure]) -> None:
+    points = sorted(
+        (
+            30 * run.env_kwargs["n_p"],
+            float(
+                np.mean(
+                    [
+                        ep.true_error_px[ep.on_trajectory].mean()
+                        for ep in eps
+                        if not ep.failed and ep.on_trajectory is not None
+                    ]
+                )
+            ),
+        )
+        for run, eps in results
+        if run.task == "speed" and any(not e.failed for e in eps)
+    )
+    if not points:
+        return
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(*zip(*points, strict=True), "o-")
+    ax.axhline(7.65, color="k", ls=":", lw=0.8, label="thesis circle, 7.65 px (Table 5.1)")
+    ax.set_xlabel("target speed v_mid (px/s)")
+    ax.set_ylabel("accuracy (px)")
+    ax.legend(fontsize=7)
+    _save(fig, out, "speed.png", "PA10 circle: accuracy against target speed", figures)
+
+
+def all_figures(results: Results, out: Path) -> list[Figure]:
+    """Every figure the results allow, written to ``out``; (caption, file name) each."""
+    out.mkdir(parents=True, exist_ok=True)
+    figures: list[Figure] = []
+    makers: list[Callable[[Results, Path, list[Figure]], None]] = [
+        shape_align,
+        lambda r, o, f: _trajectories(
+            r,
+            o,
+            f,
+            "pa10-trajectory",
+            "rls-gauss-newton",
+            (320, 240),
+            "pa10_trajectories.png",
+            "PA10 trajectories and tracking error, RLS-Gauss-Newton (Figs. 5.11-5.13)",
+        ),
+        micro_steps,
+        lambda r, o, f: _trajectories(
+            r,
+            o,
+            f,
+            "micro-trajectory",
+            "rls-optimal",
+            (640, 480),
+            "micro_trajectories.png",
+            "Micro trajectories and tracking error at 1X, optimal control (Figs. 5.19-5.21)",
+            zoom=1.0,
+        ),
+        ellipses,
+        jacobian_error,
+        speed,
+    ]
+    for make in makers:
+        make(results, out, figures)
+    return figures

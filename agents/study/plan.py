@@ -1,0 +1,161 @@
+"""Which episodes the comparison study runs (thesis chapter 5, then robustness beyond it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from agents.factory import AGENT_NAMES
+
+TASKS = (
+    "shape-align",  # thesis 5.1.1: IBVS vs RLS-Gauss-Newton (and the others)
+    "pa10-trajectory",  # Table 5.1
+    "micro-position",  # Tables 5.3-5.4
+    "micro-trajectory",  # Tables 5.5-5.6
+    "zoom-change",  # beyond the thesis: 1X -> 4X during the episode
+    "robustness",  # noise, dropouts, latency, calibration error
+    "speed",  # PA10 circle accuracy against the target speed n_p x fps
+)
+PATHS = ("square", "circle", "sine")
+ZOOMS = (1.0, 4.0)
+ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
+
+
+@dataclass
+class Run:
+    """One (task, env kwargs, agent, condition) row of the study, run over the seeds."""
+
+    task: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    agent: str
+    kind: str  # "align" | "position" | "trajectory"
+    condition: str = "default"
+    key: Any = None  # the thesis lookup key: trajectory name, zoom, (zoom, trajectory)
+    max_episode_steps: int | None = None
+    agent_params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        args = ", ".join(f"{k}={v}" for k, v in self.env_kwargs.items())
+        return f"{self.task} [{args}] {self.agent} ({self.condition})"
+
+
+# (condition name, env kwargs) of the robustness table; "calibration error" only for IBVS
+CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("noise 0 px", {"noise_px": 0.0}),
+    ("noise 0.5 px", {"noise_px": 0.5}),
+    ("noise 2 px", {"noise_px": 2.0}),
+    ("dropout 20 %", {"dropout_prob": 0.2}),
+    ("latency 1 frame", {"latency_frames": 1}),
+    ("latency 3 frames", {"latency_frames": 3}),
+    ("calibration error 0 %", {"calibration_error": 0.0}),
+    ("calibration error 10 %", {"calibration_error": 0.1}),
+)
+
+
+def build_plan(
+    tasks: tuple[str, ...] = TASKS,
+    agents: tuple[str, ...] = AGENT_NAMES,
+    features: str = "model",
+    quick: bool = False,
+) -> list[Run]:
+    """The study's runs. ``quick``: one trajectory per family, a short step response and two
+    robustness conditions (for tests and a first look)."""
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise ValueError(f"unknown task(s) {bad}; valid: {list(TASKS)}")
+    bad = [a for a in agents if a not in AGENT_NAMES]
+    if bad:
+        raise ValueError(f"unknown agent(s) {bad}; valid: {list(AGENT_NAMES)}")
+    paths = ("circle",) if quick else PATHS
+    fast = {"n_p": 4.0} if quick else {}
+    base: dict[str, Any] = {"features": features, "terminate_on_success": False}
+    runs: list[Run] = []
+
+    def add(task: str, env_id: str, kwargs: dict[str, Any], kind: str, **more: Any) -> None:
+        for agent in agents:
+            runs.append(Run(task, env_id, {**base, **kwargs}, agent, kind, **more))
+
+    if "shape-align" in tasks:
+        add(
+            "shape-align",
+            "uvs_gym/PA10ShapeAlign-v0",
+            {},
+            "align",
+            max_episode_steps=90 if quick else None,
+        )
+    if "pa10-trajectory" in tasks:
+        for path in paths:
+            add(
+                "pa10-trajectory",
+                "uvs_gym/PA10Trajectory-v0",
+                {"trajectory": path, **fast},
+                "trajectory",
+                key=path,
+            )
+    if "micro-position" in tasks:
+        for zoom in ZOOMS:
+            add(
+                "micro-position",
+                "uvs_gym/MicroPosition-v0",
+                {"zoom": zoom},
+                "position",
+                key=zoom,
+                max_episode_steps=100 if quick else None,
+            )
+    if "micro-trajectory" in tasks:
+        for zoom in ZOOMS:
+            for path in paths:
+                add(
+                    "micro-trajectory",
+                    "uvs_gym/MicroTrajectory-v0",
+                    {"zoom": zoom, "trajectory": path, **fast},
+                    "trajectory",
+                    key=(zoom, path),
+                )
+    if "zoom-change" in tasks:
+        add(
+            "zoom-change",
+            "uvs_gym/MicroPosition-v0",
+            {"zoom": 1.0, "zoom_schedule": [(ZOOM_CHANGE_S, 4.0)]},
+            "position",
+            condition=f"zoom 1X -> 4X at {ZOOM_CHANGE_S:g} s",
+            max_episode_steps=330,
+        )
+    if "robustness" in tasks:
+        conditions = CONDITIONS[1:3] if quick else CONDITIONS
+        for name, kwargs in conditions:
+            calibration = "calibration_error" in kwargs
+            for env_id, extra, kind in (
+                ("uvs_gym/PA10ShapeAlign-v0", {}, "align"),
+                ("uvs_gym/MicroPosition-v0", {"zoom": 1.0}, "position"),
+            ):
+                for agent in agents:
+                    if calibration and agent != "ibvs":
+                        continue
+                    runs.append(
+                        Run(
+                            "robustness",
+                            env_id,
+                            {**base, **extra, **kwargs},
+                            agent,
+                            kind,
+                            condition=name,
+                            max_episode_steps=90 if quick else None,
+                        )
+                    )
+    if "speed" in tasks and "rls-gauss-newton" in agents:
+        for n_p in (1.0, 4.0) if quick else (0.5, 1.0, 2.0, 3.0, 4.0, 6.0):
+            runs.append(
+                Run(
+                    "speed",
+                    "uvs_gym/PA10Trajectory-v0",
+                    {**base, "trajectory": "circle", "n_p": n_p},
+                    "rls-gauss-newton",
+                    "trajectory",
+                    condition=f"v_mid {30 * n_p:g} px/s",
+                    key="circle",
+                )
+            )
+    return runs

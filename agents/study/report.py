@@ -1,0 +1,312 @@
+"""The study's tables (Markdown, also printed), with our numbers beside the thesis's."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+Row = dict[str, Any]
+
+
+def _f(value: Any, digits: int = 2, scale: float = 1.0) -> str:
+    if value is None:
+        return "-"
+    return f"{value * scale:.{digits}f}"
+
+
+def _thesis(row: Row, field: str, scale: float = 1.0) -> str:
+    entry = row.get("thesis") or {}
+    value = entry.get(field)
+    if value is None:
+        return "-"
+    return ("< " if entry.get("bound") else "") + _f(value, 2, scale)
+
+
+def _table(header: list[str], lines: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(line) + " |" for line in lines]
+    return "\n".join(out)
+
+
+def _rows(rows: list[Row], task: str, condition: str | None = "default") -> list[Row]:
+    return [
+        r for r in rows if r["task"] == task and (condition is None or r["condition"] == condition)
+    ]
+
+
+def _ok(row: Row) -> str:
+    return f"{100 * row['success_rate']:.0f} %" + (" (failed)" if row["failures"] else "")
+
+
+def shape_align_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            r["agent"],
+            _f(r["final_true_error_px"]),
+            _f(r["final_true_error_p95_px"]),
+            _f(r["final_true_error_m"], 2, 1e3),
+            _f(r["accuracy_px"]),
+            _ok(r),
+            _thesis(r, "accuracy"),
+        ]
+        for r in _rows(rows, "shape-align")
+    ]
+    return _table(
+        [
+            "agent",
+            "final error px (median)",
+            "p95 px",
+            "final error mm",
+            "last-second accuracy px",
+            "success",
+            "thesis final error px",
+        ],
+        lines,
+    )
+
+
+def pa10_trajectory_table(rows: list[Row]) -> str:
+    lines = []
+    for r in _rows(rows, "pa10-trajectory"):
+        alt = (r.get("thesis") or {}).get("alt") or {}
+        lines.append(
+            [
+                r["env_kwargs"]["trajectory"],
+                r["agent"],
+                _f(r["accuracy_px"]),
+                _f(r["precision_px"]),
+                _f(r["accuracy_m"], 2, 100),
+                _f(r["precision_m"], 2, 100),
+                _thesis(r, "accuracy"),
+                _thesis(r, "precision"),
+                _f(alt.get("accuracy")),
+                _f(alt.get("precision")),
+                _ok(r),
+            ]
+        )
+    return _table(
+        [
+            "reference",
+            "agent",
+            "acc px",
+            "prec px",
+            "acc cm",
+            "prec cm",
+            "thesis acc px",
+            "thesis prec px",
+            "thesis acc cm",
+            "thesis prec cm",
+            "lap completed",
+        ],
+        lines,
+    )
+
+
+def micro_position_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            _f(r["env_kwargs"]["zoom"], 0) + "X",
+            r["agent"],
+            _f(r["settling_time_s"]),
+            _f(r["accuracy_m"], 2, 1e6),
+            _f(r["precision_m"], 2, 1e6),
+            _f(r["final_true_error_px"]),
+            _ok(r),
+            _thesis(r, "settling_time_s"),
+            _thesis(r, "accuracy"),
+            _thesis(r, "precision"),
+        ]
+        for r in _rows(rows, "micro-position")
+    ]
+    return _table(
+        [
+            "zoom",
+            "agent",
+            "t_s s",
+            "acc um",
+            "prec um",
+            "final px",
+            "settled <1 px",
+            "thesis t_s s",
+            "thesis acc um",
+            "thesis prec um",
+        ],
+        lines,
+    )
+
+
+def micro_trajectory_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            _f(r["env_kwargs"]["zoom"], 0) + "X",
+            r["env_kwargs"]["trajectory"],
+            r["agent"],
+            _f(r["accuracy_m"], 2, 1e6),
+            _f(r["precision_m"], 2, 1e6),
+            _f(r["accuracy_px"]),
+            _thesis(r, "accuracy"),
+            _thesis(r, "precision"),
+            _ok(r),
+        ]
+        for r in _rows(rows, "micro-trajectory")
+    ]
+    return _table(
+        [
+            "zoom",
+            "reference",
+            "agent",
+            "acc um",
+            "prec um",
+            "acc px",
+            "thesis acc um",
+            "thesis prec um",
+            "lap completed",
+        ],
+        lines,
+    )
+
+
+def zoom_change_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            r["agent"],
+            _ok(r),
+            _f(r["settling_time_s"]),
+            _f(r["final_true_error_px"]),
+            _f(r["final_true_error_p95_px"]),
+        ]
+        for r in _rows(rows, "zoom-change", None)
+    ]
+    return _table(
+        [
+            "agent",
+            "settles again < 1 px",
+            "re-settling time s (after the change)",
+            "final px (median)",
+            "final px (p95)",
+        ],
+        lines,
+    )
+
+
+def robustness_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            r["env_id"].split("/")[-1],
+            r["condition"],
+            r["agent"],
+            _ok(r),
+            _f(r["final_true_error_px"]),
+            _f(r["final_true_error_p95_px"]),
+        ]
+        for r in _rows(rows, "robustness", None)
+    ]
+    return _table(
+        ["task", "condition", "agent", "success", "median final px", "p95 final px"], lines
+    )
+
+
+def speed_table(rows: list[Row]) -> str:
+    lines = [
+        [
+            r["condition"],
+            _f(r["accuracy_px"]),
+            _f(r["precision_px"]),
+            _f(r["accuracy_m"], 2, 100),
+            _ok(r),
+        ]
+        for r in _rows(rows, "speed", None)
+    ]
+    return _table(["target speed", "acc px", "prec px", "acc cm", "lap completed"], lines)
+
+
+def findings(rows: list[Row]) -> list[str]:
+    """The thesis's qualitative finding on the micro tasks, checked on our numbers:
+    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones."""
+    out = []
+    for zoom in (1.0, 4.0):
+
+        def acc(task: str, agent: str, path: str | None, zoom: float = zoom) -> float | None:
+            for r in rows:
+                kw = r["env_kwargs"]
+                if (
+                    (r["task"], r["agent"], r["condition"]) == (task, agent, "default")
+                    and kw.get("zoom") == zoom
+                    and kw.get("trajectory") == path
+                ):
+                    return r["accuracy_m"]
+            return None
+
+        for label, task, path, linear in (
+            ("positioning", "micro-position", None, True),
+            ("square", "micro-trajectory", "square", True),
+            ("circle", "micro-trajectory", "circle", False),
+            ("sine", "micro-trajectory", "sine", False),
+        ):
+            gn, opt = acc(task, "rls-gauss-newton", path), acc(task, "rls-optimal", path)
+            if gn is None or opt is None:
+                continue
+            better = "Gauss-Newton" if gn < opt else "optimal"
+            expected = "Gauss-Newton" if linear else "optimal"
+            verdict = "as in the thesis" if better == expected else "unlike the thesis"
+            out.append(
+                f"{zoom:.0f}X {label}: {better} is more accurate ({gn * 1e6:.2f} vs "
+                f"{opt * 1e6:.2f} um, Gauss-Newton vs optimal) - {verdict}."
+            )
+    return out
+
+
+SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
+    ("shape-align", "Shape alignment (thesis 5.1.1)", shape_align_table),
+    ("pa10-trajectory", "PA10 trajectory following (thesis Table 5.1)", pa10_trajectory_table),
+    (
+        "micro-position",
+        "Micropositioning, 50 px steps (thesis Tables 5.3 and 5.4)",
+        micro_position_table,
+    ),
+    (
+        "micro-trajectory",
+        "Micro trajectory following (thesis Tables 5.5 and 5.6)",
+        micro_trajectory_table,
+    ),
+    ("zoom-change", "Zoom change 1X -> 4X mid-episode (beyond the thesis)", zoom_change_table),
+    ("robustness", "Robustness (beyond the thesis)", robustness_table),
+    ("speed", "PA10 circle: accuracy against target speed v_mid = n_p x 30 Hz", speed_table),
+)
+
+
+def tables(rows: list[Row]) -> list[tuple[str, str]]:
+    """(title, Markdown table) for every section with rows."""
+    present = {r["task"] for r in rows}
+    return [(title, make(rows)) for task, title, make in SECTIONS if task in present]
+
+
+def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str]]) -> str:
+    """The whole report: the realism profile, every table, the findings and the figures."""
+    lines = [
+        "# uvs_gym agent comparison",
+        "",
+        "Simulation, not the thesis's hardware. Realism profile: "
+        f"features = {meta['features']}, pixel noise {meta['noise_px']} px (model mode), "
+        f"latency {meta['latency_frames']} frame(s), joint/stage velocity servos with lag and "
+        "saturation, camera 30 Hz (PA10) and 33 Hz (micro). "
+        f"Seeds: {meta['seeds']}. Thesis values come from the thesis's tables (source column "
+        "in summary.json); '-' where the thesis reports none.",
+        "",
+        "Accuracy and precision are the mean and standard deviation of the true error norm "
+        "(thesis 5.1.2): over the lap for trajectories, after settling (3 % band) for "
+        "positioning, over the last second for alignment; averaged over seeds.",
+    ]
+    for title, table in tables(rows):
+        lines += ["", f"## {title}", "", table]
+    found = findings(rows)
+    if found:
+        lines += ["", "## Findings", "", *[f"- {f}" for f in found]]
+    failed = [(r["agent"], r["task"], m) for r in rows for m in r["failures"]]
+    if failed:
+        lines += ["", "## Failed episodes", "", *[f"- {a} on {t}: {m}" for a, t, m in failed]]
+    if figures:
+        lines += ["", "## Figures"]
+        for caption, path in figures:
+            lines += ["", f"### {caption}", "", f"![{caption}]({path})"]
+    return "\n".join(lines) + "\n"

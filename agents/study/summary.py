@@ -1,0 +1,140 @@
+"""From episodes to the study's table rows (the ``rows`` of ``summary.json``).
+
+Per episode, by task kind (thesis 5.1-5.2 definitions, ``uvs_gym.metrics``):
+
+- align: accuracy and precision of the true error over the last second; success = final
+  true error below 1 px;
+- position: the response is the feature's distance to the goal; settling time = when it
+  stays within 3 % of the step (``settling_time``); accuracy and precision of the true error
+  after settling (over the last second if it never settles); success = settled and final
+  error below 1 px;
+- trajectory: accuracy and precision of the tracking error over the lap's frames; success =
+  the lap completed with the feature in view.
+
+A row averages the per-episode accuracy and precision over its seeds, takes the median
+settling time and the median and 95th percentile of the final true error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.runner import Episode
+from agents.study.plan import Run
+from agents.study.thesis import thesis_entry
+from uvs_gym.metrics import accuracy_precision, settling_time
+
+SUCCESS_PX = 1.0
+
+
+def _metres_per_px(ep: Episode) -> float:
+    good = np.isfinite(ep.error_m) & (ep.true_error_px > 0)
+    return float(np.median(ep.error_m[good] / ep.true_error_px[good])) if good.any() else np.nan
+
+
+def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
+    """Accuracy/precision (px and m), settling time and success of one episode."""
+    if ep.failed or len(ep.true_error_px) < 2:
+        return {"success": False, "failed": ep.failed or "no steps"}
+    e = ep.true_error_px
+    fps = 1.0 / float(np.median(np.diff(ep.time_s)))
+    last = slice(-max(1, round(fps)), None)  # the last second
+    settle = None
+    if run.kind == "trajectory":
+        frames = ep.on_trajectory if ep.on_trajectory is not None else np.ones(len(e), bool)
+        window = e[frames & np.isfinite(e)]
+        success = ep.truncated and not ep.features_lost
+    else:
+        window = e[last]
+        success = bool(np.isfinite(e[-1]) and e[-1] < SUCCESS_PX and not ep.features_lost)
+        if run.kind == "position" and np.isfinite(e).all():
+            start = _change_index(run, ep)
+            settle = _settled_at(run, ep.time_s[start:], e[start:])
+            if settle is not None:
+                window = e[ep.time_s >= settle]
+                settle -= ep.time_s[start]
+            success = success and settle is not None
+    if len(window) == 0 or not np.isfinite(window).all():
+        return {"success": False, "failed": None, "final_true_error_px": float(e[-1])}
+    accuracy, precision = accuracy_precision(window)
+    scale = _metres_per_px(ep)
+    return {
+        "success": bool(success),
+        "failed": None,
+        "accuracy_px": accuracy,
+        "precision_px": precision,
+        "accuracy_m": accuracy * scale,
+        "precision_m": precision * scale,
+        "settling_time_s": settle,
+        "final_true_error_px": float(e[-1]),
+        "final_true_error_m": float(ep.error_m[-1]),
+    }
+
+
+def _settled_at(run: Run, t: np.ndarray, e: np.ndarray) -> float | None:
+    """When the error settles: within 3 % of the step (thesis 5.2.2); after a zoom change,
+    whose jump is small, once it stays below 1 px."""
+    if run.env_kwargs.get("zoom_schedule"):
+        outside = np.flatnonzero(e >= SUCCESS_PX)
+        if len(outside) == 0:
+            return float(t[0])
+        return None if outside[-1] == len(e) - 1 else float(t[outside[-1] + 1])
+    try:
+        return settling_time(t, e, band=0.03, final=0.0)
+    except ValueError:  # no step to settle from
+        return None
+
+
+def _change_index(run: Run, ep: Episode) -> int:
+    """Where the measured response starts: the reset, or the zoom change if there is one."""
+    schedule = run.env_kwargs.get("zoom_schedule")
+    if not schedule:
+        return 0
+    return int(np.searchsorted(ep.time_s, schedule[-1][0] - 1e-9))
+
+
+def _mean(values: list[Any]) -> float | None:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
+def _median(values: list[Any]) -> float | None:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.median(v)) if v else None
+
+
+def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
+    """One ``summary.json`` row for ``run`` over its episodes (one per seed)."""
+    per = [episode_metrics(run, ep) for ep in episodes]
+    finals = [p.get("final_true_error_px") for p in per]
+    finite_finals = [f for f in finals if f is not None and np.isfinite(f)]
+    return {
+        "task": run.task,
+        "env_id": run.env_id,
+        "env_kwargs": {
+            k: (list(map(list, v)) if k == "zoom_schedule" else v)
+            for k, v in run.env_kwargs.items()
+        },
+        "agent": run.agent,
+        "condition": run.condition,
+        "seeds": [ep.seed for ep in episodes],
+        "success_rate": float(np.mean([p["success"] for p in per])) if per else 0.0,
+        "accuracy_px": _mean([p.get("accuracy_px") for p in per]),
+        "precision_px": _mean([p.get("precision_px") for p in per]),
+        "accuracy_m": _mean([p.get("accuracy_m") for p in per]),
+        "precision_m": _mean([p.get("precision_m") for p in per]),
+        "settling_time_s": _median([p.get("settling_time_s") for p in per])
+        if run.kind == "position"
+        else None,
+        "final_true_error_px": _median(finals),
+        "final_true_error_p95_px": float(np.percentile(finite_finals, 95))
+        if finite_finals
+        else None,
+        "final_true_error_m": _median([p.get("final_true_error_m") for p in per]),
+        "failures": [p["failed"] for p in per if p.get("failed")],
+        "thesis": thesis_entry(run.task, run.agent, run.key)
+        if run.condition == "default"
+        else None,
+    }

@@ -1,0 +1,113 @@
+"""The main job: every agent on every task of thesis chapter 5, beside the thesis's numbers.
+
+Writes ``summary.json`` (schema: agents/study/summary.schema.json), ``report.md`` with every
+table and figure, and the PNG figures to ``--out`` (default ``results/``); prints the tables.
+The exit code is 1 when an episode failed (the study goes on and reports it).
+
+    python scripts/compare_agents.py                 # the default study, 5 seeds
+    python scripts/compare_agents.py --quick         # 1 seed, short episodes (tests)
+    python scripts/compare_agents.py --tasks micro-position zoom-change --agents rls-optimal ibvs
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
+
+import argparse
+import json
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+from tqdm import tqdm
+
+from agents.factory import AGENT_NAMES
+from agents.study.execute import run_all
+from agents.study.figures import all_figures
+from agents.study.plan import TASKS, build_plan
+from agents.study.report import markdown, tables
+from agents.study.summary import summarize
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--quick", action="store_true", help="1 seed, short episodes")
+    parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default 0-4; quick: 0)")
+    parser.add_argument(
+        "--agents",
+        nargs="+",
+        default=list(AGENT_NAMES),
+        metavar="NAME",
+        help=f"agents, from {', '.join(AGENT_NAMES)}",
+    )
+    parser.add_argument(
+        "--tasks",
+        nargs="+",
+        default=list(TASKS),
+        metavar="TASK",
+        help=f"tasks, from {', '.join(TASKS)}",
+    )
+    parser.add_argument("--features", choices=("model", "pixels"), default="model")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    args = parser.parse_args(argv)
+    for name, given, valid in (("agent", args.agents, AGENT_NAMES), ("task", args.tasks, TASKS)):
+        bad = [g for g in given if g not in valid]
+        if bad:
+            parser.error(f"unknown {name}(s) {bad}; valid: {', '.join(valid)}")
+    if args.workers < 1:
+        parser.error("--workers must be >= 1")
+    return args
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for package in ("uvs_gym", "gymnasium", "mujoco", "numpy", "opencv-python-headless"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4])
+    runs = build_plan(tuple(args.tasks), tuple(args.agents), args.features, quick=args.quick)
+    start = time.perf_counter()
+    with tqdm(total=len(runs) * len(seeds), desc="episodes", unit="ep") as bar:
+        results = run_all(runs, seeds, workers=args.workers, progress=bar.update)
+    rows = [summarize(run, episodes) for run, episodes in zip(runs, results, strict=True)]
+    failed = sum(bool(ep.failed) for episodes in results for ep in episodes)
+    meta = {
+        "versions": versions(),
+        "seeds": seeds,
+        "features": args.features,
+        "noise_px": 0.2,
+        "latency_frames": 1,
+        "quick": args.quick,
+        "workers": args.workers,
+        "wall_time_s": time.perf_counter() - start,
+        "failed_episodes": failed,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    figures = all_figures(list(zip(runs, results, strict=True)), args.out)
+    (args.out / "summary.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (args.out / "report.md").write_text(markdown(rows, meta, figures))
+    for title, table in tables(rows):
+        print(f"\n{title}\n{table}")
+    print(
+        f"\n{len(runs) * len(seeds)} episodes in {meta['wall_time_s']:.0f} s "
+        f"({failed} failed); wrote {args.out / 'report.md'} and {args.out / 'summary.json'}"
+    )
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
