@@ -1,4 +1,4 @@
-# Set-up and the two entry points of the README. `make demo` / `make test` do everything on a
+# Set-up and the two entry points of the README. `make compare` / `make test` do everything on a
 # fresh machine: a virtual environment, the CPU build of torch first (a local wheel; otherwise
 # pip pulls a multi-GB CUDA build through stable-baselines3), then the project with its extras.
 PYTHON ?= python3
@@ -6,7 +6,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint clean
+.PHONY: compare demo test lint clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,9 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet torch==2.13.0
 	$(BIN)/pip install --quiet -e ".[rl,study,dev]"
 	touch $@
+
+compare: $(BIN)/.installed
+	$(BIN)/python scripts/compare_agents.py
 
 demo: $(BIN)/.installed
 	$(BIN)/python scripts/demo.py
