@@ -18,6 +18,27 @@ for the per-task gains and the measured stability margin.
 Episodes start by probing the Jacobian (thesis 5.2.1, ``agents.probing``) unless ``J0`` is
 given. ``feature_delay`` pairs ``Delta e`` with the joint motion that caused it when the camera
 lags the encoders by that many frames (``h_theta = theta_{k-d} - theta_{k-d-1}``).
+
+Discontinuities (a zoom change of the microscope). A zoom change scales the image about its
+centre: the desired features jump at once (the goal is a physical point) and the measured ones
+``feature_delay`` frames later (camera latency). Neither is a motion of the target, so:
+
+- *target jump*: when the target's step ``s*_k - s*_{k-1}`` differs from its last smooth step
+  by more than ``jump_px`` (default 5 px in one frame; the trajectory tasks' midway targets move
+  1 px per frame and turn corners by less than 2 px), the jump is not used as a velocity: no
+  dynamic term in the control law (and s*_{k+1} = s*_k for the optimal law) on that frame,
+  and, for the ``feature_delay`` frames in which the error mixes old-zoom features with the
+  new-zoom target, the agent holds the stage (zero velocity) instead of servoing on an error
+  that is not there. The estimator still gets the exact dynamic term (it removes the target's
+  step from ``Delta e``, which is right whatever its size);
+- *feature jump*: an innovation ``||Delta e - (de/dt) h_t - J h_theta||`` above
+  ``jump_px + jump_ratio ||J h_theta||`` (more than 5 px plus twice the predicted motion: far
+  beyond pixel noise) is taken for a jump of the sensor, not information about J: that update
+  is skipped and the estimator restarted (``JacobianEstimator.restart``: covariance back to
+  the probe's P0, pending step dropped), so RLS re-adapts to the new optics within a few moves
+  while forgetting (0.96) discards the old ones. A jump lasts one frame: the frame after one
+  is always used, so a J that is merely far off (3x after a 4x zoom) is corrected at once by
+  the restarted RLS instead of being refused forever.
 """
 
 from __future__ import annotations
@@ -33,13 +54,15 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from agents.base import Agent
-from agents.estimators import JacobianEstimator
+from agents.estimators import JacobianEstimator, RLSEstimator
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe
 
 FloatArray = NDArray[np.float64]
 
 PROBE_FRACTION = 0.1  # default probe speed: this fraction of each axis's speed bound
 RCOND = 1e-6  # pseudo-inverse: singular values below RCOND x the largest count as zero
+JUMP_PX = 5.0  # a target step or innovation this far (px) off the expected one is a jump
+JUMP_RATIO = 2.0  # ... for innovations: plus this many times the predicted motion ||J h||
 
 
 def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
@@ -74,6 +97,11 @@ class ServoState:
     prev_sd: FloatArray | None = None  # s*_{k-1}
     prev_t: float = 0.0
     t: float = 0.0  # time since the episode start (frames x T)
+    prev_step_sd: FloatArray | None = None  # s*_{k-1} - s*_{k-2} of the last smooth frame
+    hold: int = 0  # frames left to hold still after a target jump
+    n_target_jumps: int = 0  # target jumps seen this episode
+    n_feature_jumps: int = 0  # feature jumps (estimator restarts) this episode
+    jumped: bool = False  # the last update was a feature jump
 
 
 class ModelFreeAgent(Agent):
@@ -90,6 +118,9 @@ class ModelFreeAgent(Agent):
             bound (needs ``action_space``).
         probe_frames, settle_frames: probing schedule (``agents.probing``).
         feature_delay: frames by which the features lag the encoders (0 = thesis).
+        rcond: pseudo-inverse cut-off.
+        jump_px, jump_ratio: thresholds of the discontinuity handling (module docstring);
+            ``jump_px=None`` turns it off.
     """
 
     def __init__(
@@ -105,6 +136,8 @@ class ModelFreeAgent(Agent):
         settle_frames: int = SETTLE_FRAMES,
         feature_delay: int = 0,
         rcond: float = RCOND,
+        jump_px: float | None = JUMP_PX,
+        jump_ratio: float = JUMP_RATIO,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(estimator, JacobianEstimator):
@@ -137,6 +170,15 @@ class ModelFreeAgent(Agent):
         self.probe_frames, self.settle_frames = probe_frames, settle_frames
         self.feature_delay = feature_delay
         self.rcond = float(rcond)
+        jumps: tuple[tuple[str, float | None], ...] = (
+            ("jump_px", jump_px),
+            ("jump_ratio", jump_ratio),
+        )
+        for label, w in jumps:
+            if w is not None and (isinstance(w, bool) or not np.isfinite(w) or w < 0):
+                raise ValueError(f"{label} must be a finite number >= 0, got {w!r}")
+        self.jump_px = None if jump_px is None else float(jump_px)
+        self.jump_ratio = float(jump_ratio)
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -169,23 +211,70 @@ class ModelFreeAgent(Agent):
             if u is not None:
                 return u
             J0, P0 = state.probe.result()
-            state.estimator.reset(J0, P0 if state.estimator.P is not None else None)
+            # RLS: the covariance of the probe data, (DQ^T DQ)^-1 in the axes' units, so its
+            # gain is right on any scale (a fixed p0 = 1e4 / rad^2 would freeze an RLS on a
+            # stage whose probe moves are 1e-5 m). Others keep their own P0 (Kalman's P is
+            # in (px / axis unit)^2, Broyden has none).
+            rls = isinstance(state.estimator, RLSEstimator)
+            state.estimator.reset(J0, P0 if rls else None)
             state.probe = None
             state.q_hist.clear()
             state.prev_e = None
         de_dt = None
+        jump = False
         if valid:
             state.q_hist.append(q.copy())
             if state.prev_e is not None and state.prev_sd is not None:
                 h_t = t - state.prev_t
-                if np.any(sd != state.prev_sd):
-                    de_dt = -(sd - state.prev_sd) / h_t  # eq. 3.56
+                step_sd = sd - state.prev_sd
+                if np.any(step_sd != 0):
+                    de_dt = -step_sd / h_t  # eq. 3.56
+                jump = self._target_jump(step_sd, state.prev_step_sd)
                 if len(state.q_hist) == state.q_hist.maxlen:
                     d = self.feature_delay
                     dq = state.q_hist[-1 - d] - state.q_hist[-2 - d]  # h_theta
-                    state.estimator.update(dq, e - state.prev_e, de_dt, h_t)  # Delta e
+                    self._estimate(state, dq, e - state.prev_e, de_dt, h_t)  # Delta e
+                if jump:
+                    state.n_target_jumps += 1
+                    state.hold = self.feature_delay
+                else:
+                    state.prev_step_sd = step_sd
             state.prev_e, state.prev_sd, state.prev_t = e, sd, t
+        if jump:
+            de_dt = None  # a jump of s* is not a target velocity (module docstring)
+        if state.hold > 0:
+            state.hold -= 1  # the features still show the old optics: wait for the camera
+            return np.zeros(q.size)
         return self._law(state.estimator.J, e, sd, de_dt, state)
+
+    def _target_jump(self, step_sd: FloatArray, prev_step_sd: FloatArray | None) -> bool:
+        """True when the target's step differs from its last smooth one by > ``jump_px``."""
+        if self.jump_px is None:
+            return False
+        prev = np.zeros_like(step_sd) if prev_step_sd is None else prev_step_sd
+        return bool(np.linalg.norm(step_sd - prev) > self.jump_px)
+
+    def _estimate(
+        self,
+        state: ServoState,
+        dq: FloatArray,
+        de: FloatArray,
+        de_dt: FloatArray | None,
+        h_t: float,
+    ) -> None:
+        """One estimator update, or a restart when the innovation is a feature jump."""
+        if self.jump_px is not None:
+            J = state.estimator.J
+            target = 0.0 if de_dt is None else de_dt * h_t
+            innovation = float(np.linalg.norm(de - target - J @ dq))
+            limit = self.jump_px + self.jump_ratio * float(np.linalg.norm(J @ dq))
+            if innovation > limit and not state.jumped:
+                state.n_feature_jumps += 1
+                state.jumped = True
+                state.estimator.restart()
+                return
+        state.jumped = False  # a jump lasts one frame: a second large innovation is data
+        state.estimator.update(dq, de, de_dt, h_t)
 
     def _law(
         self,
@@ -205,13 +294,33 @@ class GaussNewtonAgent(ModelFreeAgent):
 
     ``J_k^+`` is numpy.linalg.pinv of the estimate; ``de/dt`` the dynamic term of eq. 3.56.
     The output is the joint VELOCITY theta_dot (axis units / s); ``kp`` is a rate in 1/s
-    (scalar or n x n matrix), the thesis's Kp (0.6 on the PA10, thesis 5.1.1). Other arguments:
-    ``ModelFreeAgent``.
+    (scalar or n x n matrix), the thesis's Kp (0.6 on the PA10, thesis 5.1.1).
+
+    ``feedforward``: how the dynamic term enters. False (default) is eq. 3.39 literally: the
+    error predicted one camera period ahead, scaled by Kp like the error, so with Kp in 1/s
+    only ``Kp h_t`` (2 % on the PA10) of the target's velocity is fed forward and a P loop
+    lags a moving target by about ``v / Kp`` (30 px/s / 0.6/s = 50 px). True predicts the
+    error over the loop's own time constant 1/Kp instead of h_t (eq. 3.38 divided by h_t, the
+    continuous-time form of the dynamic Newton step):
+
+        theta_dot = -J_k^+ (Kp e_k + de_k/dt)
+
+    i.e. the full target velocity fed forward; the two agree for a static target. Other
+    arguments: ``ModelFreeAgent``.
     """
 
-    def __init__(self, estimator: JacobianEstimator, kp: ArrayLike = 0.6, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        estimator: JacobianEstimator,
+        kp: ArrayLike = 0.6,
+        feedforward: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(estimator, **kwargs)
         self.kp = _check_weight("kp", kp)
+        if not isinstance(feedforward, bool | np.bool_):
+            raise ValueError(f"feedforward must be True or False, got {feedforward!r}")
+        self.feedforward = bool(feedforward)
 
     def _law(
         self,
@@ -221,9 +330,13 @@ class GaussNewtonAgent(ModelFreeAgent):
         de_dt: FloatArray | None,
         state: ServoState,
     ) -> FloatArray:
-        predicted = e if de_dt is None else e + de_dt * self.dt  # e_k + de/dt h_t
         Kp = _weight("kp", self.kp, J.shape[1])
-        return -Kp @ np.linalg.pinv(J, rcond=self.rcond) @ predicted  # eq. 3.39
+        J_pinv = np.linalg.pinv(J, rcond=self.rcond)
+        if de_dt is None:
+            return -Kp @ J_pinv @ e  # eq. 3.39, static target
+        if self.feedforward:
+            return -Kp @ J_pinv @ e - J_pinv @ de_dt  # -J^+ (Kp e_k + de_k/dt)
+        return -Kp @ J_pinv @ (e + de_dt * self.dt)  # eq. 3.39: -Kp J^+ (e_k + de/dt h_t)
 
 
 class OptimalAgent(ModelFreeAgent):

@@ -134,6 +134,20 @@ class JacobianEstimator(ABC):
         self._pending = None
         self.n_updates = self.n_rejected = 0
 
+    def restart(self) -> None:
+        """A discontinuity of the sensor (e.g. a zoom change): re-adapt from the current J.
+
+        The step accumulated since the last update is dropped (its ``Delta e`` spans the jump)
+        and the covariance is reset to P0, so RLS and Kalman weigh the next updates as at the
+        episode start and forget the old optics within a few moves (Broyden has no memory
+        beyond J and needs nothing else). J itself is kept: it is the best guess until then.
+        """
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before restart()")
+        self._pending = None
+        if self._P0 is not None:
+            self._P = self._bounded(self._P0.copy())
+
     def _bounded(self, P: FloatArray) -> FloatArray:
         """Symmetric, eigenvalues clipped into [p_min, p_max] (positive definite, bounded)."""
         assert self._P0 is not None

@@ -17,10 +17,28 @@ value sigma eq. 3.42 moves a fraction ``T^2 sigma^2 Q / (T^2 sigma^2 Q + L)`` of
 frame; on the PA10 (sigma = 90-770 px/rad) the thesis-like small L is near dead-beat and
 oscillates with one frame of latency, so the factory takes Q = 1, L = 400 (rad/s)^-2 px^2.
 
-Micro envs (not built yet): the thesis's gains by the env's ``zoom`` kwarg (the nearest of 1X
-and 4X on a log scale). Caution: the thesis does not give the units of its stage velocities,
-and with ours (m/s) L = 0.05 or 0.4 is negligible against T^2 J^T Q J (J ~ 1e5 px/m), which
-makes eq. 3.42 dead-beat; check ``rls-optimal`` there when the env lands and rescale L.
+Micro envs: the thesis's gains by the env's ``zoom`` kwarg (the nearest of 1X and 4X on a log
+scale): Gauss-Newton Kp = 4/s at 1X and 2/s at 4X (Table 5.3), optimal Q = 0.9, L = 0.05 at 1X
+and Q = 0.6, L = 0.4 at 4X (Table 5.4), IBVS (no thesis value) the Gauss-Newton rate. L needs
+a unit mapping (:func:`micro_l`): u^T L u compares a velocity with the pixel error, and with
+our m/s and J ~ 1.6e5 px/m the thesis's L is 1e-9 of ``T^2 J^T Q J`` (eq. 3.42 dead-beat,
+unstable with one frame of latency). Read in the thesis's stage units, um per camera frame
+(J in px/um: 0.16 at 1X, 0.65 at 4X), L is comparable to ``J^T Q J`` (0.024 at 1X, 0.25 at
+4X): each frame removes ``J^T Q J / (J^T Q J + L)`` = 32 % (1X) and 38 % (4X) of the error,
+nearly the same at both zooms, as the equal 1.6 s settling times of Table 5.4 say (L grows
+8x for a 16x larger J^T J). So ``L_ours = L (T / 1 um)^2``. Probing moves each stage 5 px at
+the calibration's pixel size (31 um at 1X, 8 um at 4X; 10 % of the speed bound would be 1.5 px
+at 1X, a 20 % noisy J0), min_step is 3 px of motion, and the RLS starts from the probe's
+covariance (DQ^T DQ)^-1 (~1e9 m^-2), not a fixed p0. Zoom changes: ``agents.controllers``
+(target and feature jumps).
+
+Moving targets (PA10Trajectory, MicroTrajectory): Gauss-Newton feeds the target's velocity
+(dynamic term of eq. 3.56 from consecutive desired features) forward in full
+(``feedforward=True``: ``theta_dot = -J^+ (Kp e + de/dt)``), forgetting 0.96 and Kp = 0.6/s as
+in thesis 5.1.2; with eq. 3.39 read literally and Kp in 1/s only 2 % of the target velocity
+is fed forward and the PA10 lags the 30 px/s circle by 30 px (measured, vs 7.65 px in
+Table 5.1); with the feed-forward the lap's mean error is about 2 px. For a static target
+both readings are the same. ``feature_delay`` is the env's ``latency_frames``.
 """
 
 from __future__ import annotations
@@ -52,9 +70,9 @@ _PA10 = {
     "gain": 1.0,  # IBVS, 1/s: the thesis's 0.3/s is too slow for a 10 s episode
     "min_step": 0.01,  # rad: 1-7 px of feature motion, >> the 0.3 px noise of a difference
 }
-_MICRO = {  # thesis Tables 5.3-5.4, by the env's ``zoom`` kwarg
-    1: {"kp": 4.0, "q": 0.9, "l": 0.05},
-    4: {"kp": 2.0, "q": 0.6, "l": 0.4},
+_MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by MICRO_L_SCALE)
+    1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},
+    4: {"kp": 2.0, "q": 0.6, "l": 0.4, "gain": 2.0},
 }
 TASK_DEFAULTS: dict[str, Any] = {
     "uvs_gym/PA10ShapeAlign-v0": _PA10,
@@ -64,34 +82,72 @@ TASK_DEFAULTS: dict[str, Any] = {
 }
 # Where a task has no value: the thesis's PA10 gains, and min_step = half the smallest probe
 # move (PROBE_FRACTION x speed bound x MOVE_FRAMES x T), which is well above pixel noise.
-GENERIC = {"forgetting": 0.96, "kp": 0.6, "q": 1.0, "l": 400.0, "gain": 0.3}
+GENERIC = {"forgetting": 0.96, "kp": 0.6, "q": 1.0, "l": 400.0, "gain": 0.3, "feedforward": True}
+MICRO_UNIT_M = 1e-6  # the thesis's stage command unit for L: um per camera frame
 MICRO_MIN_STEP_PX = 3.0  # micro min_step: 3 px of motion (pixel_size_m of the calibration)
+MICRO_PROBE_PX = 5.0  # micro probe move: 5 px at the calibration's pixel size
 
-_SERVO = ("J0", "P0", "probe_speed", "probe_frames", "settle_frames", "feature_delay", "rcond")
+
+def micro_l(l_thesis: float, dt: float) -> float:
+    """The thesis's L (Table 5.4) in our units, (m/s)^-2 px^2: ``L (T / 1 um)^2``.
+
+    The thesis commands the stage in um per camera frame with J in px/um (its T = 1 frame);
+    ours are m/s and px/m, so ``u_thesis = u T / 1 um`` and ``J_thesis = J x 1 um``, and the
+    cost ``u^T L u`` of eq. 3.41 is the same number when L is multiplied by ``(T / 1 um)^2``.
+    """
+    return float(l_thesis) * (dt / MICRO_UNIT_M) ** 2
+
+
+_SERVO = (
+    "J0",
+    "P0",
+    "probe_speed",
+    "probe_frames",
+    "settle_frames",
+    "feature_delay",
+    "rcond",
+    "jump_px",
+    "jump_ratio",
+)
 _GUARDS = ("min_step", "max_cond")
 PARAMS: dict[str, tuple[str, ...]] = {
-    "rls-gauss-newton": ("forgetting", "p0", *_GUARDS, "p_max", "kp", *_SERVO),
+    "rls-gauss-newton": ("forgetting", "p0", *_GUARDS, "p_max", "kp", "feedforward", *_SERVO),
     "rls-optimal": ("forgetting", "p0", *_GUARDS, "p_max", "q", "l", *_SERVO),
-    "broyden-gauss-newton": ("alpha", *_GUARDS, "kp", *_SERVO),
+    "broyden-gauss-newton": ("alpha", *_GUARDS, "kp", "feedforward", *_SERVO),
     "ibvs": ("gain", "interaction", "rcond"),
 }
 
 
 def task_defaults(env: Any) -> dict[str, Any]:
-    """The default parameters for ``env`` (by id, and ``zoom`` for the micro envs)."""
+    """The default parameters for ``env`` (by id, and ``zoom`` for the micro envs).
+
+    Besides the gains: ``feature_delay`` = the env's ``latency_frames`` (the camera's
+    latency, a property of the sensor); on the micro envs ``l`` mapped to our units
+    (:func:`micro_l`), ``min_step`` (3 px) and ``probe_speed`` (5 px per probe move) from the
+    calibration's pixel size at the initial zoom.
+    """
     spec = getattr(env, "spec", None)
     env_id = getattr(spec, "id", None)
     kwargs = dict(getattr(spec, "kwargs", None) or {})
     table = TASK_DEFAULTS.get(env_id) if env_id is not None else None
+    unwrapped = getattr(env, "unwrapped", env)
     out = dict(GENERIC)
+    latency = getattr(unwrapped, "latency_frames", 0)
+    if isinstance(latency, int) and latency >= 0:
+        out["feature_delay"] = latency
     if table is _MICRO:
         zoom = kwargs.get("zoom", 1)
         nearest = min(_MICRO, key=lambda z: abs(np.log(float(zoom) / z)))
         out.update(_MICRO[nearest])
-        calibration = getattr(env.unwrapped, "calibration", None)
+        dt = float(getattr(unwrapped, "dt", 1.0 / 33.0))
+        out["l"] = micro_l(out["l"], dt)
+        calibration = getattr(unwrapped, "calibration", None)
         pixel = getattr(calibration, "pixel_size_m", None)
         if pixel is not None:
             out["min_step"] = MICRO_MIN_STEP_PX * pixel
+            speed = MICRO_PROBE_PX * pixel / (MOVE_FRAMES * dt)
+            high = np.abs(np.asarray(env.action_space.high, dtype=float))
+            out["probe_speed"] = np.minimum(speed, high)
     elif table is not None:
         out.update(table)
     return out
@@ -126,7 +182,7 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         probe_move = PROBE_FRACTION * np.asarray(space.high, float) * MOVE_FRAMES * dt
         d["min_step"] = 0.5 * float(np.min(np.abs(probe_move)))
     guards: dict[str, Any] = {k: params.get(k, d.get(k)) for k in _GUARDS if k in params or k in d}
-    servo = {k: params[k] for k in _SERVO if k in params}
+    servo = {k: params.get(k, d.get(k)) for k in _SERVO if k in params or k in d}
     estimator: JacobianEstimator
     if name.startswith("rls"):
         extra = {k: params[k] for k in ("p0", "p_max") if k in params}
@@ -145,6 +201,11 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         )
     else:
         agent = GaussNewtonAgent(
-            estimator, params.get("kp", d["kp"]), dt=dt, action_space=space, **servo
+            estimator,
+            params.get("kp", d["kp"]),
+            params.get("feedforward", d["feedforward"]),
+            dt=dt,
+            action_space=space,
+            **servo,
         )
     return agent

@@ -3,7 +3,9 @@
 - step-cost ratio: ``env.step`` time in model mode / (frame_skip x ``mj_step`` time) on the same
   model (target <= 1.25); Gymnasium's Reacher-v5 measured the same way for reference;
 - pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
-  (vision target <= 1 ms at 320x240).
+  (vision target <= 1 ms at 320x240);
+- agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
+  on each env, replayed on the observations of a real closed-loop rollout of that agent.
 
 Prints a table and writes ``results/benchmark.json``.
 
@@ -28,6 +30,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+import agents
 import uvs_gym
 
 gym.register_envs(uvs_gym)
@@ -99,6 +102,34 @@ def pixel_costs(env_id: str, n: int) -> dict[str, float]:
     return {"render_ms": render * 1e3, "vision_ms": vision * 1e3, "pixel_step_ms": step * 1e3}
 
 
+def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, float]:
+    """Microseconds per ``act`` call of each agent on ``env_id``: a closed-loop rollout of the
+    agent records its observations, then a fresh agent replays them (best of ``repeats``), so
+    the timed calls see the probing, estimation and control phases of a real episode."""
+    out: dict[str, float] = {}
+    for name in agents.AGENT_NAMES:
+        env = gym.make(env_id, terminate_on_success=False, max_episode_steps=steps)
+        obs, info = env.reset(seed=0)
+        agent = agents.make(name, env)
+        agent.reset(obs, info)
+        record = [(obs, info)]
+        for _ in range(steps):
+            obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+            record.append((obs, info))
+            if terminated or truncated:
+                break
+        best = np.inf
+        for _ in range(repeats):
+            agent.reset(*record[0])
+            t0 = time.perf_counter()
+            for o, i in record:
+                agent.act(o, i)
+            best = min(best, (time.perf_counter() - t0) / len(record))
+        env.close()
+        out[name] = float(best) * 1e6
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -126,6 +157,7 @@ def main() -> None:
             "model_mode": unwrapped,
             "model_mode_gym_make": wrapped,
             "pixels": pixel_costs(env_id, max(20, args.steps // 50)),
+            "act_us": act_times(env_id),
         }
     try:
         reacher = gym.make("Reacher-v5")
@@ -152,6 +184,10 @@ def main() -> None:
             f"{'Reacher-v5 (reference)':32s} {ref['step_us']:9.1f} {ref['mj_step_us']:10.2f} "
             f"{ref['frame_skip']:5d} {ref['ratio']:6.3f}"
         )
+    print(f"\n{'act us (per call)':32s} " + " ".join(f"{n:>20s}" for n in agents.AGENT_NAMES))
+    for env_id, r in results["envs"].items():
+        times = r["act_us"]
+        print(f"{env_id:32s} " + " ".join(f"{times[n]:20.1f}" for n in agents.AGENT_NAMES))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(results, indent=2))
     print(f"wrote {args.out / 'benchmark.json'}")

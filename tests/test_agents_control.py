@@ -296,6 +296,7 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
     assert isinstance(gn.estimator, RLSEstimator) and gn.estimator.forgetting == 0.96
     assert gn.dt == pytest.approx(1 / 30)
     assert agents.make("rls-gauss-newton", env, kp=0.2).kp == 0.2
+    assert gn.feedforward and gn.feature_delay == 1  # the env's one frame of latency
     box = spaces.Box(-1e-3, 1e-3, (3,), np.float32)
     for zoom, kp, q, weight_l in ((1, 4.0, 0.9, 0.05), (4, 2.0, 0.6, 0.4)):  # thesis Tables 5.3-5.4
         micro = SimpleNamespace(
@@ -306,4 +307,86 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
         m_gn = agents.make("rls-gauss-newton", micro)
         m_opt = agents.make("rls-optimal", micro)
         assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp
-        assert isinstance(m_opt, OptimalAgent) and (m_opt.q, m_opt.l) == (q, weight_l)
+        # L of Table 5.4 is per (um per frame)^2: ours per (m/s)^2, x (T / 1 um)^2.
+        assert isinstance(m_opt, OptimalAgent) and m_opt.q == q
+        assert m_opt.l == pytest.approx(weight_l * (1 / 33 / 1e-6) ** 2)
+        assert agents.factory.micro_l(weight_l, 1 / 33) == pytest.approx(m_opt.l)
+
+
+# -- micro stage and trajectories ------------------------------------------------------------
+MICRO = "uvs_gym/MicroPosition-v0"
+
+
+def _micro_episode(name: str, seed: int, steps: int, **env_kwargs: Any) -> tuple[Any, ...]:
+    """(true errors px, times s, agent) of one MicroPosition episode of ``steps`` steps."""
+    env = gym.make(MICRO, terminate_on_success=False, max_episode_steps=steps, **env_kwargs)
+    obs, info = env.reset(seed=seed)
+    agent = agents.make(name, env)
+    agent.reset(obs, info)
+    errors, times = [info["true_error_px"]], [info["time_s"]]
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        errors.append(info["true_error_px"])
+        times.append(info["time_s"])
+        if terminated or truncated:
+            break
+    env.close()
+    return np.array(errors), np.array(times), agent
+
+
+@pytest.mark.parametrize(
+    ("zoom", "steps"),
+    [(1.0, 70), (4.0, 90)],  # settled by 0.9 s and 1.8 s (3 % band), plus margin
+)
+@pytest.mark.parametrize("name", ["rls-gauss-newton", "rls-optimal"])
+def test_micro_positioning_settles_within_1_px(name: str, zoom: float, steps: int) -> None:
+    """Thesis 5.2.2 (Tables 5.3-5.4): a 50 x 50 px step at 1X and 4X, settled below 1 px."""
+    finals = [_micro_episode(name, seed, steps, zoom=zoom)[0][-1] for seed in SEEDS]
+    assert max(finals) < 1.0, finals
+
+
+def test_micro_zoom_change_rls_gauss_newton_settles_again() -> None:
+    """1X -> 4X after the step has settled: the one-frame jump of s* (and s one frame later)
+    neither kicks the stage nor corrupts the estimate; the error stays and ends below 1 px."""
+    for seed in SEEDS:
+        errors, times, agent = _micro_episode(
+            "rls-gauss-newton", seed, 110, zoom=1.0, zoom_schedule=[(1.5, 4.0)]
+        )
+        after = errors[times >= 1.5]
+        assert len(errors) == 111 and np.all(np.isfinite(errors)), seed
+        assert after.max() < 2.0 and after[-1] < 1.0, (seed, after.max(), after[-1])
+        state = agent.copy_state()
+        assert state.n_target_jumps == 1 and state.n_feature_jumps == 1
+
+
+def test_micro_zoom_change_mid_step_rls_re_adapts() -> None:
+    """The zoom changes while the stage moves: RLS restarts on the feature jump, re-learns the
+    4x larger Jacobian along the motion, and the step settles again within 1 px."""
+    errors, _, agent = _micro_episode(
+        "rls-gauss-newton", 0, 60, zoom=1.0, zoom_schedule=[(0.45, 4.0)]
+    )
+    assert errors[-1] < 1.0, errors[-10:]
+    sv = np.linalg.svd(agent.estimator.J, compute_uv=False)
+    assert sv[0] > 3.0 / 6.18e-6, sv  # the 4X scale (1 / 1.55 um/px) along the motion
+
+
+def test_pa10_circle_tracking_beats_the_thesis() -> None:
+    """Thesis 5.1.2, Table 5.1: RLS-Gauss-Newton's mean tracking error on the circle's lap
+    frames below the thesis's 7.65 px."""
+    means = []
+    for seed in SEEDS:
+        env = gym.make("uvs_gym/PA10Trajectory-v0", trajectory="circle")
+        obs, info = env.reset(seed=seed)
+        agent = agents.make("rls-gauss-newton", env)
+        agent.reset(obs, info)
+        lap = []
+        while True:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+            if info["on_trajectory"]:
+                lap.append(info["true_error_px"])
+            if terminated or truncated:
+                break
+        env.close()
+        assert not info["features_lost"] and len(lap) > 200
+        means.append(float(np.mean(lap)))
+    assert max(means) < 7.65, means
