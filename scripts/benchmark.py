@@ -130,6 +130,68 @@ def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, floa
     return out
 
 
+def study_scaling(seeds: list[int]) -> dict[str, Any]:
+    """Wall time of the same study episodes with 1 and 2 pool workers and on local Ray
+    (speed-ups over 1 worker; Ray's overhead per episode against the 2-worker pool)."""
+    from agents.study.execute import run_all
+    from agents.study.plan import build_plan
+
+    runs = build_plan(("micro-position", "robustness"), quick=True)
+    episodes = len(runs) * len(seeds)
+    timing: dict[str, Any] = {"episodes": episodes}
+    for name, kwargs in (("pool_1", {"workers": 1}), ("pool_2", {"workers": 2})):
+        t0 = time.perf_counter()
+        run_all(runs, seeds, **kwargs)
+        timing[f"{name}_s"] = time.perf_counter() - t0
+    try:
+        import ray
+
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        try:
+            run_all(runs, seeds[:1], ray_address=True)  # warm the workers up
+            t0 = time.perf_counter()
+            run_all(runs, seeds, ray_address=True)
+            timing["ray_2_s"] = time.perf_counter() - t0
+        finally:
+            ray.shutdown()
+    except ImportError:
+        timing["ray_2_s"] = None
+    timing["speedup_pool_2"] = timing["pool_1_s"] / timing["pool_2_s"]
+    if timing["ray_2_s"] is not None:
+        timing["speedup_ray_2"] = timing["pool_1_s"] / timing["ray_2_s"]
+        timing["ray_overhead_ms_per_episode"] = (
+            1e3 * (timing["ray_2_s"] - timing["pool_2_s"]) / episodes
+        )
+    return timing
+
+
+def vector_rate(env_id: str, n: int = 4, steps: int = 300) -> dict[str, float]:
+    """Steps per second of ``gym.make_vec`` (sync, async) with n envs against n single envs."""
+    out = {}
+    for mode in ("sync", "async"):
+        envs = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode)
+        envs.reset(seed=0)
+        zero = np.zeros(envs.action_space.shape)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            envs.step(zero)
+        out[f"{mode}_steps_per_s"] = n * steps / (time.perf_counter() - t0)
+        envs.close()
+    singles = [gym.make(env_id) for _ in range(n)]
+    for k, env in enumerate(singles):
+        env.reset(seed=k)
+    zero = np.zeros(singles[0].action_space.shape)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for env in singles:
+            *_, terminated, truncated, _ = env.step(zero)
+            if terminated or truncated:
+                env.reset()
+    out["single_steps_per_s"] = n * steps / (time.perf_counter() - t0)
+    out["async_over_single"] = out["async_steps_per_s"] / out["single_steps_per_s"]
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -188,6 +250,24 @@ def main() -> None:
     for env_id, r in results["envs"].items():
         times = r["act_us"]
         print(f"{env_id:32s} " + " ".join(f"{times[n]:20.1f}" for n in agents.AGENT_NAMES))
+    results["vector_envs"] = {env_id: vector_rate(env_id) for env_id in uvs_gym.ENV_IDS[::2]}
+    print(f"\n{'vector env steps/s (4 envs)':32s} {'sync':>10s} {'async':>10s} {'4 singles':>10s}")
+    for env_id, r in results["vector_envs"].items():
+        print(
+            f"{env_id:32s} {r['sync_steps_per_s']:10.0f} {r['async_steps_per_s']:10.0f} "
+            f"{r['single_steps_per_s']:10.0f}"
+        )
+    scaling = results["study_scaling"] = study_scaling(seeds=[0, 1, 2, 3])
+    print(
+        f"\nstudy, {scaling['episodes']} episodes: pool 1 worker {scaling['pool_1_s']:.1f} s, "
+        f"2 workers {scaling['pool_2_s']:.1f} s (x{scaling['speedup_pool_2']:.2f})"
+        + (
+            ""
+            if scaling["ray_2_s"] is None
+            else f", local Ray 2 CPUs {scaling['ray_2_s']:.1f} s (x{scaling['speedup_ray_2']:.2f}, "
+            f"{scaling['ray_overhead_ms_per_episode']:+.1f} ms per episode vs the pool)"
+        )
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(results, indent=2))
     print(f"wrote {args.out / 'benchmark.json'}")

@@ -7,6 +7,8 @@ The exit code is 1 when an episode failed (the study goes on and reports it).
     python scripts/compare_agents.py                 # the default study, 5 seeds
     python scripts/compare_agents.py --quick         # 1 seed, short episodes (tests)
     python scripts/compare_agents.py --tasks micro-position zoom-change --agents rls-optimal ibvs
+    python scripts/compare_agents.py --ray                # each episode a task on local Ray
+    python scripts/compare_agents.py --ray auto           # ... on the running Ray cluster
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
+import importlib.util
 import json
 import platform
 import sys
@@ -26,7 +29,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.factory import AGENT_NAMES
-from agents.study.execute import run_all
+from agents.study.execute import RAY_MISSING, run_all
 from agents.study.figures import all_figures
 from agents.study.plan import TASKS, build_plan
 from agents.study.report import markdown, tables
@@ -54,7 +57,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help=f"tasks, from {', '.join(TASKS)}",
     )
     parser.add_argument("--features", choices=("model", "pixels"), default="model")
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="local process pool size (default: up to 2)",
+    )
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=True,
+        default=False,
+        metavar="ADDRESS",
+        help="run each episode as a Ray task: a local Ray instance, or join the "
+        "cluster at ADDRESS (e.g. auto, ray://head:10001)",
+    )
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     for name, given, valid in (("agent", args.agents, AGENT_NAMES), ("task", args.tasks, TASKS)):
@@ -63,6 +80,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error(f"unknown {name}(s) {bad}; valid: {', '.join(valid)}")
     if args.workers < 1:
         parser.error("--workers must be >= 1")
+    if args.ray is not False and importlib.util.find_spec("ray") is None:
+        parser.error(RAY_MISSING)
     return args
 
 
@@ -82,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = build_plan(tuple(args.tasks), tuple(args.agents), args.features, quick=args.quick)
     start = time.perf_counter()
     with tqdm(total=len(runs) * len(seeds), desc="episodes", unit="ep") as bar:
-        results = run_all(runs, seeds, workers=args.workers, progress=bar.update)
+        results = run_all(runs, seeds, args.workers, bar.update, ray_address=args.ray)
     rows = [summarize(run, episodes) for run, episodes in zip(runs, results, strict=True)]
     failed = sum(bool(ep.failed) for episodes in results for ep in episodes)
     meta = {
@@ -93,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         "latency_frames": 1,
         "quick": args.quick,
         "workers": args.workers,
+        "backend": "process pool" if args.ray is False else f"ray ({args.ray})",
         "wall_time_s": time.perf_counter() - start,
         "failed_episodes": failed,
     }

@@ -55,26 +55,57 @@ def _failed(seed: int, message: str) -> Episode:
     )
 
 
+RAY_MISSING = "--ray needs Ray, an optional extra: pip install -e '.[distributed]'"
+
+
+def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
+    if workers <= 1:
+        yield from map(run_job, jobs)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+
+
+def _ray(jobs: list[Job], address: str | None) -> Iterator[tuple[int, Episode]]:
+    """Each episode a Ray task; ``address`` None starts a local Ray instance, otherwise joins
+    that cluster ("auto", "ray://host:10001", ...)."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError(RAY_MISSING) from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(run_job)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def run_all(
     runs: list[Run],
     seeds: list[int],
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
+    ray_address: str | bool | None = False,
 ) -> list[list[Episode]]:
-    """Episodes per run, in seed order; ``workers`` > 1 uses a local process pool (the
-    episodes are deterministic given their seed, so the results do not depend on it)."""
+    """Episodes per run, in seed order, on a local process pool (``workers`` > 1) or on Ray
+    (``ray_address``: True or None for a local instance, or a cluster address). Episodes are
+    deterministic given their seed, so the results do not depend on where they ran."""
     jobs = [(i, run, seed) for i, run in enumerate(runs) for seed in seeds]
+    if ray_address is False:
+        outcomes = _local(jobs, workers)
+    else:
+        outcomes = _ray(jobs, None if ray_address is True else ray_address)
     results: list[list[Episode]] = [[] for _ in runs]
-
-    def outcomes() -> Iterator[tuple[int, Episode]]:
-        if workers <= 1:
-            yield from map(run_job, jobs)
-            return
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
-
-    for index, episode in outcomes():
+    for index, episode in outcomes:
         results[index].append(episode)
         if progress is not None:
             progress(1)
-    return results
+    order = {seed: k for k, seed in enumerate(seeds)}
+    return [sorted(episodes, key=lambda ep: order[ep.seed]) for episodes in results]

@@ -1,0 +1,80 @@
+"""Scaling out: vector envs driven by batched agents, and the study on a local Ray instance."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import uvs_gym
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_with_a_batched_agent(env_id: str, mode: str) -> None:
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+    single = gym.make(env_id)
+    agent = agents.make("ibvs", single)
+    obs, _ = envs.reset(seed=[3, 4])
+    assert obs["achieved_goal"].shape[0] == 2
+    state, starts = None, np.ones(2, dtype=bool)
+    for _ in range(5):
+        actions, state = agent.predict(obs, state=state, episode_start=starts)
+        assert actions.shape == (2, *single.action_space.shape)
+        assert all(single.action_space.contains(a) for a in actions)
+        obs, _, terminated, truncated, _ = envs.step(actions)
+        starts = terminated | truncated
+    # the vector env's first sub-env is the single env with the same seed
+    first = single.reset(seed=3)[0]
+    again = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode).reset(seed=[3, 4])[0]
+    np.testing.assert_array_equal(again["desired_goal"][0], first["desired_goal"])
+    envs.close()
+    single.close()
+
+
+def _script():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location(
+        "compare_agents", ROOT / "scripts" / "compare_agents.py"
+    )
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["compare_agents"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    script = _script()
+    args = ["--quick", "--tasks", "micro-position", "robustness", "--out"]
+    assert script.main([*args, str(tmp_path / "pool"), "--workers", "2"]) == 0
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        assert script.main([*args, str(tmp_path / "ray"), "--ray"]) == 0
+    finally:
+        ray.shutdown()
+    pool = json.loads((tmp_path / "pool" / "summary.json").read_text())
+    on_ray = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert on_ray["rows"] == pool["rows"] and len(pool["rows"]) >= 8
+    assert on_ray["meta"]["backend"].startswith("ray")
+
+
+def test_ray_missing_gives_the_install_command(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    script = _script()
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        script.importlib.util, "find_spec", lambda name: None if name == "ray" else real(name)
+    )
+    with pytest.raises(SystemExit):
+        script.main(["--quick", "--ray"])
+    assert "pip install -e '.[distributed]'" in capsys.readouterr().err
