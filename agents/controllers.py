@@ -216,7 +216,8 @@ class ModelFreeAgent(Agent):
             # stage whose probe moves are 1e-5 m). Others keep their own P0 (Kalman's P is
             # in (px / axis unit)^2, Broyden has none).
             rls = isinstance(state.estimator, RLSEstimator)
-            state.estimator.reset(J0, P0 if rls else None)
+            moved = bool(np.isfinite(P0).all())  # False: the probe did not move the axes
+            state.estimator.reset(J0, P0 if rls and moved else None)
             state.probe = None
             state.q_hist.clear()
             state.prev_e = None

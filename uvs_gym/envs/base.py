@@ -270,9 +270,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
-        if self._closed:
-            raise RuntimeError("reset() called on a closed env")
         super().reset(seed=seed)
+        self._closed = False
         mujoco.mj_resetData(self.model, self.data)
         self.task.reset(self, dict(options or {}))
         mujoco.mj_forward(self.model, self.data)
@@ -290,10 +289,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     def step(
         self, action: NDArray[np.floating[Any]]
     ) -> tuple[dict[str, FloatArray], float, bool, bool, dict[str, Any]]:
-        if self._closed:
-            raise RuntimeError("step() called on a closed env")
-        if not self._history:
-            raise RuntimeError("step() called before reset()")
+        if self._closed or not self._history:
+            raise RuntimeError("step() called before reset() (or after close()): call reset()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
@@ -370,5 +367,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         return self.task.feature_jacobian(self.data)
 
     def close(self) -> None:
+        """Release the renderers. Closing twice is harmless; ``reset`` makes the env usable
+        again (renderers are re-created when needed)."""
         self._renderer.close()
         self._closed = True
