@@ -2,35 +2,24 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-import sys
 from pathlib import Path
 
 import jsonschema
 import pytest
+
+from tests.conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "agents" / "study" / "summary.schema.json"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def load_script():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location(
-        "compare_agents", ROOT / "scripts" / "compare_agents.py"
-    )
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["compare_agents"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, Path]:
     out = tmp_path_factory.mktemp("study")
-    code = load_script().main(["--quick", "--workers", "1", "--out", str(out)])
+    code = load_script("compare_agents").main(["--quick", "--workers", "1", "--out", str(out)])
     return code, out
 
 
@@ -87,7 +76,7 @@ def test_report_numbers_are_the_summary_numbers(quick: tuple[int, Path]) -> None
 
 
 def test_bad_names_are_rejected_before_anything_runs(capsys: pytest.CaptureFixture[str]) -> None:
-    script = load_script()
+    script = load_script("compare_agents")
     for argv, word in ((["--agents", "pid"], "agent"), (["--tasks", "juggling"], "task")):
         with pytest.raises(SystemExit) as exit_info:
             script.main(argv)
@@ -105,7 +94,7 @@ def test_a_failing_agent_is_reported_and_sets_the_exit_code(
         raise RuntimeError("boom")
 
     monkeypatch.setattr(GaussNewtonAgent, "_act", explode)
-    code = load_script().main(
+    code = load_script("compare_agents").main(
         [
             "--quick",
             "--workers",

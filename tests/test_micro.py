@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-from tests.conftest import INFO_KEYS
+from tests.conftest import INFO_KEYS, checker_warnings
 from uvs_gym.metrics import accuracy_precision
 
 POSITION = "uvs_gym/MicroPosition-v0"
@@ -27,15 +25,7 @@ def true_jacobian_step(env: gym.Env, obs: dict, gain: float = 4.0) -> np.ndarray
 @pytest.mark.parametrize("env_id", MICRO_IDS)
 @pytest.mark.parametrize("features", ["model", "pixels"])
 def test_env_checkers(env_id: str, features: str) -> None:
-    env = gym.make(env_id, features=features)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-        sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-        sb3_checker.check_env(env.unwrapped, warn=True)
-    env.close()
-    documented = "symmetric and normalized"  # the action is in m/s by contract
-    assert [str(w.message) for w in caught if documented not in str(w.message)] == []
+    assert checker_warnings(env_id, features=features) == []
 
 
 @pytest.mark.parametrize("zoom", [1.0, 4.0])
@@ -167,7 +157,7 @@ def test_micro_trajectory_lap(trajectory: str) -> None:
         if terminated or truncated:
             break
     assert truncated and not info["features_lost"]
-    assert steps == 33 + u.task.trajectory.lap_frames
+    assert steps == 33 + u.task.schedule.lap_frames
     accuracy, _ = accuracy_precision(np.array(errors))
     assert accuracy < 3.0  # 66 px/s behind a 1-frame latency and the stage's velocity lag
 

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-from tests.conftest import INFO_KEYS
+from tests.conftest import INFO_KEYS, checker_warnings
 from uvs_gym.metrics import accuracy_precision
 
 ENV_ID = "uvs_gym/PA10Trajectory-v0"
@@ -40,15 +38,7 @@ def run_lap(env: gym.Env, seed: int) -> tuple[list[float], dict]:
 
 @pytest.mark.parametrize("features", ["model", "pixels"])
 def test_env_checkers(features: str) -> None:
-    env = gym.make(ENV_ID, features=features)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-        sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-        sb3_checker.check_env(env.unwrapped, warn=True)
-    env.close()
-    documented = "symmetric and normalized"  # the action is in rad/s by contract
-    assert [str(w.message) for w in caught if documented not in str(w.message)] == []
+    assert checker_warnings(ENV_ID, features=features) == []
 
 
 def test_contract_and_moving_target() -> None:

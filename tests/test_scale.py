@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -13,6 +12,7 @@ import pytest
 
 import agents
 import uvs_gym
+from tests.conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,20 +40,9 @@ def test_make_vec_with_a_batched_agent(env_id: str, mode: str) -> None:
     single.close()
 
 
-def _script():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location(
-        "compare_agents", ROOT / "scripts" / "compare_agents.py"
-    )
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["compare_agents"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
-    script = _script()
+    script = load_script("compare_agents")
     args = ["--quick", "--tasks", "micro-position", "robustness", "--out"]
     assert script.main([*args, str(tmp_path / "pool"), "--workers", "2"]) == 0
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -70,7 +59,7 @@ def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:
 def test_ray_missing_gives_the_install_command(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    script = _script()
+    script = load_script("compare_agents")
     real = importlib.util.find_spec
     monkeypatch.setattr(
         script.importlib.util, "find_spec", lambda name: None if name == "ray" else real(name)

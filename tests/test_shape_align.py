@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import pickle
-import warnings
 
 import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-from tests.conftest import INFO_KEYS
+from tests.conftest import INFO_KEYS, checker_warnings
 from uvs_gym.calibration import Calibration
 from uvs_gym.vision import bitangents
 
@@ -24,31 +22,10 @@ def true_jacobian_step(env: gym.Env, obs: dict, gain: float = 3.0) -> np.ndarray
     return -gain * np.linalg.pinv(jac) @ (obs["achieved_goal"] - obs["desired_goal"])
 
 
-def undocumented(caught: list[warnings.WarningMessage]) -> list[str]:
-    """Checker warnings other than the documented one: both checkers suggest a [-1, 1] action
-    space; ours is in rad/s by contract (wrap with gymnasium's RescaleAction to learn)."""
-    return [str(w.message) for w in caught if "symmetric and normalized" not in str(w.message)]
-
-
 @pytest.mark.parametrize("features", ["model", "pixels"])
-def test_gymnasium_env_checker(features: str) -> None:
-    env = gym.make(ENV_ID, features=features)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-    env.close()
-    assert undocumented(caught) == []
-
-
-@pytest.mark.parametrize("features", ["model", "pixels"])
-def test_sb3_env_checker(features: str) -> None:
-    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    env = gym.make(ENV_ID, features=features)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3_checker.check_env(env.unwrapped, warn=True)
-    env.close()
-    assert undocumented(caught) == []
+def test_env_checkers(features: str) -> None:
+    """Gymnasium's and SB3's env checkers pass with only the documented warning."""
+    assert checker_warnings(ENV_ID, features=features) == []
 
 
 def test_spaces_info_and_calibration() -> None:

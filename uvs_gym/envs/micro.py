@@ -58,7 +58,7 @@ class MicroTask(Task):
 
     def __init__(self, zoom: float, zoom_schedule: object) -> None:
         self.zoom0 = MicroscopeCamera.check_zoom(zoom)
-        self.schedule = check_zoom_schedule(zoom_schedule)
+        self.zooms = check_zoom_schedule(zoom_schedule)
         self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3))
         self.stage = Stage(self.scene.model, XY_AXES, np.zeros(3))
         self.camera = self.scene.camera
@@ -71,7 +71,7 @@ class MicroTask(Task):
     # -- camera state ----------------------------------------------------------------------
     def zoom_at(self, time_s: float) -> float:
         zoom = self.zoom0
-        for start, z in self.schedule:
+        for start, z in self.zooms:
             if time_s >= start - 1e-9:
                 zoom = z
         return zoom

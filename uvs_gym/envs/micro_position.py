@@ -34,7 +34,7 @@ class MicroPositionTask(MicroTask):
         """Pixels where the tip may start: it and the goal stay 50 px inside the image, also
         after the schedule's largest zoom-in (which scales offsets from the centre)."""
         centre = self.camera.principal
-        ratio = max([1.0] + [z / self.zoom0 for _, z in self.schedule])
+        ratio = max([1.0] + [z / self.zoom0 for _, z in self.zooms])
         reach = (centre - START_MARGIN_PX) / ratio  # |offset from the centre| allowed
         low = centre - reach + np.maximum(-self.step_px, 0.0)
         high = centre + reach - np.maximum(self.step_px, 0.0)

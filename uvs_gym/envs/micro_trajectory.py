@@ -8,40 +8,33 @@ import numpy as np
 from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
-from uvs_gym.envs.base import ServoEnv, check_kwargs, check_number
+from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.micro import MICRO_FPS, MicroTask
-from uvs_gym.envs.point import WINDOW_PX
-from uvs_gym.envs.schedule import TrajectorySchedule
-from uvs_gym.trajectories import REFERENCES, reference_path
+from uvs_gym.envs.schedule import (
+    START_OFFSET_PX,
+    FollowsSchedule,
+    TrajectorySchedule,
+    trajectory_schedule,
+)
 
 FloatArray = NDArray[np.float64]
 
-LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
-START_OFFSET_PX = 3.0  # the tip starts within this many px (per axis) of the start point
 
-
-class MicroTrajectoryTask(MicroTask):
+class MicroTrajectoryTask(FollowsSchedule, MicroTask):
     """Midway targets along an image reference (pixels: the reference lives in the image,
     so a zoom change does not move it; the tip's image does)."""
 
     def __init__(self, zoom: float, zoom_schedule: object, schedule: TrajectorySchedule) -> None:
         super().__init__(zoom, zoom_schedule)
-        self.trajectory = schedule
+        self.schedule = schedule
 
     def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
         self.start(env, options)
         offset = env.np_random.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
-        self.place_tip(env, self.trajectory.target(0.0) + offset)
-
-    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
-        target = self.trajectory.target(time_s)
-        return target, target
-
-    def truncated(self, time_s: float) -> bool:
-        return self.trajectory.over(time_s)
+        self.place_tip(env, self.schedule.target(0.0) + offset)
 
     def info(self, time_s: float) -> dict[str, Any]:
-        return {**super().info(time_s), "on_trajectory": self.trajectory.on_path(time_s)}
+        return {**FollowsSchedule.info(self, time_s), **MicroTask.info(self, time_s)}
 
 
 class MicroTrajectoryEnv(ServoEnv, EzPickle):
@@ -85,11 +78,6 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
     ) -> None:
         extra = ("zoom", "trajectory", "n_p", "reference_size", "zoom_schedule")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
-        if trajectory not in REFERENCES:
-            raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
-        check_number("n_p", n_p, 0.0, strict=True)
-        if reference_size is not None:
-            check_number("reference_size", reference_size, 0.0, strict=True)
         kwargs.setdefault("terminate_on_success", False)
         EzPickle.__init__(
             self,
@@ -100,13 +88,7 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
             zoom_schedule=zoom_schedule,
             **kwargs,
         )
-        path = reference_path(trajectory, width=640, height=480, size=reference_size)
-        if not path.fits(640, 480, margin=WINDOW_PX / 2):
-            raise ValueError(
-                f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
-                f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
-            )
-        schedule = TrajectorySchedule(path, n_p, MICRO_FPS, round(LEAD_IN_S * MICRO_FPS))
+        schedule = trajectory_schedule(trajectory, n_p, reference_size, 640, 480, MICRO_FPS)
         task = MicroTrajectoryTask(zoom, zoom_schedule, schedule)
         self.trajectory, self.n_p = trajectory, float(n_p)
         model = task.scene.model

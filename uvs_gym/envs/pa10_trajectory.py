@@ -10,24 +10,25 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.base import ServoEnv, Task, check_kwargs, check_number
-from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
-from uvs_gym.envs.schedule import TrajectorySchedule
-from uvs_gym.envs.shape_align import NOMINAL_DEPTH_M
+from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
+from uvs_gym.envs.point import TrackedPoint
+from uvs_gym.envs.schedule import (
+    START_OFFSET_PX,
+    FollowsSchedule,
+    TrajectorySchedule,
+    trajectory_schedule,
+)
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, WHITE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import disc_shape, square_shape
-from uvs_gym.trajectories import REFERENCES, reference_path
 
 FloatArray = NDArray[np.float64]
 
 MARKER = Plate(disc_shape(0.012, name="marker"), DARK, lift=0.003)  # 12 mm: ~6.4 px radius
 BACKING = Plate(square_shape(0.13, 0.01, name="backing"), WHITE)  # fills the 50x50 window
-LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
-START_OFFSET_PX = 3.0  # the tool starts within this many px (per axis) of the start point
 
 
-class PointTrajectoryTask(Task):
+class PointTrajectoryTask(FollowsSchedule, Task):
     """One tracked point (a marker at the tool centre) and midway targets along a reference.
 
     Model features project the marker's centre through the true camera; pixel features come
@@ -51,16 +52,6 @@ class PointTrajectoryTask(Task):
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
         return self.point.measure(image)
 
-    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
-        target = self.schedule.target(time_s)
-        return target, target
-
-    def truncated(self, time_s: float) -> bool:
-        return self.schedule.over(time_s)
-
-    def info(self, time_s: float) -> dict[str, Any]:
-        return {"on_trajectory": self.schedule.on_path(time_s)}
-
     def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
         return self.point.jacobian(data, self.robot)
 
@@ -69,14 +60,7 @@ class PointTrajectoryTask(Task):
         return float(depth / self.camera.K[0, 0])
 
     def calibration(self) -> Calibration:
-        body = self.scene.plate_body
-        return Calibration(
-            K=self.camera.K.copy(),
-            R=self.camera.R.copy(),
-            t=self.camera.t.copy(),
-            depth_m=NOMINAL_DEPTH_M,
-            robot_jacobian=lambda q: self.robot.screw_jacobian(q, body),
-        )
+        return self.scene.calibration(self.robot)
 
     def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
         if options:
@@ -146,11 +130,6 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         **kwargs: Any,
     ) -> None:
         check_kwargs(type(self).__name__, kwargs, extra=("trajectory", "n_p", "reference_size"))
-        if trajectory not in REFERENCES:
-            raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
-        check_number("n_p", n_p, 0.0, strict=True)
-        if reference_size is not None:
-            check_number("reference_size", reference_size, 0.0, strict=True)
         kwargs.setdefault("terminate_on_success", False)
         EzPickle.__init__(
             self, trajectory=trajectory, n_p=n_p, reference_size=reference_size, **kwargs
@@ -158,15 +137,9 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         scene = build_pa10_scene((BACKING, MARKER), XZ_JOINTS, XZ_START_Q)
         robot = PA10(scene.model, XZ_JOINTS, XZ_START_Q)
         frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
-        period = frame_skip * scene.model.opt.timestep
+        fps = 1.0 / (frame_skip * scene.model.opt.timestep)
         cam = scene.camera
-        path = reference_path(trajectory, width=cam.width, height=cam.height, size=reference_size)
-        if not path.fits(cam.width, cam.height, margin=WINDOW_PX / 2):
-            raise ValueError(
-                f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
-                f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
-            )
-        schedule = TrajectorySchedule(path, n_p, 1.0 / period, round(LEAD_IN_S / period))
+        schedule = trajectory_schedule(trajectory, n_p, reference_size, cam.width, cam.height, fps)
         self.trajectory = trajectory
         self.n_p = float(n_p)
         task = PointTrajectoryTask(scene, robot, schedule)

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from uvs_gym.trajectories import MidwayTargets, ReferencePath
+from uvs_gym.envs.base import check_number
+from uvs_gym.envs.point import WINDOW_PX
+from uvs_gym.trajectories import REFERENCES, MidwayTargets, ReferencePath, reference_path
 
 FloatArray = NDArray[np.float64]
 
@@ -48,3 +52,42 @@ class TrajectorySchedule:
 
     def over(self, time_s: float) -> bool:
         return self.frame(time_s) >= self.episode_frames
+
+
+LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
+START_OFFSET_PX = 3.0  # the tracked point starts within this many px (per axis) of the start
+
+
+def trajectory_schedule(
+    trajectory: str, n_p: float, reference_size: float | None, width: int, height: int, fps: float
+) -> TrajectorySchedule:
+    """The schedule of a trajectory env's arguments, checked: a known reference, ``n_p`` > 0,
+    a reference that stays half a tracking window (25 px) inside the image."""
+    if trajectory not in REFERENCES:
+        raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
+    check_number("n_p", n_p, 0.0, strict=True)
+    if reference_size is not None:
+        check_number("reference_size", reference_size, 0.0, strict=True)
+    path = reference_path(trajectory, width=width, height=height, size=reference_size)
+    if not path.fits(width, height, margin=WINDOW_PX / 2):
+        raise ValueError(
+            f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
+            f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
+        )
+    return TrajectorySchedule(path, float(n_p), fps, round(LEAD_IN_S * fps))
+
+
+class FollowsSchedule:
+    """Task side of a trajectory task: midway targets as the goal, the lap as the episode."""
+
+    schedule: TrajectorySchedule
+
+    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
+        target = self.schedule.target(time_s)
+        return target, target
+
+    def truncated(self, time_s: float) -> bool:
+        return self.schedule.over(time_s)
+
+    def info(self, time_s: float) -> dict[str, Any]:
+        return {"on_trajectory": self.schedule.on_path(time_s)}

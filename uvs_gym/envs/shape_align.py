@@ -21,7 +21,6 @@ FloatArray = NDArray[np.float64]
 
 ACTUATED = XZ_JOINTS  # joints 2, 4, 6: the pitch joints that move the tool in the xz-plane
 START_Q = XZ_START_Q  # plate centred in the image
-NOMINAL_DEPTH_M = 2.0  # thesis 5.1.1: the coarse calibration's Z = 2000 mm
 TEACH_V_MAX = np.array([0.06, 0.05, 0.25])  # |V_x| m/s, |V_z| m/s, |Omega_y| rad/s
 TEACH_DURATION_S = (0.5, 1.5)
 TEACH_MARGIN_PX = 8.0  # the taught pose keeps the whole shape this far inside the image
@@ -117,14 +116,7 @@ class ShapeAlignTask(Task):
         return float(depth / self.camera.K[0, 0])
 
     def calibration(self) -> Calibration:
-        body = self.scene.plate_body
-        return Calibration(
-            K=self.camera.K.copy(),
-            R=self.camera.R.copy(),
-            t=self.camera.t.copy(),
-            depth_m=NOMINAL_DEPTH_M,
-            robot_jacobian=lambda q: self.robot.screw_jacobian(q, body),
-        )
+        return self.scene.calibration(self.robot)
 
     def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
         return self._desired, self._true_desired

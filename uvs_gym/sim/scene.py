@@ -9,9 +9,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from uvs_gym.calibration import Calibration
 from uvs_gym.sim.axes import tune_servos
 from uvs_gym.sim.camera import MicroscopeCamera, PinholeCamera
-from uvs_gym.sim.pa10 import LIGHT_GREY, add_pa10
+from uvs_gym.sim.pa10 import LIGHT_GREY, PA10, add_pa10
 from uvs_gym.sim.shapes import PlanarShape
 from uvs_gym.sim.stage import GripperPoints, add_stage
 
@@ -76,6 +77,9 @@ DARK = (0.12, 0.12, 0.13, 1.0)
 WHITE = (0.98, 0.98, 0.98, 1.0)
 
 
+NOMINAL_DEPTH_M = 2.0  # thesis 5.1.1: the coarse calibration's Z = 2000 mm
+
+
 @dataclass(frozen=True)
 class PA10Scene:
     """A compiled PA10 cell: the model and the names a task needs."""
@@ -84,6 +88,18 @@ class PA10Scene:
     camera: PinholeCamera
     plate_body: int  # the tool body carrying the plates (plate frame: u, v, normal)
     flange_body: int
+
+    def calibration(self, robot: PA10) -> Calibration:
+        """What a coarse calibration of the cell gives (thesis 5.1.1 A): the camera's K, R
+        and t, the nominal depth Z = 2 m and the tool's robot Jacobian (eq. 3.3)."""
+        body = self.plate_body
+        return Calibration(
+            K=self.camera.K.copy(),
+            R=self.camera.R.copy(),
+            t=self.camera.t.copy(),
+            depth_m=NOMINAL_DEPTH_M,
+            robot_jacobian=lambda q: robot.screw_jacobian(q, body),
+        )
 
 
 def build_pa10_scene(
