@@ -278,3 +278,17 @@ def test_noise_has_the_requested_std_and_true_error_ignores_it() -> None:
         assert info["true_error_px"] == pytest.approx(expected)
     assert np.std(residuals) == pytest.approx(0.5, rel=0.1)
     assert abs(np.mean(residuals)) < 0.05
+
+
+@pytest.mark.parametrize("turn", [-0.3, 0.3])
+def test_feature_order_survives_a_rotated_taught_pose(turn: float) -> None:
+    """Teach a pose turned by 0.45 rad (26 deg) about the camera axis: the pipeline's midpoints
+    keep the model's order (deepest concavity first), each within 1 px of the model's."""
+    env = gym.make(ENV_ID, features="pixels", noise_px=0.0)
+    obs, info = env.reset(seed=0, options={"teach_motion": (0.0, 0.0, turn, 1.5)})
+    u = env.unwrapped
+    start_pixels = obs["achieved_goal"]
+    np.testing.assert_allclose(start_pixels, u.task.true_features(u.data), atol=1.0)
+    np.testing.assert_allclose(obs["desired_goal"], u.task.desired(0.0)[1], atol=1.0)
+    assert info["true_error_px"] > 20.0  # the taught pose is really turned
+    env.close()
