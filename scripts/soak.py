@@ -2,8 +2,10 @@
 
 Per env id: ``--model-steps`` steps in model mode and ``--pixel-steps`` in pixel mode, with a
 reset every episode; then ``--envs`` envs with rendering created, rendered and closed. Prints
-resident memory (RSS), Python heap (tracemalloc) and open file descriptors at the start and
-the end, and writes ``results/soak.json``. Targets: < 10 MB growth, no descriptor growth.
+resident memory (RSS, after glibc's ``malloc_trim`` so that freed-but-kept heap pages do not
+count; the untrimmed figure is reported too), Python heap (tracemalloc) and open file
+descriptors at the start and the end, and after each phase, and writes ``results/soak.json``.
+Targets: < 10 MB growth, no descriptor growth.
 
     python scripts/soak.py                      # 100k model + 20k pixel steps per env, 200 envs
     python scripts/soak.py --model-steps 1000 --pixel-steps 0 --envs 20   # the test's form
@@ -16,6 +18,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
+import ctypes
 import gc
 import json
 import resource
@@ -43,10 +46,22 @@ def open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
 
 
+def _malloc_trim() -> None:
+    """Ask glibc to hand freed heap pages back to the OS (it keeps them otherwise: RSS then
+    measures fragmentation, not leaks)."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except OSError:  # not glibc
+        pass
+
+
 def snapshot() -> dict[str, float]:
     gc.collect()
+    untrimmed = rss_mb()
+    _malloc_trim()
     return {
         "rss_mb": rss_mb(),
+        "rss_untrimmed_mb": untrimmed,
         "heap_mb": tracemalloc.get_traced_memory()[0] / 2**20,
         "fds": open_fds(),
     }
@@ -80,10 +95,14 @@ def soak(model_steps: int, pixel_steps: int, envs: int, out: Path) -> dict[str, 
         drive(env_id, 5, "pixels", 0)
     create_and_close(len(uvs_gym.ENV_IDS))
     start, t0 = snapshot(), time.perf_counter()
+    phases = {}
     for k, env_id in enumerate(uvs_gym.ENV_IDS):
         drive(env_id, model_steps, "model", k)
+    phases["after_model_steps"] = snapshot()
+    for k, env_id in enumerate(uvs_gym.ENV_IDS):
         if pixel_steps:
             drive(env_id, pixel_steps, "pixels", k)
+    phases["after_pixel_steps"] = snapshot()
     create_and_close(envs)
     end = snapshot()
     tracemalloc.stop()
@@ -92,6 +111,7 @@ def soak(model_steps: int, pixel_steps: int, envs: int, out: Path) -> dict[str, 
         for key in start
     }
     report["fds"] = {k: int(v) for k, v in report["fds"].items()}
+    report["phases"] = phases
     report["settings"] = {
         "model_steps": model_steps,
         "pixel_steps": pixel_steps,
@@ -114,7 +134,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results") / "soak.json")
     args = parser.parse_args()
     report = soak(args.model_steps, args.pixel_steps, args.envs, args.out)
-    for key, unit in (("rss_mb", "MB"), ("heap_mb", "MB"), ("fds", "")):
+    for key, unit in (("rss_mb", "MB"), ("rss_untrimmed_mb", "MB"), ("heap_mb", "MB"), ("fds", "")):
         r = report[key]
         print(
             f"{key:8s} start {r['start']:10.2f} end {r['end']:10.2f} "

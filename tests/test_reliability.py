@@ -101,6 +101,6 @@ def test_soak_short_form(tmp_path: Path) -> None:
     spec.loader.exec_module(soak)
     report = soak.soak(model_steps=1000, pixel_steps=0, envs=20, out=tmp_path / "soak.json")
     assert report["fds"]["growth"] <= 0
-    assert report["rss_mb"]["growth"] < 20.0
+    assert report["rss_mb"]["growth"] < 10.0
     assert report["heap_mb"]["growth"] < 10.0
     assert (tmp_path / "soak.json").exists()
