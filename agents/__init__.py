@@ -9,17 +9,26 @@ the env's ``uvs_gym.Calibration``. Thesis chapter 3:
   (eq. 3.50), :class:`KalmanEstimator` (Qian & Su), initial Jacobian by probing (5.2.1);
 - controllers :class:`GaussNewtonAgent` (eq. 3.39), :class:`OptimalAgent` (eq. 3.42) and the
   calibrated :class:`IBVSAgent` (eq. 3.26);
+- the learned baseline :class:`SB3Agent` (``agents.sb3``: a trained Stable-Baselines3 policy
+  under the same interface; shipped models in ``agents/baselines``; imported on first use, so
+  ``import agents`` does not load torch);
 - :func:`make` builds one by name (:data:`AGENT_NAMES`) with per-task defaults.
 """
+
+from typing import TYPE_CHECKING, Any
 
 from agents.base import Agent
 from agents.controllers import GaussNewtonAgent, OptimalAgent
 from agents.estimators import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
-from agents.factory import AGENT_NAMES, make
+from agents.factory import AGENT_NAMES, CLASSICAL_AGENTS, make
 from agents.ibvs import IBVSAgent
+
+if TYPE_CHECKING:
+    from agents.sb3 import SB3Agent
 
 __all__ = [
     "AGENT_NAMES",
+    "CLASSICAL_AGENTS",
     "Agent",
     "BroydenEstimator",
     "GaussNewtonAgent",
@@ -27,6 +36,16 @@ __all__ = [
     "KalmanEstimator",
     "OptimalAgent",
     "RLSEstimator",
+    "SB3Agent",
     "make",
     "probe_jacobian",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """``agents.SB3Agent`` loads SB3 and torch only when it is first asked for."""
+    if name == "SB3Agent":
+        from agents.sb3 import SB3Agent
+
+        return SB3Agent
+    raise AttributeError(f"module 'agents' has no attribute {name!r}")

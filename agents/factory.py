@@ -54,13 +54,15 @@ from agents.estimators import BroydenEstimator, JacobianEstimator, RLSEstimator
 from agents.ibvs import IBVSAgent
 from agents.probing import MOVE_FRAMES
 
-# "sb3" (a trained Stable-Baselines3 policy) joins these once the learned baseline exists.
-AGENT_NAMES: tuple[str, ...] = (
+CLASSICAL_AGENTS: tuple[str, ...] = (
     "rls-gauss-newton",
     "rls-optimal",
     "broyden-gauss-newton",
     "ibvs",
 )
+# "sb3": a trained Stable-Baselines3 policy (agents.sb3); without a ``path`` it loads the model
+# shipped for the env's id (agents/baselines), where there is one.
+AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, "sb3")
 
 _PA10 = {
     "forgetting": 0.96,  # thesis 5.1.1
@@ -158,6 +160,10 @@ def make(name: str, env: Any, **params: Any) -> Agent:
 
     ``params`` override the defaults; valid ones per agent are listed in ``PARAMS``.
     """
+    if name == "sb3":  # SB3 and torch load only when a learned baseline is asked for
+        from agents.sb3 import make_sb3
+
+        return make_sb3(env, **params)
     if name not in PARAMS:
         raise ValueError(f"unknown agent {name!r}; valid names: {list(AGENT_NAMES)}")
     unknown = sorted(set(params) - set(PARAMS[name]))

@@ -28,8 +28,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from agents.distributed import RAY_MISSING
 from agents.factory import AGENT_NAMES
-from agents.study.execute import RAY_MISSING, run_all
+from agents.study.execute import run_all
 from agents.study.figures import all_figures
 from agents.study.plan import TASKS, build_plan
 from agents.study.report import markdown, tables
@@ -112,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         "latency_frames": 1,
         "quick": args.quick,
         "workers": args.workers,
-        "backend": "process pool" if args.ray is False else f"ray ({args.ray})",
+        "backend": "process pool"
+        if args.ray is False
+        else f"ray ({'local' if args.ray is True else args.ray})",
         "wall_time_s": time.perf_counter() - start,
         "failed_episodes": failed,
     }

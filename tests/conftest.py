@@ -1,4 +1,4 @@
-"""Shared fixtures: headless rendering and the registered ids."""
+"""Shared fixtures: headless rendering, the registered ids and the Hypothesis profiles."""
 
 from __future__ import annotations
 
@@ -11,7 +11,16 @@ from types import ModuleType
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from hypothesis import settings
+
 import uvs_gym  # noqa: F401  (registers the ids)
+
+# "ci" (the default): a fixed example budget, derandomised so a run is repeatable, no deadline
+# (a rendering step's first call can take 0.5 s on a loaded 2-core machine) and no example
+# database (a clean clone replays nothing). `--hypothesis-profile=thorough` searches far longer.
+settings.register_profile("ci", max_examples=60, deadline=None, database=None, derandomize=True)
+settings.register_profile("thorough", max_examples=2000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 INFO_KEYS = {
     "is_success",

@@ -285,12 +285,14 @@ def test_unknown_names_and_parameters_raise(env: gym.Env) -> None:
 
 
 def test_factory_defaults_per_task(env: gym.Env) -> None:
-    assert set(agents.AGENT_NAMES) == {
+    assert set(agents.AGENT_NAMES) == {  # DESIGN.md section 3
         "rls-gauss-newton",
         "rls-optimal",
         "broyden-gauss-newton",
         "ibvs",
+        "sb3",
     }
+    assert set(agents.CLASSICAL_AGENTS) == set(agents.AGENT_NAMES) - {"sb3"}
     gn = agents.make("rls-gauss-newton", env)
     assert isinstance(gn, GaussNewtonAgent) and gn.kp == 0.6  # thesis 5.1.1
     assert isinstance(gn.estimator, RLSEstimator) and gn.estimator.forgetting == 0.96

@@ -148,7 +148,7 @@ def test_reset_step_close_in_random_orders(env_id: str) -> None:
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
-@pytest.mark.parametrize("name", agents.AGENT_NAMES)
+@pytest.mark.parametrize("name", agents.CLASSICAL_AGENTS)
 def test_agents_on_random_observation_sequences(env_id: str, name: str) -> None:
     """Frozen features, dropouts and jumps: actions stay finite and inside the action space."""
     env = gym.make(env_id)

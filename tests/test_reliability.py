@@ -72,7 +72,7 @@ def test_same_seed_same_rollout_in_a_subproc_vec_env_worker() -> None:
         np.testing.assert_array_equal(np.array(rows), rollout_here(env_id))
 
 
-@pytest.mark.parametrize("name", agents.AGENT_NAMES)
+@pytest.mark.parametrize("name", agents.CLASSICAL_AGENTS)
 def test_agents_hold_their_estimate_on_invalid_frames(name: str) -> None:
     """On frames with features_valid False (dropouts) the Jacobian estimate is not updated."""
     env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)

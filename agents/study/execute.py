@@ -1,4 +1,4 @@
-"""Running the study's episodes: in this process or on a local process pool."""
+"""Running the study's episodes: in this process, on a local process pool or on Ray."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import uvs_gym  # registers the ids; headless rendering by default
+from agents.distributed import ray_map
 from agents.factory import make
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
@@ -55,36 +56,12 @@ def _failed(seed: int, message: str) -> Episode:
     )
 
 
-RAY_MISSING = "--ray needs Ray, an optional extra: pip install -e '.[distributed]'"
-
-
 def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
         yield from map(run_job, jobs)
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
         yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
-
-
-def _ray(jobs: list[Job], address: str | None) -> Iterator[tuple[int, Episode]]:
-    """Each episode a Ray task; ``address`` None starts a local Ray instance, otherwise joins
-    that cluster ("auto", "ray://host:10001", ...)."""
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError(RAY_MISSING) from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    try:
-        task = ray.remote(run_job)
-        pending = [task.remote(job) for job in jobs]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def run_all(
@@ -101,7 +78,7 @@ def run_all(
     if ray_address is False:
         outcomes = _local(jobs, workers)
     else:
-        outcomes = _ray(jobs, None if ray_address is True else ray_address)
+        outcomes = ray_map(run_job, jobs, None if ray_address is True else ray_address)
     results: list[list[Episode]] = [[] for _ in runs]
     for index, episode in outcomes:
         results[index].append(episode)

@@ -54,6 +54,13 @@ CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
+def has_baseline(env_id: str, kwargs: dict[str, Any]) -> bool:
+    """A learned baseline is shipped for this env (trained at zoom 1X for the micro stage)."""
+    from agents.sb3 import shipped_baseline_path
+
+    return shipped_baseline_path(env_id) is not None and kwargs.get("zoom", 1.0) == 1.0
+
+
 def build_plan(
     tasks: tuple[str, ...] = TASKS,
     agents: tuple[str, ...] = AGENT_NAMES,
@@ -75,6 +82,8 @@ def build_plan(
 
     def add(task: str, env_id: str, kwargs: dict[str, Any], kind: str, **more: Any) -> None:
         for agent in agents:
+            if agent == "sb3" and not has_baseline(env_id, kwargs):
+                continue
             runs.append(Run(task, env_id, {**base, **kwargs}, agent, kind, **more))
 
     if "shape-align" in tasks:
@@ -132,7 +141,9 @@ def build_plan(
                 ("uvs_gym/MicroPosition-v0", {"zoom": 1.0}, "position"),
             ):
                 for agent in agents:
-                    if calibration and agent != "ibvs":
+                    if (calibration and agent != "ibvs") or (
+                        agent == "sb3" and not has_baseline(env_id, extra)
+                    ):
                         continue
                     runs.append(
                         Run(

@@ -1,0 +1,322 @@
+"""The learned baseline: scripts/train_baseline.py and agents.sb3.SB3Agent (issue 6).
+
+Tiny training runs (a few hundred steps) of each algorithm on MicroPosition-v0, saved and
+loaded back; the shipped MicroPosition baseline evaluated (no training); resuming; bad input.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import agents
+from agents.runner import run_episode
+from agents.sb3 import (
+    SB3Agent,
+    make_sb3,
+    shipped_baseline_path,
+    vecnormalize_path_for,
+)
+
+MICRO = "uvs_gym/MicroPosition-v0"
+PA10 = "uvs_gym/PA10ShapeAlign-v0"
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train_baseline.py"
+TINY: dict[str, dict[str, Any]] = {  # a few hundred steps each
+    # HER samples only finished episodes: start learning after the 200-step time limit
+    "sac": {"learning_starts": 200, "batch_size": 64},
+    "td3": {"learning_starts": 200, "batch_size": 64},
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2},
+}
+
+
+def _load_script() -> Any:
+    spec = importlib.util.spec_from_file_location("train_baseline", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["train_baseline"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+tb = _load_script()
+
+
+def _config(tmp: Path, algo: str, **kw: Any) -> Any:
+    base: dict[str, Any] = {
+        "env_id": MICRO,
+        "algo": algo,
+        "timesteps": 300,
+        "hyperparams": dict(TINY.get(algo, {})),
+        "out": tmp,
+        "eval_freq": 0,
+        "checkpoint_freq": 0,
+        "final_eval": False,
+        "progress_bar": False,
+    }
+    base.update(kw)
+    return tb.TrainConfig(**base)
+
+
+def _observations(env: gym.Env, n: int = 6) -> dict[str, np.ndarray]:
+    """A batch of raw observations: resets and a few random steps."""
+    rows = []
+    obs, _ = env.reset(seed=3)
+    for i in range(n):
+        rows.append(obs)
+        obs, *_ = env.step(env.action_space.sample())
+        if i % 2:
+            obs, _ = env.reset(seed=10 + i)
+    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """One tiny training run per algorithm, made on first use."""
+    done: dict[str, Any] = {}
+
+    def get(algo: str) -> Any:
+        if algo not in done:
+            scale = 0.5 if algo == "td3" else 1.0  # one run with a narrowed action range
+            done[algo] = tb.train(_config(tmp_path_factory.mktemp(algo), algo, action_scale=scale))
+        return done[algo]
+
+    return get
+
+
+@pytest.fixture(params=list(TINY))
+def trained(request: pytest.FixtureRequest, runs: Any) -> Any:
+    return request.param, runs(request.param)
+
+
+def test_tiny_training_saves_and_loads_the_same_policy(trained: Any) -> None:
+    algo, result = trained
+    assert result.num_timesteps >= 300 and not result.interrupted
+    for path in (result.model_path, result.vecnormalize_path, result.hyperparams_path):
+        assert path.is_file()
+    saved = json.loads(result.hyperparams_path.read_text())
+    assert saved["algo"] == algo and saved["training_budget"]["env_steps"] == result.num_timesteps
+    assert (saved["hyperparams"].get("replay_buffer_class") == "HerReplayBuffer") == (algo != "ppo")
+
+    env = gym.make(MICRO)
+    batch = _observations(env)
+    # the in-memory model on the same observations, normalised and rescaled by hand
+    normalised = result.vecnormalize.normalize_obs(batch)
+    unit, _ = result.model.predict(normalised, deterministic=True)
+    low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
+    scale = saved["action_scale"]  # [-1, 1] means scale x the bounds
+    physical = scale * (low + (np.asarray(unit, float) + 1.0) * 0.5 * (high - low))
+    physical = np.clip(physical, low, high)
+
+    loaded = SB3Agent(result.model_path, env)
+    actions, _ = loaded.predict(batch)
+    assert actions.shape == (6, 2) and actions.dtype == env.action_space.dtype
+    tol = 1e-5 * float(high.max())  # float32 rounding, batch vs single matmuls
+    np.testing.assert_allclose(actions, physical, rtol=0, atol=tol)
+    in_memory = SB3Agent(result.model, env, vecnormalize=result.vecnormalize)
+    np.testing.assert_array_equal(in_memory.predict(batch)[0], actions)
+    for i in range(6):  # single observations give the batch's rows
+        one = {k: v[i] for k, v in batch.items()}
+        np.testing.assert_allclose(loaded.act(one), actions[i], rtol=0, atol=tol)
+    assert np.all(np.isfinite(actions)) and env.action_space.contains(actions[0])
+
+
+def test_goal_error_features_save_and_load(tmp_path: Path) -> None:
+    """The goal-error extractor (goals in px, only 'observation' normalised) round-trips."""
+    from agents.sb3 import GOAL_ERROR_EXTRACTOR
+
+    hyper = {**TINY["sac"], "policy_kwargs": {"features_extractor_class": GOAL_ERROR_EXTRACTOR}}
+    cfg = _config(tmp_path, "sac", hyperparams=hyper, norm_obs_keys=["observation"])
+    result = tb.train(cfg)
+    env = gym.make(MICRO)
+    loaded = SB3Agent(result.model_path, env)
+    assert loaded.vecnormalize is not None and loaded.vecnormalize.norm_obs_keys == ["observation"]
+    extractor = loaded.model.policy.actor.features_extractor
+    assert type(extractor).__name__ == "GoalErrorExtractor"
+    batch = _observations(env)
+    in_memory = SB3Agent(result.model, env, vecnormalize=result.vecnormalize)
+    np.testing.assert_array_equal(loaded.predict(batch)[0], in_memory.predict(batch)[0])
+
+
+def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) -> None:
+    _, result = trained
+    env = gym.make(MICRO)
+    agent = SB3Agent(result.model_path, env)
+    vec = DummyVecEnv([lambda: Monitor(gym.make(MICRO, step_px=5.0))] * 2)
+    rewards, lengths = evaluate_policy(agent, vec, n_eval_episodes=2, return_episode_rewards=True)
+    assert len(rewards) == 2 and all(np.isfinite(rewards)) and all(n >= 1 for n in lengths)
+
+    episode = run_episode(env, agent, seed=0, max_steps=30)
+    assert episode.failed is None and episode.steps >= 1
+    assert np.all(np.abs(episode.actions) <= env.action_space.high + 1e-12)
+
+
+def test_shipped_micro_baseline_reaches_90_percent() -> None:
+    assert shipped_baseline_path(MICRO) is not None
+    env = gym.make(MICRO)
+    agent = agents.make("sb3", env)  # without a path: the shipped model for env.spec.id
+    assert isinstance(agent, agents.SB3Agent)
+    episodes = [run_episode(env, agent, seed) for seed in range(20)]
+    assert all(e.failed is None for e in episodes)
+    rate = np.mean([e.success for e in episodes])
+    assert rate >= 0.9, [round(e.final_true_error_px, 2) for e in episodes]
+
+
+def test_shipped_pa10_baseline() -> None:
+    """Measured 95 % (19/20); the bound leaves room for float differences across machines."""
+    assert shipped_baseline_path(PA10) is not None
+    env = gym.make(PA10)
+    agent = make_sb3(env)
+    episodes = [run_episode(env, agent, seed) for seed in range(20)]
+    assert all(e.failed is None and not e.features_lost for e in episodes)
+    assert np.mean([e.success for e in episodes]) >= 0.8
+    actions = np.concatenate([e.actions for e in episodes])
+    assert np.all(np.abs(actions) <= env.action_space.high)
+
+
+def test_resume_continues_the_step_count(tmp_path: Path) -> None:
+    cfg = _config(tmp_path, "sac", timesteps=250, checkpoint_freq=250, eval_freq=125)
+    cfg.n_eval_episodes = 1
+    first = tb.train(cfg)
+    checkpoint = tmp_path / "checkpoints" / "MicroPosition-v0_sac_250_steps.zip"
+    assert first.num_timesteps == 250 and checkpoint.is_file()
+    assert vecnormalize_path_for(checkpoint).is_file()
+    assert first.curve_path is not None and first.curve_path.is_file()
+    best = tmp_path / "best" / "MicroPosition-v0_sac.zip"  # the best evaluated model
+    assert best.is_file() and vecnormalize_path_for(best).is_file()
+    assert SB3Agent(best, gym.make(MICRO)).vecnormalize is not None
+
+    code = tb.main(["--resume", str(checkpoint), "--timesteps", "375", "--no-progress"])
+    assert code == 0
+    meta = json.loads(first.hyperparams_path.read_text())
+    assert meta["num_timesteps"] == 375 and meta["resumed_from"] == [str(checkpoint)]
+    assert [row["timesteps"] for row in meta["eval_log"]] == [125, 250, 375]
+    assert SB3Agent(first.model_path).model.num_timesteps == 375
+
+
+def test_ctrl_c_saves_a_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 150:
+                raise KeyboardInterrupt
+            return True
+
+    real = tb._callbacks
+    monkeypatch.setattr(tb, "_callbacks", lambda *a: [*real(*a), Interrupt()])
+    result = tb.train(_config(tmp_path, "sac", timesteps=400))
+    assert result.interrupted and result.num_timesteps == 150
+    assert result.model_path == tmp_path / "checkpoints" / "MicroPosition-v0_sac_150_steps.zip"
+    assert result.model_path.is_file() and vecnormalize_path_for(result.model_path).is_file()
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"env_id": "uvs_gym/NoSuchEnv-v0"}, "unknown env id"),
+        ({"algo": "dqn"}, "unknown algorithm"),
+        ({"env_kwargs": {"zoom": -1.0}}, "rejects env kwargs"),
+        ({"env_kwargs": {"bogus": 1}}, "rejects env kwargs"),
+        ({"hyperparams": {"not_a_setting": 1}}, "no hyperparameter"),
+        ({"timesteps": 0}, "must be >= 1"),
+    ],
+)
+def test_bad_training_input_fails_before_training(
+    tmp_path: Path, changes: dict[str, Any], match: str
+) -> None:
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=match):
+        tb.train(_config(out, changes.pop("algo", "sac"), **changes))
+    assert not out.exists()  # nothing was written: no training started
+
+
+def test_bad_command_line_is_a_clear_error(tmp_path: Path, capsys: Any) -> None:
+    assert tb.main(["--env", "nope/Env-v0", "--out", str(tmp_path)]) == 2
+    assert "unknown env id" in capsys.readouterr().err
+    assert tb.main(["--resume", str(tmp_path / "missing.zip")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert tb.parse_kwargs(["zoom=4", "reward_type=sparse", "step_px=(10, 20)"]) == {
+        "zoom": 4,
+        "reward_type": "sparse",
+        "step_px": (10, 20),
+    }
+    with pytest.raises(ValueError, match="key=value"):
+        tb.parse_kwargs(["zoom"])
+
+
+def test_bad_model_input_is_a_clear_error(runs: Any, tmp_path: Path) -> None:
+    result = runs("sac")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        SB3Agent(tmp_path / "missing.zip")
+    with pytest.raises(ValueError, match="different observation space"):
+        SB3Agent(result.model_path, gym.make(PA10))
+    other_bounds = gym.wrappers.RescaleAction(
+        gym.make(MICRO), np.full(2, -2.0, np.float32), np.full(2, 2.0, np.float32)
+    )
+    with pytest.raises(ValueError, match="different action space"):
+        SB3Agent(result.model_path, other_bounds)
+    with pytest.raises(FileNotFoundError, match="VecNormalize"):
+        SB3Agent(result.model_path, vecnormalize=tmp_path / "missing.pkl")
+    with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
+        make_sb3(gym.make("uvs_gym/MicroTrajectory-v0"))
+    with pytest.raises(ValueError, match="unknown parameter"):
+        make_sb3(gym.make(MICRO), bogus=1)
+    with pytest.raises(ValueError, match="finite"):
+        SB3Agent(result.model_path).act(
+            {"observation": [np.nan, 0.0], "achieved_goal": [1.0, 2.0], "desired_goal": [1, 2]}
+        )
+
+
+def test_seeds_on_local_ray_match_the_runs_in_this_process(tmp_path: Path) -> None:
+    """Issue 8: one training run per seed as Ray tasks, each with its own model and logs; a
+    run is deterministic given its seed, so Ray's seed-1 model is the in-process one."""
+    ray = pytest.importorskip("ray")
+    cfg = _config(tmp_path / "ray", "sac", timesteps=250)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        rows = tb.train_seeds(cfg, [1, 2], ray_address=True)
+    finally:
+        ray.shutdown()
+    assert [r["seed"] for r in rows] == [1, 2] and all(not r["interrupted"] for r in rows)
+    for seed in (1, 2):
+        model = tmp_path / "ray" / f"seed_{seed}" / f"{cfg.run_name}.zip"
+        assert model.is_file() and vecnormalize_path_for(model).is_file()
+    summary = json.loads((tmp_path / "ray" / "seeds_summary.json").read_text())
+    assert summary["seeds"] == [1, 2] and summary["backend"].startswith("ray")
+
+    here = tb.train_seeds(_config(tmp_path / "here", "sac", timesteps=250), [1])
+    env = gym.make(MICRO)
+    batch = _observations(env)
+    actions = {
+        name: SB3Agent(row["model"], env).predict(batch)[0]
+        for name, row in (("ray-1", rows[0]), ("ray-2", rows[1]), ("here-1", here[0]))
+    }
+    np.testing.assert_array_equal(actions["ray-1"], actions["here-1"])
+    assert not np.array_equal(actions["ray-1"], actions["ray-2"])  # the seed matters
+
+
+def test_bad_seeds_and_ray_options_are_clear_errors(tmp_path: Path, capsys: Any) -> None:
+    with pytest.raises(SystemExit):
+        tb.main(["--env", MICRO, "--seeds", "0", "1", "--seed", "3"])
+    assert "not with --seed" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        tb.main(["--env", MICRO, "--ray"])
+    assert "give --seeds" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="distinct"):
+        tb.train_seeds(_config(tmp_path, "sac"), [0, 0])
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        tb.train_seeds(_config(tmp_path / "bad", "dqn"), [0, 1])
+    assert not (tmp_path / "bad").exists()
