@@ -5,7 +5,8 @@
 - pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
   (vision target <= 1 ms at 320x240);
 - agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
-  on each env, replayed on the observations of a real closed-loop rollout of that agent.
+  (``sb3`` where a model is shipped) on each env, replayed on the observations of a real
+  closed-loop rollout of that agent.
 
 Prints a table and writes ``results/benchmark.json``.
 
@@ -106,8 +107,11 @@ def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, floa
     """Microseconds per ``act`` call of each agent on ``env_id``: a closed-loop rollout of the
     agent records its observations, then a fresh agent replays them (best of ``repeats``), so
     the timed calls see the probing, estimation and control phases of a real episode."""
+    from agents.sb3 import shipped_baseline_path
+
     out: dict[str, float] = {}
-    for name in agents.AGENT_NAMES:
+    names = agents.AGENT_NAMES if shipped_baseline_path(env_id) else agents.CLASSICAL_AGENTS
+    for name in names:
         env = gym.make(env_id, terminate_on_success=False, max_episode_steps=steps)
         obs, info = env.reset(seed=0)
         agent = agents.make(name, env)
@@ -249,7 +253,8 @@ def main() -> None:
     print(f"\n{'act us (per call)':32s} " + " ".join(f"{n:>20s}" for n in agents.AGENT_NAMES))
     for env_id, r in results["envs"].items():
         times = r["act_us"]
-        print(f"{env_id:32s} " + " ".join(f"{times[n]:20.1f}" for n in agents.AGENT_NAMES))
+        cells = (f"{times[n]:20.1f}" if n in times else f"{'-':>20s}" for n in agents.AGENT_NAMES)
+        print(f"{env_id:32s} " + " ".join(cells))
     results["vector_envs"] = {env_id: vector_rate(env_id) for env_id in uvs_gym.ENV_IDS[::2]}
     print(f"\n{'vector env steps/s (4 envs)':32s} {'sync':>10s} {'async':>10s} {'4 singles':>10s}")
     for env_id, r in results["vector_envs"].items():

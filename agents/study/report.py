@@ -222,7 +222,8 @@ def speed_table(rows: list[Row]) -> str:
 
 def findings(rows: list[Row]) -> list[str]:
     """The thesis's qualitative finding on the micro tasks, checked on our numbers:
-    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones."""
+    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones;
+    then the learned baseline's precision."""
     out = []
     for zoom in (1.0, 4.0):
 
@@ -253,6 +254,24 @@ def findings(rows: list[Row]) -> list[str]:
                 f"{zoom:.0f}X {label}: {better} is more accurate ({gn * 1e6:.2f} vs "
                 f"{opt * 1e6:.2f} um, Gauss-Newton vs optimal) - {verdict}."
             )
+    return out + learned_findings(rows)
+
+
+def learned_findings(rows: list[Row]) -> list[str]:
+    """The learned baseline against the most precise classical agent on the same task."""
+    out = []
+    for label, task in (("shape alignment", "shape-align"), ("1X positioning", "micro-position")):
+        same = [r for r in _rows(rows, task) if r["env_kwargs"].get("zoom", 1.0) == 1.0]
+        learned = [r for r in same if r["agent"] == "sb3"]
+        classical = [r for r in same if r["agent"] != "sb3" and r["final_true_error_px"]]
+        if not learned or not classical or learned[0]["final_true_error_px"] is None:
+            continue
+        best = min(classical, key=lambda r: r["final_true_error_px"])
+        out.append(
+            f"{label}: the learned baseline ends {learned[0]['final_true_error_px']:.2f} px off "
+            f"the goal (median; within 1 px at the end in {_ok(learned[0])} of the episodes), "
+            f"{best['agent']} {best['final_true_error_px']:.2f} px ({_ok(best)})."
+        )
     return out
 
 
