@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import importlib.util
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
@@ -10,6 +12,25 @@ R = TypeVar("R")
 
 RAY_MISSING = "--ray needs Ray, an optional extra: pip install -e '.[distributed]'"
 CANCEL_WAIT_S = 120.0  # after Ctrl-C: how long cancelled tasks get to save their state
+
+
+def add_ray_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--ray [ADDRESS]``: False when absent, True for a local instance, else the address."""
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=True,
+        default=False,
+        metavar="ADDRESS",
+        help=f"{what} as Ray tasks: on a local Ray instance, or on the cluster at ADDRESS "
+        "(e.g. auto, ray://head:10001)",
+    )
+
+
+def check_ray_option(parser: argparse.ArgumentParser, value: str | bool) -> None:
+    """A clear command-line error naming the extra when ``--ray`` is asked for without Ray."""
+    if value is not False and importlib.util.find_spec("ray") is None:
+        parser.error(RAY_MISSING)
 
 
 def ray_map(

@@ -2,11 +2,15 @@
 
 Writes ``summary.json`` (schema: agents/study/summary.schema.json), ``report.md`` with every
 table and figure, and the PNG figures to ``--out`` (default ``results/``); prints the tables.
-The exit code is 1 when an episode failed (the study goes on and reports it).
+The exit code is 1 when an episode failed (the study goes on and reports it). The learned
+baseline ``sb3`` runs where a model is shipped (agents/baselines: shape alignment and 1X
+micropositioning, including their robustness conditions and the zoom change).
 
     python scripts/compare_agents.py                 # the default study, 5 seeds
     python scripts/compare_agents.py --quick         # 1 seed, short episodes (tests)
     python scripts/compare_agents.py --tasks micro-position zoom-change --agents rls-optimal ibvs
+    python scripts/compare_agents.py --tasks shape-align micro-position --agents sb3 ibvs
+    python scripts/compare_agents.py --features pixels --seeds 0 1 2 --out results/pixels
     python scripts/compare_agents.py --ray                # each episode a task on local Ray
     python scripts/compare_agents.py --ray auto           # ... on the running Ray cluster
 """
@@ -18,7 +22,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
-import importlib.util
 import json
 import platform
 import sys
@@ -28,7 +31,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.distributed import RAY_MISSING
+from agents.distributed import add_ray_option, check_ray_option
 from agents.factory import AGENT_NAMES
 from agents.study.execute import run_all
 from agents.study.figures import all_figures
@@ -64,15 +67,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=min(2, os.cpu_count() or 1),
         help="local process pool size (default: up to 2)",
     )
-    parser.add_argument(
-        "--ray",
-        nargs="?",
-        const=True,
-        default=False,
-        metavar="ADDRESS",
-        help="run each episode as a Ray task: a local Ray instance, or join the "
-        "cluster at ADDRESS (e.g. auto, ray://head:10001)",
-    )
+    add_ray_option(parser, "each (task, agent, seed, condition) episode")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     for name, given, valid in (("agent", args.agents, AGENT_NAMES), ("task", args.tasks, TASKS)):
@@ -81,8 +76,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error(f"unknown {name}(s) {bad}; valid: {', '.join(valid)}")
     if args.workers < 1:
         parser.error("--workers must be >= 1")
-    if args.ray is not False and importlib.util.find_spec("ray") is None:
-        parser.error(RAY_MISSING)
+    check_ray_option(parser, args.ray)
     return args
 
 

@@ -50,7 +50,6 @@ import argparse
 import ast
 import copy
 import csv
-import importlib.util
 import inspect
 import json
 import platform
@@ -68,7 +67,7 @@ import gymnasium as gym
 import numpy as np
 
 import uvs_gym  # noqa: F401  (registers the ids)
-from agents.distributed import RAY_MISSING, ray_map
+from agents.distributed import add_ray_option, check_ray_option, ray_map
 from agents.runner import run_episode
 from agents.sb3 import (
     GOAL_ERROR_EXTRACTOR,
@@ -849,15 +848,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
     parser.add_argument(
         "--seeds", type=int, nargs="+", metavar="SEED", help="one run per seed, in out/seed_<S>"
     )
-    parser.add_argument(
-        "--ray",
-        nargs="?",
-        const=True,
-        default=False,
-        metavar="ADDRESS",
-        help="with --seeds: each run a Ray task, on a local Ray instance or the cluster at "
-        "ADDRESS (e.g. auto, ray://head:10001)",
-    )
+    add_ray_option(parser, "with --seeds: the runs")
     parser.add_argument("--out", type=Path, help="output folder (default runs/<name>)")
     parser.add_argument("--name", help="file name stem (default <env>_<algo>)")
     parser.add_argument("--resume", type=Path, metavar="CHECKPOINT", help="continue a run")
@@ -910,8 +901,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         parser.error("--seeds starts one new run per seed: not with --seed, --resume, --evaluate")
     if args.ray is not False and args.seeds is None:
         parser.error("--ray runs the --seeds runs as Ray tasks: give --seeds")
-    if args.ray is not False and importlib.util.find_spec("ray") is None:
-        parser.error(RAY_MISSING)
+    check_ray_option(parser, args.ray)
     if args.evaluate is not None:
         return "evaluate", (args.evaluate, args.env, eval_kwargs or env_kwargs)
     given: dict[str, Any] = {

@@ -6,9 +6,7 @@ loaded back; the shipped MicroPosition baseline evaluated (no training); resumin
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +28,10 @@ from agents.sb3 import (
     shipped_baseline_path,
     vecnormalize_path_for,
 )
+from tests.conftest import load_script
 
 MICRO = "uvs_gym/MicroPosition-v0"
 PA10 = "uvs_gym/PA10ShapeAlign-v0"
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train_baseline.py"
 TINY: dict[str, dict[str, Any]] = {  # a few hundred steps each
     # HER samples only finished episodes: start learning after the 200-step time limit
     "sac": {"learning_starts": 200, "batch_size": 64},
@@ -42,16 +40,7 @@ TINY: dict[str, dict[str, Any]] = {  # a few hundred steps each
 }
 
 
-def _load_script() -> Any:
-    spec = importlib.util.spec_from_file_location("train_baseline", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["train_baseline"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-tb = _load_script()
+tb = load_script("train_baseline")
 
 
 def _config(tmp: Path, algo: str, **kw: Any) -> Any:

@@ -59,11 +59,14 @@ def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:
 def test_ray_missing_gives_the_install_command(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    script = load_script("compare_agents")
     real = importlib.util.find_spec
     monkeypatch.setattr(
-        script.importlib.util, "find_spec", lambda name: None if name == "ray" else real(name)
+        importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name, *a)
     )
-    with pytest.raises(SystemExit):
-        script.main(["--quick", "--ray"])
-    assert "pip install -e '.[distributed]'" in capsys.readouterr().err
+    for script, argv in (
+        ("compare_agents", ["--quick", "--ray"]),
+        ("train_baseline", ["--env", "uvs_gym/MicroPosition-v0", "--seeds", "0", "--ray"]),
+    ):
+        with pytest.raises(SystemExit):
+            load_script(script).main(argv)
+        assert "pip install -e '.[distributed]'" in capsys.readouterr().err
