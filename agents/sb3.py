@@ -98,6 +98,37 @@ class LostAsTimeout(gym.Wrapper[Any, Any, Any, Any]):
         return obs, reward, terminated, truncated, info
 
 
+class ActionPenalty(gym.Wrapper[Any, Any, Any, Any]):
+    """Training only: the reward less ``coef * ||a||^2`` of the policy's action ``a`` in [-1, 1]
+    (apply it outside the rescaling); ``info["action_cost"]`` carries the term, so
+    :meth:`compute_reward` (HER's relabelling; needs ``copy_info_dict=True``) subtracts it too.
+
+    Why: on the dense ``-px`` reward alone SAC learns bang-bang control (+-0.8 of the range),
+    and with a frame of latency and the servo lag it circles the goal at 0.5-2.5 px (measured:
+    the shipped MicroPosition policy, 11-frame period); a cost on the action makes a small
+    correction near the goal worth more than a saturated one.
+    """
+
+    def __init__(self, env: gym.Env, coef: float) -> None:
+        super().__init__(env)
+        if not (np.isfinite(coef) and coef > 0.0):
+            raise ValueError(f"action_penalty={coef!r} must be a finite number > 0")
+        self.coef = float(coef)
+        self._inner_reward = env.get_wrapper_attr("compute_reward")
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        a = np.asarray(action, dtype=np.float64)
+        cost = self.coef * float(np.dot(a.ravel(), a.ravel()))
+        return obs, float(reward) - cost, terminated, truncated, {**info, "action_cost": cost}
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        reward = self._inner_reward(achieved_goal, desired_goal, info)
+        if isinstance(info, Mapping):
+            return reward - info.get("action_cost", 0.0)
+        return reward - np.array([i.get("action_cost", 0.0) for i in info], dtype=np.float64)
+
+
 class RandomStep(gym.Wrapper[Any, Any, Any, Any]):
     """Training only, MicroPosition: each episode's image step (the env's ``step_px``) gets a
     direction drawn uniformly, its length kept (70.7 px for the default (50, 50)).
@@ -117,12 +148,14 @@ class RandomStep(gym.Wrapper[Any, Any, Any, Any]):
             raise ValueError(f"random_step needs MicroPosition's step_px; {env.spec} has none")
         self._task: Any = task
         self._length = float(np.linalg.norm(step))
-        self._rng = np.random.default_rng()
+        self._rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        """The direction comes from ``seed`` when given, else from the env's ``np_random``."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        angle = self._rng.uniform(-np.pi, np.pi)
+        rng = self._rng if self._rng is not None else self.env.unwrapped.np_random
+        angle = rng.uniform(-np.pi, np.pi)
         self._task.step_px = self._length * np.array([np.cos(angle), np.sin(angle)])
         return self.env.reset(seed=seed, options=options)
 
@@ -134,12 +167,14 @@ def make_env(
     lost_as_timeout: bool = False,
     action_scale: float = 1.0,
     random_step: bool = False,
+    action_penalty: float = 0.0,
 ) -> gym.Env:
     """``gym.make(env_id, **env_kwargs)``, its action rescaled to [-1, 1] when ``rescale``
     (-1 and 1 meaning ``action_scale`` times the bounds, see :func:`rescale_wrapper`), a loss
     of the features reported as a time-out when ``lost_as_timeout`` (:class:`LostAsTimeout`,
-    for training), and MicroPosition's step direction drawn per episode when ``random_step``
-    (:class:`RandomStep`, for training).
+    for training), MicroPosition's step direction drawn per episode when ``random_step``
+    (:class:`RandomStep`, for training) and a cost on the rescaled action when
+    ``action_penalty`` > 0 (:class:`ActionPenalty`, for training).
 
     A module-level function (picklable) for SB3's ``make_vec_env`` and ``SubprocVecEnv``.
     """
@@ -151,6 +186,8 @@ def make_env(
         env = LostAsTimeout(env)
     if rescale:
         env = rescale_wrapper(env, action_scale)
+    if action_penalty:
+        env = ActionPenalty(env, action_penalty)
     return env
 
 

@@ -27,7 +27,8 @@ baselines and the reasons for each setting: ``agents/baselines/README.md``.
 Training-only helpers (``agents.sb3``): ``--action-scale`` maps the policy's [-1, 1] onto a
 fraction of the speed bounds; features lost count as a time-out (``LostAsTimeout``, on by
 default); ``--goal-error-features`` feeds the goal error in px to the networks
-(``GoalErrorExtractor``); ``--random-step`` draws MicroPosition's step direction per episode.
+(``GoalErrorExtractor``); ``--random-step`` draws MicroPosition's step direction per episode;
+``--action-penalty C`` subtracts C x ||a||^2 from the training reward (``ActionPenalty``).
 
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --timesteps 100000
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --goal-error-features \\
@@ -135,6 +136,7 @@ class TrainConfig:
     lost_as_timeout: bool = True  # training envs: features lost = a time-out (LostAsTimeout)
     action_scale: float = 1.0  # the policy's [-1, 1] is this fraction of the action bounds
     random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
+    action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
     eval_freq: int = 5_000  # env steps between evaluations (0: none)
     n_eval_episodes: int = 20
     checkpoint_freq: int = 25_000  # env steps between checkpoints (0: none)
@@ -221,6 +223,11 @@ def resolve_hyperparams(cfg: TrainConfig, goal_env: bool) -> dict[str, Any]:
         resolve_class(extractor)  # ValueError now, not after the set-up
     if her:
         params["replay_buffer_class"] = "HerReplayBuffer"
+        if cfg.action_penalty:  # relabelled rewards need the stored action cost
+            params["replay_buffer_kwargs"] = {
+                **params.get("replay_buffer_kwargs", {}),
+                "copy_info_dict": True,
+            }
     if cfg.algo in HER_ALGOS:
         params.setdefault("buffer_size", int(min(1_000_000, max(cfg.timesteps, 1000))))
     valid = set(inspect.signature(algo_class(cfg.algo).__init__).parameters) - {"self", "env"}
@@ -271,6 +278,8 @@ def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
     scaled_box(env.action_space, cfg.action_scale)  # ValueError outside (0, 1]
     if cfg.random_step:
         make_env(cfg.env_id, cfg.env_kwargs, random_step=True).close()  # ValueError if no step
+    if cfg.action_penalty:
+        make_env(cfg.env_id, cfg.env_kwargs, action_penalty=cfg.action_penalty).close()
     params = resolve_hyperparams(cfg, is_goal_env(env))
     if cfg.resume is not None:
         check_checkpoint(cfg, env)
@@ -332,6 +341,7 @@ def make_vec(
             "lost_as_timeout": training and cfg.lost_as_timeout,
             "action_scale": cfg.action_scale,
             "random_step": training and cfg.random_step,
+            "action_penalty": cfg.action_penalty if training else 0.0,
         },
         vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
     )
@@ -871,6 +881,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         help="the policy's [-1, 1] maps onto this fraction of the action bounds (default 1)",
     )
     parser.add_argument(
+        "--action-penalty",
+        type=float,
+        metavar="C",
+        help="training reward less C x ||a||^2 of the [-1, 1] action (default 0: none)",
+    )
+    parser.add_argument(
         "--lost-as-timeout",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -919,6 +935,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "lost_as_timeout": args.lost_as_timeout,
         "action_scale": args.action_scale,
         "random_step": args.random_step,
+        "action_penalty": args.action_penalty,
         "eval_freq": args.eval_freq,
         "n_eval_episodes": args.n_eval_episodes,
         "checkpoint_freq": args.checkpoint_freq,

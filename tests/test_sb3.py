@@ -23,7 +23,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import agents
 from agents.runner import run_episode
 from agents.sb3 import (
+    ActionPenalty,
+    LostAsTimeout,
+    RandomStep,
     SB3Agent,
+    make_env,
     make_sb3,
     shipped_baseline_path,
     vecnormalize_path_for,
@@ -309,3 +313,54 @@ def test_bad_seeds_and_ray_options_are_clear_errors(tmp_path: Path, capsys: Any)
     with pytest.raises(ValueError, match="unknown algorithm"):
         tb.train_seeds(_config(tmp_path / "bad", "dqn"), [0, 1])
     assert not (tmp_path / "bad").exists()
+
+
+# -- training wrappers ----------------------------------------------------------------------
+def test_action_penalty_reward_and_relabelled_reward_agree() -> None:
+    env = make_env(MICRO, {"terminate_on_success": False}, action_penalty=0.5)
+    assert isinstance(env, ActionPenalty)
+    base = make_env(MICRO, {"terminate_on_success": False})
+    obs, _ = env.reset(seed=4)
+    base.reset(seed=4)
+    a = np.array([0.6, -0.8], dtype=np.float32)
+    obs, reward, *_, info = env.step(a)
+    _, base_reward, *_ = base.step(a)
+    cost = 0.5 * float(np.dot(a.astype(float), a.astype(float)))
+    assert info["action_cost"] == pytest.approx(cost) and reward == pytest.approx(
+        base_reward - cost
+    )
+    # HER's relabelling: one info dict, or an array of them with batched goals
+    assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(
+        reward
+    )
+    goals = np.stack([obs["desired_goal"], obs["achieved_goal"]])
+    batch = env.compute_reward(np.stack([obs["achieved_goal"]] * 2), goals, np.array([info, {}]))
+    np.testing.assert_allclose(batch, [reward, 0.0])
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="action_penalty"):
+            make_env(MICRO, action_penalty=bad) if bad else ActionPenalty(gym.make(MICRO), bad)
+
+
+def test_lost_features_are_a_time_out_in_training() -> None:
+    env = LostAsTimeout(gym.make(MICRO))
+    env.reset(seed=0)
+    for _ in range(400):  # full speed along x leaves the field of view
+        _, _, terminated, truncated, info = env.step(env.action_space.high * np.array([1.0, 0.0]))
+        if info["features_lost"]:
+            break
+    assert info["features_lost"] and truncated and not terminated
+
+
+def test_random_step_keeps_the_length_and_draws_the_direction() -> None:
+    env = RandomStep(gym.make(MICRO))
+    errors = []
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed)
+        errors.append(obs["desired_goal"] - obs["achieved_goal"])
+    lengths = [np.linalg.norm(e) for e in errors]
+    np.testing.assert_allclose(lengths, np.hypot(50, 50), atol=1.5)  # the 0.2 px noise
+    assert len({round(float(np.arctan2(e[1], e[0])), 1) for e in errors}) == 4
+    again, _ = RandomStep(gym.make(MICRO)).reset(seed=3)  # seeded: the same direction
+    np.testing.assert_allclose(again["desired_goal"] - again["achieved_goal"], errors[3], atol=1.5)
+    with pytest.raises(ValueError, match="step_px"):
+        RandomStep(gym.make(PA10))

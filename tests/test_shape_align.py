@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+import warnings
 
 import cv2
 import gymnasium as gym
@@ -200,8 +201,9 @@ def test_bad_input() -> None:
         ({"calibration_error": float("nan")}, "calibration_error"),
         ({"zoom": 2.0}, "unknown argument.*zoom"),
     ]:
-        with pytest.raises(ValueError, match=pattern):
-            gym.make(ENV_ID, **kwargs)
+        with warnings.catch_warnings(), pytest.raises(ValueError, match=pattern):
+            warnings.filterwarnings("ignore", ".*initialised with render_mode")
+            gym.make(ENV_ID, **kwargs)  # gymnasium warns on the bad render_mode, then we raise
     env.close()
 
 
