@@ -98,6 +98,49 @@ class LostAsTimeout(gym.Wrapper[Any, Any, Any, Any]):
         return obs, reward, terminated, truncated, info
 
 
+def with_previous_action(obs: Mapping[str, Any], previous: NDArray[Any]) -> dict[str, Any]:
+    """``obs`` with the previous [-1, 1] action appended to ``observation`` (single or batch)."""
+    joined = np.concatenate([np.asarray(obs["observation"]), previous], axis=-1)
+    return {**obs, "observation": joined.astype(np.asarray(obs["observation"]).dtype)}
+
+
+class PreviousAction(gym.Wrapper[Any, Any, Any, Any]):
+    """Training and evaluation: the policy's previous action (in [-1, 1], zero after a reset)
+    is appended to ``observation``; :class:`SB3Agent` keeps it per episode for such models.
+
+    Why: with a frame of latency and the servo lag the encoders and image features alone do
+    not tell the policy what it has already set in motion (the state is not Markov); SAC on
+    them learned bang-bang control that circles the goal at 0.5-2.5 px (the first shipped
+    MicroPosition policy: +-0.8 of its range, an 11-frame period). The previous action
+    completes the state (delayed-MDP state augmentation).
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        space, act = env.observation_space, env.action_space
+        if not isinstance(space, spaces.Dict) or not isinstance(act, spaces.Box):
+            raise ValueError("PreviousAction needs a goal Dict observation and a Box action")
+        inner = space["observation"]
+        assert isinstance(inner, spaces.Box)
+        low = np.concatenate([inner.low, act.low]).astype(inner.dtype)
+        high = np.concatenate([inner.high, act.high]).astype(inner.dtype)
+        self.observation_space = spaces.Dict(
+            {**space.spaces, "observation": spaces.Box(low, high, dtype=inner.dtype)}
+        )
+        self._low, self._high = act.low, act.high
+        self._previous = np.zeros(act.shape, dtype=inner.dtype)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        self._previous[:] = 0.0
+        obs, info = self.env.reset(seed=seed, options=options)
+        return with_previous_action(obs, self._previous), info
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._previous[:] = np.clip(np.asarray(action, dtype=np.float64), self._low, self._high)
+        return with_previous_action(obs, self._previous), reward, terminated, truncated, info
+
+
 class ActionPenalty(gym.Wrapper[Any, Any, Any, Any]):
     """Training only: the reward less ``coef * ||a||^2`` of the policy's action ``a`` in [-1, 1]
     (apply it outside the rescaling); ``info["action_cost"]`` carries the term, so
@@ -168,13 +211,15 @@ def make_env(
     action_scale: float = 1.0,
     random_step: bool = False,
     action_penalty: float = 0.0,
+    previous_action: bool = False,
 ) -> gym.Env:
     """``gym.make(env_id, **env_kwargs)``, its action rescaled to [-1, 1] when ``rescale``
     (-1 and 1 meaning ``action_scale`` times the bounds, see :func:`rescale_wrapper`), a loss
     of the features reported as a time-out when ``lost_as_timeout`` (:class:`LostAsTimeout`,
     for training), MicroPosition's step direction drawn per episode when ``random_step``
     (:class:`RandomStep`, for training) and a cost on the rescaled action when
-    ``action_penalty`` > 0 (:class:`ActionPenalty`, for training).
+    ``action_penalty`` > 0 (:class:`ActionPenalty`, for training); the previous action in the
+    observation when ``previous_action`` (:class:`PreviousAction`, training and evaluation).
 
     A module-level function (picklable) for SB3's ``make_vec_env`` and ``SubprocVecEnv``.
     """
@@ -186,6 +231,8 @@ def make_env(
         env = LostAsTimeout(env)
     if rescale:
         env = rescale_wrapper(env, action_scale)
+    if previous_action:
+        env = PreviousAction(env)
     if action_penalty:
         env = ActionPenalty(env, action_penalty)
     return env
@@ -504,6 +551,9 @@ class SB3Agent(Agent):
         self.action_space = action_space
         self.observation_space = obs_space
         self.action_scale = float(self.meta.get("action_scale", 1.0))
+        self.previous_action = bool(self.meta.get("previous_action", False))
+        if self.previous_action and not self.rescaled:
+            raise ValueError("a previous-action model must have been trained on [-1, 1] actions")
         if self.rescaled:  # the backward map of the RescaleAction that training used
             narrow = scaled_box(action_space, self.action_scale)
             ones = np.ones(narrow.shape, dtype=narrow.dtype)
@@ -567,35 +617,61 @@ class SB3Agent(Agent):
 
     # -- policy ------------------------------------------------------------------------------
     def policy_actions(
-        self, batch: Mapping[str, FloatArray], deterministic: bool | None = None
+        self,
+        batch: Mapping[str, FloatArray],
+        deterministic: bool | None = None,
+        previous: FloatArray | None = None,
     ) -> FloatArray:
-        """Physical actions (n, n_actions) for a batch of raw observations (before clipping)."""
+        """Physical actions (n, n_actions) for a batch of raw observations (before clipping);
+        ``previous``: the episodes' last [-1, 1] actions for a previous-action model (zeros
+        when None)."""
+        return self._policy(batch, deterministic, previous)[1]
+
+    def _policy(
+        self,
+        batch: Mapping[str, FloatArray],
+        deterministic: bool | None,
+        previous: FloatArray | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """(the model's actions, the physical actions) for a batch of raw observations."""
         obs: dict[str, NDArray[Any]] = {k: np.asarray(batch[k]) for k in OBS_KEYS}
+        n = len(obs["observation"])
+        if self.previous_action:
+            last = np.zeros((n, self.action_space.shape[0])) if previous is None else previous
+            obs = with_previous_action(obs, np.asarray(last, dtype=np.float64))
         if self.vecnormalize is not None:
             normalised = self.vecnormalize.normalize_obs(obs)
             assert isinstance(normalised, dict)
             obs = normalised
         det = self.deterministic if deterministic is None else deterministic
         action, _ = self.model.predict(obs, deterministic=det)
-        a = np.asarray(action, dtype=self.action_space.dtype).reshape(len(obs["observation"]), -1)
+        unit = np.asarray(action, dtype=np.float64).reshape(n, -1)
+        a = np.asarray(unit, dtype=self.action_space.dtype)
         if self.rescaled:
             a = self._to_env(a)
-        return np.asarray(a, dtype=np.float64)
+        return unit, np.asarray(a, dtype=np.float64)
 
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> None:
-        return None  # a feed-forward policy has no per-episode state
+    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        """The episode's last model action (previous-action models); otherwise none."""
+        return np.zeros(self.action_space.shape[0]) if self.previous_action else None
 
     def _act(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
-        return self.policy_actions({k: v[None] for k, v in obs.items()})[0]
+        previous = None if state is None else state[None]
+        unit, physical = self._policy({k: v[None] for k, v in obs.items()}, None, previous)
+        if state is not None:
+            state[:] = unit[0]
+        return physical[0]
 
     def act(
         self, obs: Mapping[str, ArrayLike], info: Mapping[str, Any] | None = None
     ) -> NDArray[Any]:
         """The physical action for the raw env observation ``obs``, finite and in bounds."""
         o = self.check_observation(obs)
-        return self._finish(self._act(None, o, info))
+        if self._state is None:
+            self._state = self._new_state(o, info)
+        return self._finish(self._act(self._state, o, info))
 
     def predict(
         self,
@@ -604,20 +680,33 @@ class SB3Agent(Agent):
         episode_start: ArrayLike | None = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[Any], tuple[Any, ...] | None]:
-        """SB3's ``predict`` on one raw Dict observation or a batch (one network call)."""
+        """SB3's ``predict`` on one raw Dict observation or a batch (one network call).
+
+        For a previous-action model ``state`` is ``(last actions,)`` as returned last time,
+        zeroed where ``episode_start`` is true."""
         if not isinstance(observation, Mapping):
             raise ValueError(f"observation must be a dict with keys {OBS_KEYS}")
-        if np.ndim(observation.get("observation", 0.0)) != 2:
-            o = self.check_observation(observation)
-            a = self.policy_actions({k: v[None] for k, v in o.items()}, deterministic)[0]
-            return self._finish(a), state
-        rows = [
-            self.check_observation({k: np.asarray(observation[k])[i] for k in OBS_KEYS})
-            for i in range(np.shape(observation["observation"])[0])
-        ]
+        single = np.ndim(observation.get("observation", 0.0)) != 2
+        if single:
+            rows = [self.check_observation(observation)]
+        else:
+            rows = [
+                self.check_observation({k: np.asarray(observation[k])[i] for k in OBS_KEYS})
+                for i in range(np.shape(observation["observation"])[0])
+            ]
         batch = {k: np.stack([r[k] for r in rows]) for k in OBS_KEYS}
-        actions = self.policy_actions(batch, deterministic)
-        return np.stack([self._finish(a) for a in actions]), state
+        previous = None
+        if self.previous_action:
+            n = len(rows)
+            previous = np.zeros((n, self.action_space.shape[0]))
+            if state is not None:
+                previous[:] = np.asarray(state[0], dtype=np.float64).reshape(n, -1)
+            if episode_start is not None:
+                previous[np.asarray(episode_start, dtype=bool).reshape(-1)[:n]] = 0.0
+        unit, physical = self._policy(batch, deterministic, previous)
+        new_state = (unit,) if self.previous_action else state
+        actions = np.stack([self._finish(a) for a in physical])
+        return (actions[0] if single else actions), new_state
 
 
 def make_sb3(env: gym.Env, path: str | Path | None = None, **params: Any) -> SB3Agent:

@@ -28,7 +28,8 @@ Training-only helpers (``agents.sb3``): ``--action-scale`` maps the policy's [-1
 fraction of the speed bounds; features lost count as a time-out (``LostAsTimeout``, on by
 default); ``--goal-error-features`` feeds the goal error in px to the networks
 (``GoalErrorExtractor``); ``--random-step`` draws MicroPosition's step direction per episode;
-``--action-penalty C`` subtracts C x ||a||^2 from the training reward (``ActionPenalty``).
+``--action-penalty C`` subtracts C x ||a||^2 from the training reward (``ActionPenalty``);
+``--previous-action`` appends the previous action to the observation (``PreviousAction``).
 
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --timesteps 100000
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --goal-error-features \\
@@ -137,6 +138,7 @@ class TrainConfig:
     action_scale: float = 1.0  # the policy's [-1, 1] is this fraction of the action bounds
     random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
     action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
+    previous_action: bool = False  # the previous action in the observation (PreviousAction)
     eval_freq: int = 5_000  # env steps between evaluations (0: none)
     n_eval_episodes: int = 20
     checkpoint_freq: int = 25_000  # env steps between checkpoints (0: none)
@@ -342,6 +344,7 @@ def make_vec(
             "action_scale": cfg.action_scale,
             "random_step": training and cfg.random_step,
             "action_penalty": cfg.action_penalty if training else 0.0,
+            "previous_action": cfg.previous_action,
         },
         vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
     )
@@ -630,6 +633,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         "hyperparams": params,
         "rescale_action": True,
         "action_scale": cfg.action_scale,
+        "previous_action": cfg.previous_action,
         "normalize_obs": cfg.normalize,
         "env_observation_space": space_to_dict(probe_env.observation_space),
         "env_action_space": space_to_dict(probe_env.action_space),
@@ -881,6 +885,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         help="the policy's [-1, 1] maps onto this fraction of the action bounds (default 1)",
     )
     parser.add_argument(
+        "--previous-action",
+        action="store_true",
+        default=None,
+        help="the policy also sees its previous action (agents.sb3.PreviousAction)",
+    )
+    parser.add_argument(
         "--action-penalty",
         type=float,
         metavar="C",
@@ -936,6 +946,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "action_scale": args.action_scale,
         "random_step": args.random_step,
         "action_penalty": args.action_penalty,
+        "previous_action": args.previous_action,
         "eval_freq": args.eval_freq,
         "n_eval_episodes": args.n_eval_episodes,
         "checkpoint_freq": args.checkpoint_freq,

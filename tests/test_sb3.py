@@ -25,6 +25,7 @@ from agents.runner import run_episode
 from agents.sb3 import (
     ActionPenalty,
     LostAsTimeout,
+    PreviousAction,
     RandomStep,
     SB3Agent,
     make_env,
@@ -364,3 +365,36 @@ def test_random_step_keeps_the_length_and_draws_the_direction() -> None:
     np.testing.assert_allclose(again["desired_goal"] - again["achieved_goal"], errors[3], atol=1.5)
     with pytest.raises(ValueError, match="step_px"):
         RandomStep(gym.make(PA10))
+
+
+def test_previous_action_wrapper_appends_the_last_action() -> None:
+    env = make_env(MICRO, previous_action=True)
+    assert isinstance(env, PreviousAction)
+    obs, _ = env.reset(seed=1)
+    assert obs["observation"].shape == (4,) and np.all(obs["observation"][2:] == 0.0)
+    obs, *_ = env.step(np.array([0.5, 2.0]))  # the second one clipped into [-1, 1]
+    np.testing.assert_array_equal(obs["observation"][2:], [0.5, 1.0])
+    assert env.observation_space.contains(obs)
+    assert np.all(env.reset(seed=2)[0]["observation"][2:] == 0.0)
+
+
+def test_previous_action_model_keeps_its_last_action_per_episode(tmp_path: Path) -> None:
+    result = tb.train(_config(tmp_path, "sac", previous_action=True))
+    env = gym.make(MICRO)
+    agent = SB3Agent(result.model_path, env)
+    assert agent.previous_action and agent.observation_space["observation"].shape == (4,)
+    obs, info = env.reset(seed=5)
+    agent.reset(obs, info)
+    state, acts, preds, firsts = None, [], [], []
+    for k in range(6):
+        acts.append(agent.act(obs, info))
+        a, state = agent.predict(obs, state=state, episode_start=np.array([k == 0]))
+        preds.append(a)
+        firsts.append(agent.predict(obs, state=state, episode_start=np.array([True]))[0])
+        obs, _, _, _, info = env.step(acts[-1])
+    np.testing.assert_allclose(acts, preds, rtol=0, atol=1e-12)
+    # the previous action matters, and episode_start forgets it
+    assert not np.allclose(firsts[1:], preds[1:])
+    in_memory = SB3Agent(result.model, env, vecnormalize=result.vecnormalize)
+    batch = _observations(env)
+    np.testing.assert_allclose(in_memory.predict(batch)[0], agent.predict(batch)[0], atol=1e-6)
