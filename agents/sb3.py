@@ -209,12 +209,14 @@ def make_env(
     rescale: bool = True,
     lost_as_timeout: bool = False,
     action_scale: float = 1.0,
+    action_power: float = 1.0,
     random_step: bool = False,
     action_penalty: float = 0.0,
     previous_action: bool = False,
 ) -> gym.Env:
     """``gym.make(env_id, **env_kwargs)``, its action rescaled to [-1, 1] when ``rescale``
-    (-1 and 1 meaning ``action_scale`` times the bounds, see :func:`rescale_wrapper`), a loss
+    (-1 and 1 meaning ``action_scale`` times the bounds, bent by ``action_power``, see
+    :func:`rescale_wrapper`), a loss
     of the features reported as a time-out when ``lost_as_timeout`` (:class:`LostAsTimeout`,
     for training), MicroPosition's step direction drawn per episode when ``random_step``
     (:class:`RandomStep`, for training) and a cost on the rescaled action when
@@ -230,7 +232,7 @@ def make_env(
     if lost_as_timeout:
         env = LostAsTimeout(env)
     if rescale:
-        env = rescale_wrapper(env, action_scale)
+        env = rescale_wrapper(env, action_scale, action_power)
     if previous_action:
         env = PreviousAction(env)
     if action_penalty:
@@ -251,18 +253,36 @@ def scaled_box(space: spaces.Space[Any], scale: float = 1.0) -> spaces.Box:
     return spaces.Box(low, high, dtype=space.dtype)
 
 
-def rescale_wrapper(env: gym.Env, scale: float = 1.0) -> gym.Env:
+def rescale_wrapper(env: gym.Env, scale: float = 1.0, power: float = 1.0) -> gym.Env:
     """Gymnasium's ``RescaleAction`` from [-1, 1] onto ``scale`` times the Box action bounds.
 
     ``scale`` < 1 narrows the policy's range to the speeds the task needs (the PA10's
     bounds, up to 2 pi rad/s, are far above them): first the action space is narrowed (an
-    identity ``TransformAction``), then ``RescaleAction`` maps [-1, 1] onto it.
+    identity ``TransformAction``), then ``RescaleAction`` maps [-1, 1] onto it. ``power`` > 1
+    first bends the policy's u in [-1, 1] to ``sign(u) |u|^power`` (:func:`bend`): the same
+    top speed, finer steps near zero.
     """
     narrow = scaled_box(env.action_space, scale)
     if narrow is not env.action_space:
         env = gym.wrappers.TransformAction(env, lambda a: a, narrow)
     ones = np.ones(narrow.shape, dtype=narrow.dtype)
-    return gym.wrappers.RescaleAction(env, -ones, ones)
+    env = gym.wrappers.RescaleAction(env, -ones, ones)
+    check_power(power)
+    if power != 1.0:
+        unit = env.action_space
+        env = gym.wrappers.TransformAction(env, lambda u: bend(u, power, unit.dtype), unit)
+    return env
+
+
+def check_power(power: float) -> None:
+    if not (np.isfinite(power) and power >= 1.0):
+        raise ValueError(f"action_power={power!r} must be a finite number >= 1")
+
+
+def bend(u: ArrayLike, power: float, dtype: Any = np.float64) -> NDArray[Any]:
+    """``sign(u) |u|^power`` of the policy's actions in [-1, 1] (``rescale_wrapper``)."""
+    a = np.clip(np.asarray(u, dtype=np.float64), -1.0, 1.0)
+    return np.asarray(np.sign(a) * np.abs(a) ** power, dtype=dtype)
 
 
 def unit_box(space: spaces.Box) -> spaces.Box:
@@ -551,6 +571,7 @@ class SB3Agent(Agent):
         self.action_space = action_space
         self.observation_space = obs_space
         self.action_scale = float(self.meta.get("action_scale", 1.0))
+        self.action_power = float(self.meta.get("action_power", 1.0))
         self.previous_action = bool(self.meta.get("previous_action", False))
         if self.previous_action and not self.rescaled:
             raise ValueError("a previous-action model must have been trained on [-1, 1] actions")
@@ -648,7 +669,7 @@ class SB3Agent(Agent):
         unit = np.asarray(action, dtype=np.float64).reshape(n, -1)
         a = np.asarray(unit, dtype=self.action_space.dtype)
         if self.rescaled:
-            a = self._to_env(a)
+            a = self._to_env(bend(a, self.action_power, a.dtype) if self.action_power != 1 else a)
         return unit, np.asarray(a, dtype=np.float64)
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:

@@ -29,7 +29,8 @@ fraction of the speed bounds; features lost count as a time-out (``LostAsTimeout
 default); ``--goal-error-features`` feeds the goal error in px to the networks
 (``GoalErrorExtractor``); ``--random-step`` draws MicroPosition's step direction per episode;
 ``--action-penalty C`` subtracts C x ||a||^2 from the training reward (``ActionPenalty``);
-``--previous-action`` appends the previous action to the observation (``PreviousAction``).
+``--previous-action`` appends the previous action to the observation (``PreviousAction``);
+``--action-power P`` bends the policy's u to sign(u)|u|^P (finer steps near zero).
 
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --timesteps 100000
     python scripts/train_baseline.py --env uvs_gym/MicroPosition-v0 --goal-error-features \\
@@ -76,6 +77,7 @@ from agents.sb3 import (
     META_ATTR,
     SB3Agent,
     algo_class,
+    check_power,
     ensure_registered,
     hyperparams_path_for,
     make_env,
@@ -136,6 +138,7 @@ class TrainConfig:
     norm_obs_keys: list[str] | None = None  # VecNormalize's keys (None: all)
     lost_as_timeout: bool = True  # training envs: features lost = a time-out (LostAsTimeout)
     action_scale: float = 1.0  # the policy's [-1, 1] is this fraction of the action bounds
+    action_power: float = 1.0  # the policy's u becomes sign(u)|u|^power before the rescaling
     random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
     action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
     previous_action: bool = False  # the previous action in the observation (PreviousAction)
@@ -278,6 +281,7 @@ def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
     if not isinstance(env.action_space, gym.spaces.Box):
         raise ValueError(f"{cfg.env_id} has a {env.action_space!r}; this script needs a Box")
     scaled_box(env.action_space, cfg.action_scale)  # ValueError outside (0, 1]
+    check_power(cfg.action_power)
     if cfg.random_step:
         make_env(cfg.env_id, cfg.env_kwargs, random_step=True).close()  # ValueError if no step
     if cfg.action_penalty:
@@ -342,6 +346,7 @@ def make_vec(
             "env_kwargs": dict(env_kwargs),
             "lost_as_timeout": training and cfg.lost_as_timeout,
             "action_scale": cfg.action_scale,
+            "action_power": cfg.action_power,
             "random_step": training and cfg.random_step,
             "action_penalty": cfg.action_penalty if training else 0.0,
             "previous_action": cfg.previous_action,
@@ -633,6 +638,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         "hyperparams": params,
         "rescale_action": True,
         "action_scale": cfg.action_scale,
+        "action_power": cfg.action_power,
         "previous_action": cfg.previous_action,
         "normalize_obs": cfg.normalize,
         "env_observation_space": space_to_dict(probe_env.observation_space),
@@ -885,6 +891,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         help="the policy's [-1, 1] maps onto this fraction of the action bounds (default 1)",
     )
     parser.add_argument(
+        "--action-power",
+        type=float,
+        metavar="P",
+        help="the policy's u in [-1, 1] acts as sign(u)|u|^P (default 1: linear)",
+    )
+    parser.add_argument(
         "--previous-action",
         action="store_true",
         default=None,
@@ -944,6 +956,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "her": False if args.no_her else None,
         "lost_as_timeout": args.lost_as_timeout,
         "action_scale": args.action_scale,
+        "action_power": args.action_power,
         "random_step": args.random_step,
         "action_penalty": args.action_penalty,
         "previous_action": args.previous_action,

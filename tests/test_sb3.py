@@ -398,3 +398,28 @@ def test_previous_action_model_keeps_its_last_action_per_episode(tmp_path: Path)
     in_memory = SB3Agent(result.model, env, vecnormalize=result.vecnormalize)
     batch = _observations(env)
     np.testing.assert_allclose(in_memory.predict(batch)[0], agent.predict(batch)[0], atol=1e-6)
+
+
+def _applied(env: gym.Env, u: np.ndarray) -> np.ndarray:
+    """The physical action ``env``'s action wrappers turn the policy's ``u`` into."""
+    a, layer = u, env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, gym.ActionWrapper):
+            a = layer.action(a)
+        layer = layer.env
+    return np.asarray(a, dtype=np.float64)
+
+
+def test_action_power_bends_the_policy_range_and_sb3_agent_inverts_it(tmp_path: Path) -> None:
+    env = make_env(MICRO, action_scale=0.5, action_power=3.0)
+    high = gym.make(MICRO).action_space.high.astype(float)
+    np.testing.assert_allclose(_applied(env, np.array([0.5, -1.0])), [0.0625, -0.5] * high)
+    with pytest.raises(ValueError, match="action_power"):
+        make_env(MICRO, action_power=0.5)
+
+    result = tb.train(_config(tmp_path, "sac", action_scale=0.5, action_power=3.0))
+    agent = SB3Agent(result.model_path, gym.make(MICRO))
+    batch = _observations(gym.make(MICRO))
+    unit, _ = result.model.predict(result.vecnormalize.normalize_obs(batch), deterministic=True)
+    expected = np.stack([_applied(env, u) for u in np.asarray(unit, dtype=np.float32)])
+    np.testing.assert_allclose(agent.predict(batch)[0], expected, rtol=1e-5, atol=1e-9)
