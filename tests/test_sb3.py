@@ -157,25 +157,29 @@ def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) ->
     assert np.all(np.abs(episode.actions) <= env.action_space.high + 1e-12)
 
 
-def test_shipped_micro_baseline_reaches_90_percent() -> None:
-    assert shipped_baseline_path(MICRO) is not None
-    env = gym.make(MICRO)
+def _shipped_episodes(env_id: str, **kwargs: Any) -> tuple[list[Any], gym.Env]:
+    env = gym.make(env_id, **kwargs)
     agent = agents.make("sb3", env)  # without a path: the shipped model for env.spec.id
-    assert isinstance(agent, agents.SB3Agent)
+    assert isinstance(agent, agents.SB3Agent) and shipped_baseline_path(env_id) is not None
     episodes = [run_episode(env, agent, seed) for seed in range(20)]
-    assert all(e.failed is None for e in episodes)
+    assert all(e.failed is None and not e.features_lost for e in episodes)
+    return episodes, env
+
+
+def test_shipped_micro_baseline_reaches_90_percent() -> None:
+    episodes, _ = _shipped_episodes(MICRO)
     rate = np.mean([e.success for e in episodes])
     assert rate >= 0.9, [round(e.final_true_error_px, 2) for e in episodes]
 
 
-def test_shipped_pa10_baseline() -> None:
-    """Measured 95 % (19/20); the bound leaves room for float differences across machines."""
-    assert shipped_baseline_path(PA10) is not None
-    env = gym.make(PA10)
-    agent = make_sb3(env)
-    episodes = [run_episode(env, agent, seed) for seed in range(20)]
-    assert all(e.failed is None and not e.features_lost for e in episodes)
-    assert np.mean([e.success for e in episodes]) >= 0.8
+@pytest.mark.parametrize(("env_id", "bound"), [(MICRO, 0.85), (PA10, 0.7)])
+def test_shipped_baselines_hold_the_goal(env_id: str, bound: float) -> None:
+    """Full-length episodes (no termination at success) must end within 1 px: measured
+    MicroPosition 100 % (20/20), PA10ShapeAlign 80 % (16/20; agents/baselines/README.md);
+    the bounds leave room for float differences across machines."""
+    episodes, env = _shipped_episodes(env_id, terminate_on_success=False)
+    rate = np.mean([e.final_true_error_px < 1.0 for e in episodes])
+    assert rate >= bound, [round(e.final_true_error_px, 2) for e in episodes]
     actions = np.concatenate([e.actions for e in episodes])
     assert np.all(np.abs(actions) <= env.action_space.high)
 
