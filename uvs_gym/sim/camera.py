@@ -117,6 +117,7 @@ class MicroscopeCamera:
         self.principal = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
         self.zoom = 1.0
         self.angle = 0.0
+        self._cached: tuple[float, float, FloatArray] | None = None  # (zoom, angle, R[:2] / px)
 
     @staticmethod
     def check_zoom(zoom: float, name: str = "zoom") -> float:
@@ -142,13 +143,19 @@ class MicroscopeCamera:
         f = 1.0 / self.pixel_size
         return np.array([[f, 0.0, self.principal[0]], [0.0, f, self.principal[1]], [0, 0, 1.0]])
 
+    def _matrix(self) -> FloatArray:
+        """``R[:2] / pixel_size``, recomputed only when the zoom or the angle changed."""
+        if self._cached is None or self._cached[:2] != (self.zoom, self.angle):
+            self._cached = (self.zoom, self.angle, self.R[:2] / self.pixel_size)
+        return self._cached[2]
+
     def project(self, points_world: FloatArray) -> FloatArray:
         """World points (N, 3) -> pixels (N, 2), orthographic (weak perspective)."""
-        return self.principal + points_world @ self.R[:2].T / self.pixel_size
+        return self.principal + points_world @ self._matrix().T
 
     def projection_jacobian(self, point_world: FloatArray) -> FloatArray:
         """d(pixel)/d(world point), (2, 3): constant for an orthographic camera."""
-        return self.R[:2] / self.pixel_size
+        return self._matrix().copy()
 
     def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
         return inside_image(pixels, self.width, self.height, margin)
