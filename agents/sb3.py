@@ -669,7 +669,7 @@ class SB3Agent(Agent):
         unit = np.asarray(action, dtype=np.float64).reshape(n, -1)
         a = np.asarray(unit, dtype=self.action_space.dtype)
         if self.rescaled:
-            a = self._to_env(bend(a, self.action_power, a.dtype) if self.action_power != 1 else a)
+            a = self._to_env(bend(a, self.action_power, a.dtype))  # power 1: identity
         return unit, np.asarray(a, dtype=np.float64)
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
@@ -684,15 +684,6 @@ class SB3Agent(Agent):
         if state is not None:
             state[:] = unit[0]
         return physical[0]
-
-    def act(
-        self, obs: Mapping[str, ArrayLike], info: Mapping[str, Any] | None = None
-    ) -> NDArray[Any]:
-        """The physical action for the raw env observation ``obs``, finite and in bounds."""
-        o = self.check_observation(obs)
-        if self._state is None:
-            self._state = self._new_state(o, info)
-        return self._finish(self._act(self._state, o, info))
 
     def predict(
         self,

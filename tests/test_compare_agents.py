@@ -67,7 +67,8 @@ def test_report_numbers_are_the_summary_numbers(quick: tuple[int, Path]) -> None
     for row in rows:
         if row["task"] == "micro-position" and row["accuracy_m"] is not None:
             assert f"| {row['accuracy_m'] * 1e6:.2f} |" in report
-            assert f"| {row['thesis']['accuracy']:.2f} |" in report if row["thesis"] else True
+            if row["thesis"]:  # the thesis column beside ours, where the thesis has a value
+                assert f"| {row['thesis']['accuracy']:.2f} |" in report
             checked += 1
         if row["task"] == "pa10-trajectory" and row["accuracy_px"] is not None:
             assert f"| {row['accuracy_px']:.2f} |" in report
