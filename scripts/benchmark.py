@@ -20,7 +20,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
-import json
 import platform
 import time
 from collections.abc import Callable
@@ -33,6 +32,7 @@ import numpy as np
 
 import agents
 import uvs_gym
+from agents.jsonio import dumps
 
 gym.register_envs(uvs_gym)
 
@@ -274,7 +274,7 @@ def main() -> None:
         )
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark.json").write_text(json.dumps(results, indent=2))
+    (args.out / "benchmark.json").write_text(dumps(results))
     print(f"wrote {args.out / 'benchmark.json'}")
 
 

@@ -22,7 +22,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -33,6 +32,7 @@ from tqdm import tqdm
 
 from agents.distributed import add_ray_option, check_ray_option
 from agents.factory import AGENT_NAMES
+from agents.jsonio import dumps
 from agents.study.execute import run_all
 from agents.study.figures import all_figures
 from agents.study.plan import TASKS, build_plan
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     figures = all_figures(list(zip(runs, results, strict=True)), args.out)
-    (args.out / "summary.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    (args.out / "summary.json").write_text(dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "report.md").write_text(markdown(rows, meta, figures))
     for title, table in tables(rows):
         print(f"\n{title}\n{table}")

@@ -20,7 +20,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mu
 import argparse
 import ctypes
 import gc
-import json
 import resource
 import time
 import tracemalloc
@@ -31,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 import uvs_gym
+from agents.jsonio import dumps
 
 gym.register_envs(uvs_gym)
 
@@ -120,7 +120,7 @@ def soak(model_steps: int, pixel_steps: int, envs: int, out: Path) -> dict[str, 
         "wall_s": time.perf_counter() - t0,
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
+    out.write_text(dumps(report))
     return report
 
 

@@ -1,12 +1,14 @@
-"""The learned baseline: scripts/train_baseline.py and agents.sb3.SB3Agent (issue 6).
+"""The learned baseline: scripts/train_baseline.py, agents.sb3.Trainer and SB3Agent.
 
-Tiny training runs (a few hundred steps) of each algorithm on MicroPosition-v0, saved and
-loaded back; the shipped MicroPosition baseline evaluated (no training); resuming; bad input.
+Tiny training runs (a few hundred steps) of each algorithm and each observation design on
+MicroPosition-v0, saved and loaded back; the shipped baselines evaluated (no training);
+resuming; the training conditions; strict JSON; bad input.
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -24,15 +26,17 @@ import agents
 from agents.runner import run_episode
 from agents.sb3 import (
     ActionPenalty,
+    HistoryObservation,
+    HistorySpec,
     LostAsTimeout,
-    PreviousAction,
     RandomStep,
     SB3Agent,
     make_env,
     make_sb3,
     shipped_baseline_path,
-    vecnormalize_path_for,
 )
+from agents.sb3.files import vecnormalize_path_for
+from agents.sb3.trainer import Trainer
 from tests.conftest import load_script
 
 MICRO = "uvs_gym/MicroPosition-v0"
@@ -184,24 +188,31 @@ def test_shipped_baselines_hold_the_goal(env_id: str, bound: float) -> None:
     assert np.all(np.abs(actions) <= env.action_space.high)
 
 
-def test_resume_continues_the_step_count(tmp_path: Path) -> None:
-    cfg = _config(tmp_path, "sac", timesteps=250, checkpoint_freq=250, eval_freq=125)
+def test_resume_continues_the_step_count_the_evaluations_and_the_curve(tmp_path: Path) -> None:
+    cfg = _config(tmp_path, "sac", timesteps=250, checkpoint_freq=250, eval_freq=150)
     cfg.n_eval_episodes = 1
     first = tb.train(cfg)
     checkpoint = tmp_path / "checkpoints" / "MicroPosition-v0_sac_250_steps.zip"
     assert first.num_timesteps == 250 and checkpoint.is_file()
+    # one evaluation at 150, and one at the end of the run (250 is not a multiple of 150)
+    assert [r["timesteps"] for r in json.loads(first.hyperparams_path.read_text())["eval_log"]] == [
+        150,
+        250,
+    ]
     assert vecnormalize_path_for(checkpoint).is_file()
     assert first.curve_path is not None and first.curve_path.is_file()
     best = tmp_path / "best" / "MicroPosition-v0_sac.zip"  # the best evaluated model
     assert best.is_file() and vecnormalize_path_for(best).is_file()
     assert SB3Agent(best, gym.make(MICRO)).vecnormalize is not None
 
-    code = tb.main(["--resume", str(checkpoint), "--timesteps", "375", "--no-progress"])
+    code = tb.main(["--resume", str(checkpoint), "--timesteps", "500", "--no-progress"])
     assert code == 0
     meta = json.loads(first.hyperparams_path.read_text())
-    assert meta["num_timesteps"] == 375 and meta["resumed_from"] == [str(checkpoint)]
-    assert [row["timesteps"] for row in meta["eval_log"]] == [125, 250, 375]
-    assert SB3Agent(first.model_path).model.num_timesteps == 375
+    assert meta["num_timesteps"] == 500 and meta["resumed_from"] == [str(checkpoint)]
+    # the counter goes on from the run's start: 300 and 450, not 250 + 150 = 400
+    assert [row["timesteps"] for row in meta["eval_log"]] == [150, 250, 300, 450, 500]
+    assert SB3Agent(first.model_path).model.num_timesteps == 500
+    assert first.curve_path is not None and first.curve_path.stat().st_mtime > 0
 
 
 def test_ctrl_c_saves_a_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -213,8 +224,8 @@ def test_ctrl_c_saves_a_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPat
                 raise KeyboardInterrupt
             return True
 
-    real = tb._callbacks
-    monkeypatch.setattr(tb, "_callbacks", lambda *a: [*real(*a), Interrupt()])
+    real = Trainer.callbacks
+    monkeypatch.setattr(Trainer, "callbacks", lambda self: [*real(self), Interrupt()])
     result = tb.train(_config(tmp_path, "sac", timesteps=400))
     assert result.interrupted and result.num_timesteps == 150
     assert result.model_path == tmp_path / "checkpoints" / "MicroPosition-v0_sac_150_steps.zip"
@@ -268,8 +279,10 @@ def test_bad_model_input_is_a_clear_error(runs: Any, tmp_path: Path) -> None:
         SB3Agent(result.model_path, other_bounds)
     with pytest.raises(FileNotFoundError, match="VecNormalize"):
         SB3Agent(result.model_path, vecnormalize=tmp_path / "missing.pkl")
+    if "test/Unshipped-v0" not in gym.registry:
+        gym.register("test/Unshipped-v0", "uvs_gym.envs.micro_position:MicroPositionEnv", 200)
     with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
-        make_sb3(gym.make("uvs_gym/MicroTrajectory-v0"))
+        make_sb3(gym.make("test/Unshipped-v0"))
     with pytest.raises(ValueError, match="unknown parameter"):
         make_sb3(gym.make(MICRO), bogus=1)
     with pytest.raises(ValueError, match="finite"):
@@ -371,39 +384,6 @@ def test_random_step_keeps_the_length_and_draws_the_direction() -> None:
         RandomStep(gym.make(PA10))
 
 
-def test_previous_action_wrapper_appends_the_last_action() -> None:
-    env = make_env(MICRO, previous_action=True)
-    assert isinstance(env, PreviousAction)
-    obs, _ = env.reset(seed=1)
-    assert obs["observation"].shape == (4,) and np.all(obs["observation"][2:] == 0.0)
-    obs, *_ = env.step(np.array([0.5, 2.0]))  # the second one clipped into [-1, 1]
-    np.testing.assert_array_equal(obs["observation"][2:], [0.5, 1.0])
-    assert env.observation_space.contains(obs)
-    assert np.all(env.reset(seed=2)[0]["observation"][2:] == 0.0)
-
-
-def test_previous_action_model_keeps_its_last_action_per_episode(tmp_path: Path) -> None:
-    result = tb.train(_config(tmp_path, "sac", previous_action=True))
-    env = gym.make(MICRO)
-    agent = SB3Agent(result.model_path, env)
-    assert agent.previous_action and agent.observation_space["observation"].shape == (4,)
-    obs, info = env.reset(seed=5)
-    agent.reset(obs, info)
-    state, acts, preds, firsts = None, [], [], []
-    for k in range(6):
-        acts.append(agent.act(obs, info))
-        a, state = agent.predict(obs, state=state, episode_start=np.array([k == 0]))
-        preds.append(a)
-        firsts.append(agent.predict(obs, state=state, episode_start=np.array([True]))[0])
-        obs, _, _, _, info = env.step(acts[-1])
-    np.testing.assert_allclose(acts, preds, rtol=0, atol=1e-12)
-    # the previous action matters, and episode_start forgets it
-    assert not np.allclose(firsts[1:], preds[1:])
-    in_memory = SB3Agent(result.model, env, vecnormalize=result.vecnormalize)
-    batch = _observations(env)
-    np.testing.assert_allclose(in_memory.predict(batch)[0], agent.predict(batch)[0], atol=1e-6)
-
-
 def _applied(env: gym.Env, u: np.ndarray) -> np.ndarray:
     """The physical action ``env``'s action wrappers turn the policy's ``u`` into."""
     a, layer = u, env
@@ -427,3 +407,134 @@ def test_action_power_bends_the_policy_range_and_sb3_agent_inverts_it(tmp_path: 
     unit, _ = result.model.predict(result.vecnormalize.normalize_obs(batch), deterministic=True)
     expected = np.stack([_applied(env, u) for u in np.asarray(unit, dtype=np.float32)])
     np.testing.assert_allclose(agent.predict(batch)[0], expected, rtol=1e-5, atol=1e-9)
+
+
+# -- history, conditions, metadata ------------------------------------------------------------
+def test_history_wrapper_appends_actions_and_their_effect_newest_first() -> None:
+    env = make_env(MICRO, history=HistorySpec(2, changes=True))
+    assert isinstance(env, HistoryObservation)
+    obs, _ = env.reset(seed=1)
+    # 2 encoders, then 2 x 2 actions, 2 x 2 feature changes, 2 x 2 goal changes
+    assert obs["observation"].shape == (14,) and np.all(obs["observation"][2:] == 0.0)
+    s0, g0 = obs["achieved_goal"], obs["desired_goal"]
+    obs1, *_ = env.step(np.array([0.5, 2.0]))  # the second one clipped into [-1, 1]
+    obs2, *_ = env.step(np.array([-0.25, 0.0]))
+    h = obs2["observation"][2:]
+    np.testing.assert_array_equal(h[:4], [-0.25, 0.0, 0.5, 1.0])
+    np.testing.assert_allclose(h[4:6], obs2["achieved_goal"] - obs1["achieved_goal"])
+    np.testing.assert_allclose(h[6:8], obs1["achieved_goal"] - s0)
+    np.testing.assert_allclose(h[8:10], obs2["desired_goal"] - obs1["desired_goal"])
+    np.testing.assert_allclose(h[10:12], obs1["desired_goal"] - g0)
+    assert env.observation_space.contains(obs2)
+    assert np.all(env.reset(seed=2)[0]["observation"][2:] == 0.0)
+    with pytest.raises(ValueError, match="history"):
+        HistorySpec(-1)
+    with pytest.raises(ValueError, match="changes need"):
+        HistorySpec(0, changes=True)
+
+
+@pytest.mark.parametrize("spec", [HistorySpec(1), HistorySpec(3, changes=True)])
+def test_history_is_built_the_same_in_training_and_in_sb3_agent(
+    tmp_path: Path, spec: HistorySpec
+) -> None:
+    """The two designs, each a tiny run: the agent on the raw env sends exactly what the model
+    sends on the training-side env (rescaled, with the wrapper's history), step for step."""
+    result = tb.train(
+        _config(tmp_path, "sac", history=spec.k, history_changes=spec.changes, action_scale=0.5)
+    )
+    raw = gym.make(MICRO, terminate_on_success=False)
+    agent = SB3Agent(result.model_path, raw)
+    assert agent.history == spec
+    wrapped = make_env(MICRO, {"terminate_on_success": False}, action_scale=0.5, history=spec)
+    obs, info = raw.reset(seed=7)
+    wobs, _ = wrapped.reset(seed=7)
+    agent.reset(obs, info)
+    for _ in range(12):
+        unit, _ = result.model.predict(result.vecnormalize.normalize_obs(wobs), deterministic=True)
+        expected = _applied(wrapped, np.asarray(unit, dtype=np.float32))
+        action = agent.act(obs, info)
+        np.testing.assert_allclose(action, expected, rtol=1e-6, atol=1e-12)
+        obs, *_, info = raw.step(action)
+        wobs, *_ = wrapped.step(unit)
+        np.testing.assert_allclose(wobs["achieved_goal"], obs["achieved_goal"], atol=1e-9)
+    # predict with per-env state, episode_start resetting it, gives the same actions
+    states, first = None, None
+    obs, _ = raw.reset(seed=8)
+    for k in range(4):
+        a, states = agent.predict(obs, state=states, episode_start=np.array([k == 0]))
+        first = a if k == 0 else first
+        obs, *_ = raw.step(a)
+    a0, _ = agent.predict(raw.reset(seed=8)[0], state=states, episode_start=np.array([True]))
+    np.testing.assert_array_equal(a0, first)
+
+
+def test_random_conditions_draw_per_episode_deterministically() -> None:
+    from agents.sb3 import RandomConditions, default_conditions
+
+    micro = default_conditions(MICRO, {"terminate_on_success": False})
+    assert micro.zoom is not None and micro.zoom_change_prob > 0 and micro.trajectory is None
+    assert set(micro.drawn()) == {
+        "noise_px",
+        "latency_frames",
+        "dropout_prob",
+        "zoom",
+        "zoom_schedule",
+    }
+    trajectory = default_conditions("uvs_gym/PA10Trajectory-v0", {"n_p": 2.0})
+    assert trajectory.trajectory and trajectory.n_p is None and trajectory.zoom is None
+    assert default_conditions(PA10).zoom is None
+
+    def draws(seed: int) -> list[dict[str, Any]]:
+        env = RandomConditions(MICRO, micro)
+        out = []
+        for k in range(8):
+            env.reset(seed=seed if k == 0 else None)
+            base = env.unwrapped
+            out.append({**env.drawn, "latency": base.latency_frames, "zoom0": base.task.zoom0})
+        return out
+
+    a, b = draws(3), draws(3)
+    assert a == b and a != draws(4)
+    assert len({d["noise_px"] for d in a}) == 8 and all(0 <= d["noise_px"] <= 0.6 for d in a)
+    assert {d["latency"] for d in a} <= {0, 1, 2, 3} and len({d["latency"] for d in a}) > 1
+    assert all(d["latency"] == d["latency_frames"] and d["zoom0"] == d["zoom"] for d in a)
+    assert all(0.9 <= d["zoom"] <= 4.5 and d["terminate_on_success"] is False for d in a)
+    assert any("zoom_schedule" in d for d in a) and any("zoom_schedule" not in d for d in a)
+    with pytest.raises(ValueError, match="noise_px"):
+        tb.train(_config(Path("unused"), "sac", conditions={"noise_px": [1.0, 0.5]}))
+
+
+def test_a_model_warns_outside_its_conditions_and_evaluate_refuses_another_task(
+    tmp_path: Path,
+) -> None:
+    result = tb.train(_config(tmp_path, "sac", conditions={}, history=1))
+    meta = json.loads(result.hyperparams_path.read_text())
+    assert meta["conditions"]["latency_frames"] == [0, 3] and meta["history"]["k"] == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        SB3Agent(result.model_path, gym.make(MICRO, latency_frames=3, zoom=4.0))  # inside
+    with pytest.warns(UserWarning, match=r"noise_px=2 \(trained over 0-0.6\)"):
+        SB3Agent(result.model_path, gym.make(MICRO, noise_px=2.0))
+    with pytest.warns(UserWarning, match="features='pixels'"):
+        SB3Agent(result.model_path, gym.make(MICRO, features="pixels"))
+    with pytest.warns(UserWarning, match="running on uvs_gym/MicroTrajectory-v0"):
+        SB3Agent(result.model_path, gym.make("uvs_gym/MicroTrajectory-v0"))
+    with pytest.raises(ValueError, match="trained on uvs_gym/MicroPosition-v0"):
+        tb.evaluate(result.model_path, "uvs_gym/MicroTrajectory-v0")
+    assert tb.main(["--evaluate", str(result.model_path), "--env", "uvs_gym/MicroTrajectory-v0"])
+
+
+def test_training_files_are_strict_json(tmp_path: Path) -> None:
+    """A final error of inf (features lost) is written as null, which JSON.parse accepts."""
+    from agents.jsonio import dumps
+
+    def refuse(name: str) -> None:
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    assert json.loads(dumps({"e": [float("inf"), np.float64("nan"), np.int64(2)]})) == {
+        "e": [None, None, 2]
+    }
+    result = tb.train(_config(tmp_path, "sac", final_eval=True, timesteps=210))
+    text = result.hyperparams_path.read_text()
+    meta = json.loads(text, parse_constant=refuse)
+    assert meta["final_evaluation"]["seeds"] == list(range(20))

@@ -254,6 +254,7 @@ def jacobian_error(results: Results, out: Path, figures: list[Figure]) -> None:
 def speed(results: Results, out: Path, figures: list[Figure]) -> None:
     points = sorted(
         (
+            run.agent,
             30 * run.env_kwargs["n_p"],
             float(
                 np.mean(
@@ -271,7 +272,9 @@ def speed(results: Results, out: Path, figures: list[Figure]) -> None:
     if not points:
         return
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.plot(*zip(*points, strict=True), "o-")
+    for agent in dict.fromkeys(p[0] for p in points):
+        mine = [p[1:] for p in points if p[0] == agent]
+        ax.plot(*zip(*mine, strict=True), "o-", label=agent)
     ax.axhline(7.65, color="k", ls=":", lw=0.8, label="thesis circle, 7.65 px (Table 5.1)")
     ax.set_xlabel("target speed v_mid (px/s)")
     ax.set_ylabel("accuracy (px)")

@@ -210,6 +210,7 @@ def speed_table(rows: list[Row]) -> str:
     lines = [
         [
             r["condition"],
+            r["agent"],
             _f(r["accuracy_px"]),
             _f(r["precision_px"]),
             _f(r["accuracy_m"], 2, 100),
@@ -217,7 +218,7 @@ def speed_table(rows: list[Row]) -> str:
         ]
         for r in _rows(rows, "speed", None)
     ]
-    return _table(["target speed", "acc px", "prec px", "acc cm", "lap completed"], lines)
+    return _table(["target speed", "agent", "acc px", "prec px", "acc cm", "lap completed"], lines)
 
 
 def findings(rows: list[Row]) -> list[str]:

@@ -1,0 +1,791 @@
+"""Training a learned baseline, after rl-baselines3-zoo's experiment manager (imports SB3).
+
+:class:`TrainConfig` is one run (what ``scripts/train_baseline.py`` parses); a
+:class:`Trainer` checks it before anything trains, then sets up (envs, ``VecNormalize``, the
+model or a checkpoint), learns (checkpoints, evaluations, Ctrl-C or SIGTERM saves a
+checkpoint), saves (the model, its statistics, the best evaluated model, the strict-JSON
+hyperparameters and metadata, the evaluation log and the learning curve) and evaluates (the
+final and best models through :func:`agents.runner.run_episode`). :func:`train_seeds` runs one
+config per seed, in this process or as Ray tasks.
+
+Goal envs get SAC or TD3 with hindsight experience replay (``HerReplayBuffer``, "future"
+goals) by default, with the FetchReach settings of rl-baselines3-zoo; PPO runs without HER.
+``conditions`` trains over per-episode env arguments (:mod:`agents.sb3.conditions`), and
+``history`` gives the policy its recent actions and their effect (:mod:`agents.sb3.history`).
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import json
+import os
+import platform
+import signal
+import sys
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.distributed import ray_map
+from agents.jsonio import strict, write_json
+from agents.runner import run_episode
+from agents.sb3.agent import SB3Agent
+from agents.sb3.callbacks import (
+    Clock,
+    ContinuedEval,
+    EvalLog,
+    LogEval,
+    ProgressLog,
+    TimedCheckpoint,
+    plot_learning_curve,
+)
+from agents.sb3.conditions import Conditions, default_conditions
+from agents.sb3.files import (
+    ALGORITHMS,
+    HER_ALGORITHMS,
+    META_ATTR,
+    algo_class,
+    hyperparams_path_for,
+    model_meta,
+    replay_buffer_path_for,
+    resolve_class,
+    space_to_dict,
+    vecnormalize_path_for,
+)
+from agents.sb3.history import HistorySpec
+from agents.sb3.wrappers import check_power, ensure_registered, make_env, scaled_box
+
+EVAL_SEEDS = tuple(range(20))  # the final evaluation: run_episode on seeds 0-19
+# rl-baselines3-zoo, hyperparams/sac.yml and td3.yml, FetchReach (HER, normalize: true)
+ZOO_HER: dict[str, Any] = {
+    "policy": "MultiInputPolicy",
+    "batch_size": 256,
+    "gamma": 0.95,
+    "learning_rate": 1e-3,
+    "learning_starts": 1000,
+    "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4},
+    "policy_kwargs": {"net_arch": [64, 64]},
+}
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "sac": {**ZOO_HER, "ent_coef": "auto", "tau": 0.005},
+    "td3": {**ZOO_HER, "noise_std": 0.2},  # Gaussian exploration noise on the [-1, 1] action
+    "ppo": {  # SB3's defaults, smaller networks
+        "policy": "MultiInputPolicy",
+        "n_steps": 1024,
+        "batch_size": 64,
+        "n_epochs": 10,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "learning_rate": 3e-4,
+        "ent_coef": 0.0,
+        "policy_kwargs": {"net_arch": [64, 64]},
+    },
+}
+SCRIPT_KEYS = ("noise_std",)  # hyperparameters this script turns into SB3 objects
+
+
+@dataclass
+class TrainConfig:
+    """One training run (what the command line says)."""
+
+    env_id: str
+    algo: str = "sac"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    eval_env_kwargs: dict[str, Any] | None = None  # None: the training env's kwargs
+    hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of DEFAULTS[algo]
+    timesteps: int = 100_000  # the total budget (a resumed run trains up to it)
+    n_envs: int = 1
+    seed: int = 0
+    out: Path = Path("runs/baseline")
+    name: str | None = None  # default: "<env name>_<algo>"
+    resume: Path | None = None
+    her: bool | None = None  # None: HER for SAC/TD3 on goal envs
+    normalize: bool = True
+    norm_obs_keys: list[str] | None = None  # VecNormalize's keys (None: all)
+    lost_as_timeout: bool = True  # training envs: features lost = a time-out (LostAsTimeout)
+    action_scale: float = 1.0  # the policy's [-1, 1] is this fraction of the action bounds
+    action_power: float = 1.0  # the policy's u becomes sign(u)|u|^power before the rescaling
+    random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
+    action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
+    history: int = 0  # the policy's last k actions in the observation (History)
+    history_changes: bool = False  # and the last k feature and goal changes
+    conditions: dict[str, Any] | None = None  # per-episode draws: {} the study's, or overrides
+    eval_freq: int = 5_000  # env steps between evaluations (0: none)
+    n_eval_episodes: int = 20
+    checkpoint_freq: int = 25_000  # env steps between checkpoints (0: none)
+    final_eval: bool = True  # run_episode on EVAL_SEEDS at the end
+    keep_best: bool = True  # also save the best evaluated model (success rate, then reward)
+    progress_bar: bool = True
+    torch_threads: int = 1
+    verbose: int = 0
+
+    @property
+    def run_name(self) -> str:
+        return self.name or f"{self.env_id.split('/')[-1]}_{self.algo}"
+
+    @property
+    def history_spec(self) -> HistorySpec:
+        return HistorySpec(self.history, self.history_changes)
+
+    def training_conditions(self) -> Conditions | None:
+        """The conditions drawn per training episode (None: every episode has env_kwargs)."""
+        if self.conditions is None:
+            return None
+        base = default_conditions(self.env_id, self.env_kwargs)
+        try:
+            return Conditions.from_meta({**base.to_meta(), **self.conditions})
+        except TypeError as exc:
+            raise ValueError(f"--conditions: {exc}") from None
+
+
+@dataclass
+class TrainResult:
+    model_path: Path
+    vecnormalize_path: Path | None
+    hyperparams_path: Path
+    curve_path: Path | None
+    num_timesteps: int
+    wall_time_s: float
+    interrupted: bool
+    evaluation: dict[str, Any] | None
+    model: Any = field(default=None, repr=False)  # the trained model, in memory
+    vecnormalize: Any = field(default=None, repr=False)  # its VecNormalize (env closed)
+
+
+# -- input checks (before anything trains) --------------------------------------------------
+def check_env(env_id: str, env_kwargs: Mapping[str, Any]) -> gym.Env:
+    """The env built once (ValueError for an unknown id or kwargs it rejects)."""
+    ensure_registered(env_id)
+    if env_id not in gym.registry:
+        ours = [k for k in gym.registry if k.startswith("uvs_gym/")]
+        raise ValueError(f"unknown env id {env_id!r}; registered uvs_gym ids: {ours}")
+    try:
+        return gym.make(env_id, **dict(env_kwargs))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{env_id} rejects env kwargs {dict(env_kwargs)}: {exc}") from None
+
+
+def is_goal_env(env: gym.Env) -> bool:
+    space = env.observation_space
+    return (
+        isinstance(space, gym.spaces.Dict)
+        and {"achieved_goal", "desired_goal"} <= set(space.spaces)
+        and callable(getattr(env.unwrapped, "compute_reward", None))
+    )
+
+
+def resolve_hyperparams(cfg: TrainConfig, goal_env: bool) -> dict[str, Any]:
+    """The algorithm's defaults, updated by ``cfg.hyperparams``, checked against its
+    constructor (ValueError for an unknown key), JSON-able."""
+    if cfg.algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {cfg.algo!r}; choose one of {ALGORITHMS}")
+    her = cfg.her if cfg.her is not None else (goal_env and cfg.algo in HER_ALGORITHMS)
+    if her and not goal_env:
+        raise ValueError(f"HER needs a goal env (achieved/desired goal); {cfg.env_id} is not one")
+    if her and cfg.algo not in HER_ALGORITHMS:
+        raise ValueError(f"HER needs an off-policy algorithm ({HER_ALGORITHMS}), not {cfg.algo}")
+    params = json.loads(json.dumps(DEFAULTS[cfg.algo]))
+    if not her:
+        params.pop("replay_buffer_kwargs", None)
+    params.update(cfg.hyperparams)
+    extractor = (params.get("policy_kwargs") or {}).get("features_extractor_class")
+    if isinstance(extractor, str):
+        resolve_class(extractor)  # ValueError now, not after the set-up
+    if her:
+        params["replay_buffer_class"] = "HerReplayBuffer"
+        if cfg.action_penalty:  # relabelled rewards need the stored action cost
+            params["replay_buffer_kwargs"] = {
+                **params.get("replay_buffer_kwargs", {}),
+                "copy_info_dict": True,
+            }
+    if cfg.algo in HER_ALGORITHMS:
+        params.setdefault("buffer_size", int(min(1_000_000, max(cfg.timesteps, 1000))))
+    valid = set(inspect.signature(algo_class(cfg.algo).__init__).parameters) - {"self", "env"}
+    unknown = sorted(set(params) - valid - set(SCRIPT_KEYS))
+    if unknown:
+        raise ValueError(
+            f"{cfg.algo} has no hyperparameter(s) {unknown}; valid: {sorted(valid | {'noise_std'})}"
+        )
+    try:
+        json.dumps(params)
+    except TypeError as exc:
+        raise ValueError(f"hyperparameters must be JSON-able literals: {exc}") from None
+    learning_rate(params.get("learning_rate", 1e-3))
+    return params
+
+
+def learning_rate(value: Any) -> Any:
+    """A number, or ``"lin_<x>"`` (rl-baselines3-zoo's notation): x decayed linearly to 0
+    over the run (SB3's ``LinearSchedule``)."""
+    if isinstance(value, str):
+        try:
+            start = float(value.removeprefix("lin_")) if value.startswith("lin_") else None
+        except ValueError:
+            start = None
+        if start is None or not start > 0:
+            raise ValueError(f"learning_rate={value!r}: give a number or 'lin_<number>'")
+        from stable_baselines3.common.utils import LinearSchedule
+
+        return LinearSchedule(start, 0.0, 1.0)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ValueError(f"learning_rate={value!r} must be a positive number or 'lin_<number>'")
+    return float(value)
+
+
+def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
+    """Every check of the run's input; returns the resolved hyperparameters and the env."""
+    if cfg.algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {cfg.algo!r}; choose one of {ALGORITHMS}")
+    if cfg.timesteps < 1 or cfg.n_envs < 1 or cfg.n_eval_episodes < 1:
+        raise ValueError("--timesteps, --n-envs and --n-eval-episodes must be >= 1")
+    if cfg.eval_freq < 0 or cfg.checkpoint_freq < 0:
+        raise ValueError("--eval-freq and --checkpoint-freq must be >= 0")
+    env = check_env(cfg.env_id, cfg.env_kwargs)
+    if cfg.eval_env_kwargs is not None:
+        check_env(cfg.env_id, cfg.eval_env_kwargs).close()
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(f"{cfg.env_id} has a {env.action_space!r}; this script needs a Box")
+    scaled_box(env.action_space, cfg.action_scale)  # ValueError outside (0, 1]
+    check_power(cfg.action_power)
+    conditions = cfg.training_conditions()  # ValueError for a bad range
+    if conditions is not None:
+        rng = np.random.default_rng(0)
+        for _ in range(5):  # the drawn kwargs build (ValueError naming them otherwise)
+            check_env(cfg.env_id, conditions.draw(rng)).close()
+    cfg.history_spec  # noqa: B018 (ValueError for a bad history)
+    make_env(
+        cfg.env_id,
+        cfg.env_kwargs,
+        random_step=cfg.random_step,
+        action_penalty=cfg.action_penalty,
+        conditions=conditions,
+    ).close()  # ValueError for a step or penalty the env cannot take
+    params = resolve_hyperparams(cfg, is_goal_env(env))
+    if cfg.resume is not None:
+        check_checkpoint(cfg, env)
+    return params, env
+
+
+def check_checkpoint(cfg: TrainConfig, env: gym.Env) -> None:
+    """The checkpoint exists, is of ``cfg.algo`` and was trained on ``env``'s spaces."""
+    assert cfg.resume is not None
+    if not cfg.resume.is_file():
+        raise FileNotFoundError(f"checkpoint {cfg.resume} does not exist")
+    agent = SB3Agent(cfg.resume, env, algo=cfg.algo, vecnormalize=cfg.normalize)
+    saved = agent.meta.get("algo")
+    if saved is not None and saved != cfg.algo:
+        raise ValueError(f"checkpoint {cfg.resume} is a {saved} model, not {cfg.algo}")
+
+
+def config_from_checkpoint(path: Path, overrides: Mapping[str, Any]) -> TrainConfig:
+    """A run's config from a checkpoint's metadata, updated by what the command line gave."""
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    meta = model_meta(path)
+    if "config" not in meta:
+        raise ValueError(f"{path} was not written by this script (no {META_ATTR})")
+    saved = dict(meta["config"])
+    for key in ("env_id", "algo", "env_kwargs", "hyperparams", "action_scale", "n_envs", "her"):
+        given = overrides.get(key)
+        if given is not None and given != saved.get(key):
+            flag = key.replace("_id", "").replace("_", "-")
+            raise ValueError(
+                f"--{flag} {given!r}: {path} was trained with {saved.get(key)!r}; a resumed run "
+                f"keeps the checkpoint's settings"
+            )
+    saved.update({k: v for k, v in overrides.items() if v is not None})
+    saved["out"] = Path(saved["out"])
+    saved["resume"] = path
+    known = set(inspect.signature(TrainConfig).parameters)
+    return TrainConfig(**{k: v for k, v in saved.items() if k in known})
+
+
+# -- building ---------------------------------------------------------------------------------
+def make_vec(
+    cfg: TrainConfig, env_kwargs: Mapping[str, Any], n_envs: int, seed: int, training: bool
+) -> Any:
+    """``make_vec_env`` of the rescaled env (``SubprocVecEnv`` when ``n_envs`` > 1); training
+    envs report a loss of the features as a time-out (``cfg.lost_as_timeout``) and draw
+    their conditions per episode (``cfg.conditions``)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    return make_vec_env(
+        make_env,
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs={
+            "env_id": cfg.env_id,
+            "env_kwargs": dict(env_kwargs),
+            "lost_as_timeout": training and cfg.lost_as_timeout,
+            "action_scale": cfg.action_scale,
+            "action_power": cfg.action_power,
+            "random_step": training and cfg.random_step,
+            "action_penalty": cfg.action_penalty if training else 0.0,
+            "history": cfg.history_spec,
+            "conditions": cfg.training_conditions() if training else None,
+        },
+        vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
+    )
+
+
+def build_model(cfg: TrainConfig, params: Mapping[str, Any], venv: Any) -> Any:
+    """The SB3 model of ``params`` (HER, action noise as objects)."""
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = copy.deepcopy(dict(params))  # SB3 adds to policy_kwargs: keep params exact
+    if "learning_rate" in kwargs:
+        kwargs["learning_rate"] = learning_rate(kwargs["learning_rate"])
+    if kwargs.get("replay_buffer_class") == "HerReplayBuffer":
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+    policy_kwargs = kwargs.get("policy_kwargs") or {}
+    if isinstance(policy_kwargs.get("features_extractor_class"), str):
+        policy_kwargs["features_extractor_class"] = resolve_class(
+            policy_kwargs["features_extractor_class"]
+        )
+    noise_std = kwargs.pop("noise_std", None)
+    if noise_std is not None:
+        n = venv.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
+    return algo_class(cfg.algo)(
+        env=venv,
+        seed=cfg.seed,
+        device="cpu",
+        verbose=cfg.verbose,
+        tensorboard_log=str(cfg.out / "tb"),
+        **kwargs,
+    )
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for package in ("uvs_gym", "stable_baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+# -- evaluation ---------------------------------------------------------------------------------
+def evaluate(
+    model_path: str | Path,
+    env_id: str | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    seeds: Sequence[int] = EVAL_SEEDS,
+) -> dict[str, Any]:
+    """The model as an SB3Agent through ``agents.runner.run_episode`` on ``seeds``: success
+    rate, final true error (px) and episode length. Env and kwargs default to the model's."""
+    config = model_meta(model_path).get("config", {})
+    env_id = env_id or config.get("env_id")
+    if env_id is None:
+        raise ValueError(f"{model_path}: pass the env id to evaluate it on")
+    if env_kwargs is None:
+        env_kwargs = config.get("eval_env_kwargs")
+        env_kwargs = config.get("env_kwargs", {}) if env_kwargs is None else env_kwargs
+    trained_id = config.get("env_id")
+    if trained_id and env_id != trained_id:
+        raise ValueError(f"{model_path} was trained on {trained_id}, not {env_id}")
+    env = check_env(env_id, env_kwargs or {})
+    agent = SB3Agent(model_path, env)
+    episodes = [run_episode(env, agent, seed) for seed in seeds]
+    env.close()
+    failed = [e.failed for e in episodes if e.failed]
+    if failed:
+        raise RuntimeError(f"evaluation episodes failed: {failed[:3]}")
+    final = np.array([e.final_true_error_px for e in episodes])
+    return {
+        "env_id": env_id,
+        "env_kwargs": dict(env_kwargs or {}),
+        "seeds": list(seeds),
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "final_true_error_px": final.tolist(),
+        "final_true_error_px_median": float(np.median(final)),
+        "final_true_error_px_mean": float(np.mean(final)),
+        "final_true_error_px_max": float(np.max(final)),
+        "mean_steps": float(np.mean([e.steps for e in episodes])),
+        "features_lost": int(sum(e.features_lost for e in episodes)),
+    }
+
+
+# -- training -----------------------------------------------------------------------------------
+def best_path(cfg: TrainConfig) -> Path:
+    """Where the best evaluated model of a run is saved."""
+    return cfg.out / "best" / f"{cfg.run_name}.zip"
+
+
+def save_checkpoint(model: Any, folder: Path, name: str) -> Path:
+    """Model, VecNormalize and replay buffer, named as SB3's ``CheckpointCallback`` does."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}_{model.num_timesteps}_steps.zip"
+    model.save(path)
+    stats = model.get_vec_normalize_env()
+    if stats is not None:
+        stats.save(str(vecnormalize_path_for(path)))
+    if getattr(model, "replay_buffer", None) is not None:
+        for old in folder.glob(f"{name}_replay_buffer_*.pkl"):
+            old.unlink()
+        model.save_replay_buffer(replay_buffer_path_for(path))
+    return path
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+class Trainer:
+    """One run of ``cfg``: :meth:`setup`, :meth:`learn`, :meth:`save`, :meth:`evaluate`
+    (:meth:`run` does all four). Every input is checked when the trainer is made."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.cfg = cfg
+        self.params, probe = check_config(cfg)
+        self.spaces = (space_to_dict(probe.observation_space), space_to_dict(probe.action_space))
+        probe.close()
+        self.name = cfg.run_name
+        self.model_path = cfg.out / f"{self.name}.zip"
+        self.eval_kwargs = cfg.env_kwargs if cfg.eval_env_kwargs is None else cfg.eval_env_kwargs
+        self.model: Any = None
+        self.interrupted = False
+        self._best: tuple[float, float] = (-np.inf, -np.inf)
+
+    # -- set-up --------------------------------------------------------------------------------
+    def setup(self) -> None:
+        """The training and evaluation envs (normalised), the model (new or resumed), the
+        metadata, the clock and the evaluation log."""
+        import torch
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        cfg = self.cfg
+        torch.set_num_threads(max(cfg.torch_threads, 1))
+        cfg.out.mkdir(parents=True, exist_ok=True)
+        venv = make_vec(cfg, cfg.env_kwargs, cfg.n_envs, cfg.seed, training=True)
+        eval_venv = make_vec(cfg, self.eval_kwargs, 1, cfg.seed + 1000, training=False)
+        if cfg.normalize:
+            if cfg.resume is not None:
+                stats = str(vecnormalize_path_for(cfg.resume))
+                venv = VecNormalize.load(stats, venv)
+                venv.training = True
+                eval_venv = VecNormalize.load(stats, eval_venv)
+            else:
+                keys = cfg.norm_obs_keys
+                gamma = self.params["gamma"]
+                venv = VecNormalize(
+                    venv, norm_obs=True, norm_reward=False, gamma=gamma, norm_obs_keys=keys
+                )
+                eval_venv = VecNormalize(
+                    eval_venv, norm_obs=True, norm_reward=False, norm_obs_keys=keys
+                )
+            eval_venv.training = False
+            eval_venv.norm_reward = False
+        self.venv, self.eval_venv = venv, eval_venv
+        conditions = cfg.training_conditions()
+        self.meta: dict[str, Any] = strict(
+            {
+                "algo": cfg.algo,
+                "config": {
+                    **{k: v for k, v in asdict(cfg).items() if k not in ("out", "resume")},
+                    "out": str(cfg.out),
+                },
+                "hyperparams": self.params,
+                "rescale_action": True,
+                "action_scale": cfg.action_scale,
+                "action_power": cfg.action_power,
+                "history": cfg.history_spec.to_meta(),
+                "conditions": None if conditions is None else conditions.to_meta(),
+                "normalize_obs": cfg.normalize,
+                "env_observation_space": self.spaces[0],
+                "env_action_space": self.spaces[1],
+                "versions": versions(),
+                "command": " ".join(sys.argv)
+                if Path(sys.argv[0]).name == "train_baseline.py"
+                else None,
+                "resumed_from": [],
+            }
+        )
+        if cfg.resume is not None:
+            self.model = self._resume(venv)
+        else:
+            self.model = build_model(cfg, self.params, venv)
+        setattr(self.model, META_ATTR, self.meta)
+        self.clock = Clock(float(self.meta.get("wall_time_s", 0.0)))
+        resumed = cfg.resume is not None
+        self.log = EvalLog(
+            cfg.out / f"{self.name}_eval_log.csv",
+            keep_until=self.model.num_timesteps if resumed else None,
+        )
+        if resumed and self.meta.get("best"):
+            best = self.meta["best"]
+            self._best = (float(best["success_rate"]), float(best["reward"]))
+        write_json(hyperparams_path_for(self.model_path), self.meta)
+
+    def _resume(self, venv: Any) -> Any:
+        cfg = self.cfg
+        assert cfg.resume is not None
+        model: Any = algo_class(cfg.algo).load(
+            cfg.resume, env=venv, device="cpu", tensorboard_log=str(cfg.out / "tb")
+        )
+        old = dict(getattr(model, META_ATTR, {}))
+        self.meta["resumed_from"] = [*old.get("resumed_from", []), str(cfg.resume)]
+        self.meta["wall_time_s"] = float(old.get("wall_time_s", 0.0))
+        self.meta["best"] = old.get("best")
+        buffer = replay_buffer_path_for(cfg.resume)
+        if hasattr(model, "load_replay_buffer"):
+            if buffer.is_file():
+                with warnings.catch_warnings():  # a new episode starts: truncating is right
+                    warnings.filterwarnings("ignore", "The last trajectory", UserWarning)
+                    model.load_replay_buffer(buffer, truncate_last_traj=True)
+            else:  # refill the buffer before the updates go on
+                print(f"no replay buffer {buffer}: collecting {model.learning_starts} steps first")
+                model.learning_starts += model.num_timesteps
+        return model
+
+    # -- learning ------------------------------------------------------------------------------
+    def callbacks(self) -> list[Any]:
+        cfg = self.cfg
+        out: list[Any] = []
+        if cfg.checkpoint_freq:
+            out.append(
+                TimedCheckpoint(
+                    self.clock,
+                    cfg.n_envs,
+                    max(cfg.checkpoint_freq // cfg.n_envs, 1),
+                    str(cfg.out / "checkpoints"),
+                    name_prefix=self.name,
+                    save_replay_buffer=True,
+                    save_vecnormalize=True,
+                )
+            )
+        if cfg.eval_freq:
+            out.append(
+                ContinuedEval(
+                    cfg.n_envs,
+                    self.eval_venv,
+                    n_eval_episodes=cfg.n_eval_episodes,
+                    eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
+                    log_path=str(cfg.out / "eval"),
+                    deterministic=True,
+                    callback_after_eval=LogEval(self.log, self.clock, self._evaluated),
+                    verbose=cfg.verbose,
+                )
+            )
+        if cfg.progress_bar and not sys.stdout.isatty():  # a log file: lines, not a bar
+            out.append(ProgressLog(cfg.timesteps, self.log))
+        return out
+
+    def _evaluated(self, model: Any, rate: float, reward: float) -> None:
+        """Keep the best model so far (success rate, then mean reward) in ``best/``."""
+        if not self.cfg.keep_best or (rate, reward) <= self._best:
+            return
+        self._best = (rate, reward)
+        steps = int(model.num_timesteps)
+        self.meta.update(
+            best={"timesteps": steps, "success_rate": rate, "reward": reward},
+            wall_time_s=self.clock.elapsed(),
+            num_timesteps=steps,
+        )
+        path = best_path(self.cfg)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        model.save(path)
+        stats = model.get_vec_normalize_env()
+        if stats is not None:
+            stats.save(str(vecnormalize_path_for(path)))
+
+    def learn(self) -> None:
+        """Train up to ``cfg.timesteps`` env steps (Ctrl-C or SIGTERM: stop, and :meth:`save`
+        writes a checkpoint); then, if the last evaluation is older than the last step, one
+        more evaluation, so every run ends with a row in the log and a point on the curve."""
+        cfg = self.cfg
+        remaining = max(cfg.timesteps - self.model.num_timesteps, 0)
+        previous = signal.getsignal(signal.SIGTERM)
+        signal.signal(signal.SIGTERM, _interrupt)  # `kill` saves a checkpoint as Ctrl-C does
+        try:
+            if remaining:
+                self.model.learn(
+                    total_timesteps=remaining,
+                    callback=self.callbacks(),
+                    reset_num_timesteps=cfg.resume is None,
+                    tb_log_name=self.name,
+                    progress_bar=cfg.progress_bar and sys.stdout.isatty(),
+                )
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        if cfg.eval_freq and not self.interrupted:
+            if self.log.last_timesteps != int(self.model.num_timesteps):
+                self.evaluate_now()
+
+    def evaluate_now(self) -> None:
+        """One evaluation of the current model (as the ``EvalCallback`` does) logged now."""
+        from stable_baselines3.common.evaluation import evaluate_policy
+        from stable_baselines3.common.vec_env import sync_envs_normalization
+
+        successes: list[bool] = []
+
+        def record(local: dict[str, Any], _: dict[str, Any]) -> None:
+            if local["done"]:
+                successes.append(bool(local["info"].get("is_success", False)))
+
+        sync_envs_normalization(self.venv, self.eval_venv)
+        rewards, lengths = evaluate_policy(
+            self.model,
+            self.eval_venv,
+            n_eval_episodes=self.cfg.n_eval_episodes,
+            deterministic=True,
+            return_episode_rewards=True,
+            callback=record,
+        )
+        rate = float(np.mean(successes)) if successes else 0.0
+        reward = float(np.mean(rewards))
+        steps = int(self.model.num_timesteps)
+        self.log.add(steps, self.clock.elapsed(), rate, reward, float(np.mean(lengths)))
+        self._evaluated(self.model, rate, reward)
+
+    # -- saving and evaluating -----------------------------------------------------------------
+    def save(self) -> tuple[Path, Path | None, Path | None]:
+        """(model or checkpoint, its statistics, the learning curve)."""
+        cfg, model = self.cfg, self.model
+        self.meta.update(wall_time_s=self.clock.elapsed(), num_timesteps=int(model.num_timesteps))
+        if self.interrupted:
+            path = save_checkpoint(model, cfg.out / "checkpoints", self.name)
+            print(f"\ninterrupted at {model.num_timesteps} steps; checkpoint: {path}")
+            print(f"resume with: python scripts/train_baseline.py --resume {path}")
+        else:
+            path = self.model_path
+            model.save(path)
+            if cfg.normalize:
+                model.get_vec_normalize_env().save(str(vecnormalize_path_for(path)))
+        curve = None
+        if self.log.rows:
+            curve = plot_learning_curve(
+                self.log.rows,
+                cfg.out / f"{self.name}_learning_curve.png",
+                f"{cfg.algo.upper()} on {cfg.env_id}, training kwargs {cfg.env_kwargs}"
+                f"{', random conditions' if cfg.conditions is not None else ''}, evaluated "
+                f"with {self.eval_kwargs or 'the defaults'}",
+            )
+        return path, vecnormalize_path_for(path) if cfg.normalize else None, curve
+
+    def evaluate(self) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+        """The final and the best model through ``run_episode`` on :data:`EVAL_SEEDS`."""
+        if not self.cfg.final_eval or self.interrupted:
+            return None, None
+        final = evaluate(self.model_path, self.cfg.env_id, self.eval_kwargs)
+        best = best_path(self.cfg)
+        return final, evaluate(best, self.cfg.env_id, self.eval_kwargs) if best.is_file() else None
+
+    def close(self) -> None:
+        for vec in (self.venv, self.eval_venv):
+            try:
+                vec.close()
+            except (OSError, EOFError):  # SubprocVecEnv workers already ended by Ctrl-C
+                pass
+
+    def run(self) -> TrainResult:
+        self.setup()
+        self.learn()
+        path, stats, curve = self.save()
+        evaluation, best_evaluation = self.evaluate()
+        self.meta["training_budget"] = {
+            "env_steps": int(self.model.num_timesteps),
+            "wall_time_s": round(self.clock.elapsed(), 1),
+            "n_envs": self.cfg.n_envs,
+            "machine": f"{os.cpu_count()} cores, torch threads {self.cfg.torch_threads}",
+        }
+        self.meta["final_evaluation"] = evaluation
+        self.meta["best_model_evaluation"] = best_evaluation
+        self.meta["eval_log"] = self.log.rows
+        self.meta["interrupted_checkpoint"] = str(path) if self.interrupted else None
+        hp_path = hyperparams_path_for(self.model_path)
+        write_json(hp_path, self.meta)
+        self.close()
+        return TrainResult(
+            model_path=path,
+            vecnormalize_path=stats,
+            hyperparams_path=hp_path,
+            curve_path=curve,
+            num_timesteps=int(self.model.num_timesteps),
+            wall_time_s=self.clock.elapsed(),
+            interrupted=self.interrupted,
+            evaluation=evaluation,
+            model=self.model,
+            vecnormalize=self.model.get_vec_normalize_env(),
+        )
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Train (or resume) one run: ``Trainer(cfg).run()``."""
+    return Trainer(cfg).run()
+
+
+# -- several runs (seeds) ----------------------------------------------------------------------
+def run_summary(cfg: TrainConfig) -> dict[str, Any]:
+    """Train one run and describe it in plain data (what a Ray task sends back)."""
+    result = train(cfg)
+    evaluation = {k: v for k, v in (result.evaluation or {}).items() if k != "final_true_error_px"}
+    return {
+        "seed": cfg.seed,
+        "out": str(cfg.out),
+        "model": str(result.model_path),
+        "num_timesteps": result.num_timesteps,
+        "wall_time_s": round(result.wall_time_s, 1),
+        "interrupted": result.interrupted,
+        "evaluation": evaluation or None,
+    }
+
+
+def train_seeds(
+    cfg: TrainConfig, seeds: Sequence[int], ray_address: str | bool | None = False
+) -> list[dict[str, Any]]:
+    """One run of ``cfg`` per seed, each writing its own model and logs to ``out/seed_<S>``:
+    in turn in this process, or each as a Ray task (``ray_address`` True or None: a local Ray
+    instance; otherwise the cluster's address), reserving ``n_envs`` CPUs. The input is checked
+    once before any run starts; ``out/seeds_summary.json`` lists the runs in seed order."""
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds must be distinct seeds, got {list(seeds)}")
+    if cfg.resume is not None:
+        raise ValueError("--seeds starts new runs; resume each run on its own with --resume")
+    check_config(cfg)[1].close()
+    runs = [
+        replace(
+            cfg,
+            seed=seed,
+            out=cfg.out / f"seed_{seed}",
+            progress_bar=cfg.progress_bar and ray_address is False,
+        )
+        for seed in seeds
+    ]
+    if ray_address is False:
+        rows = []
+        for run in runs:
+            rows.append(run_summary(run))
+            if rows[-1]["interrupted"]:  # Ctrl-C: that run saved a checkpoint; stop here
+                break
+    else:
+        address = None if ray_address is True else ray_address
+        rows = list(ray_map(run_summary, runs, address, num_cpus=cfg.n_envs))
+    rows.sort(key=lambda row: list(seeds).index(row["seed"]))
+    rates = [r["evaluation"]["success_rate"] for r in rows if r["evaluation"]]
+    summary = {
+        "env_id": cfg.env_id,
+        "algo": cfg.algo,
+        "seeds": list(seeds),
+        "backend": "this process"
+        if ray_address is False
+        else f"ray ({'local' if ray_address is True else ray_address})",
+        "success_rate_mean": float(np.mean(rates)) if rates else None,
+        "success_rate_min": float(np.min(rates)) if rates else None,
+        "runs": rows,
+    }
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    write_json(cfg.out / "seeds_summary.json", summary)
+    return rows
