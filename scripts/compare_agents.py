@@ -3,8 +3,8 @@
 Writes ``summary.json`` (schema: agents/study/summary.schema.json), ``report.md`` with every
 table and figure, and the PNG figures to ``--out`` (default ``results/``); prints the tables.
 The exit code is 1 when an episode failed (the study goes on and reports it). The learned
-baseline ``sb3`` runs where a model is shipped (agents/baselines: shape alignment and 1X
-micropositioning, including their robustness conditions and the zoom change).
+baseline ``sb3`` runs in every row (one shipped model per env ID, agents/baselines), the
+calibration-error rows aside: only IBVS reads the calibration.
 
     python scripts/compare_agents.py                 # the default study, 5 seeds
     python scripts/compare_agents.py --quick         # 1 seed, short episodes (tests)

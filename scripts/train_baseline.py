@@ -164,6 +164,11 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         help="training envs report features lost as a time-out, not a terminal (default: on)",
     )
     parser.add_argument("--eval-freq", type=int, help="env steps between evaluations")
+    parser.add_argument(
+        "--select-on",
+        choices=("success", "reward"),
+        help="the best model: by success rate, then reward (default), or by reward (tracking)",
+    )
     parser.add_argument("--n-eval-episodes", type=int)
     parser.add_argument("--checkpoint-freq", type=int, help="env steps between checkpoints")
     parser.add_argument("--torch-threads", type=int)
@@ -217,6 +222,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "history_changes": args.history_changes,
         "conditions": conditions,
         "eval_freq": args.eval_freq,
+        "select_on": args.select_on,
         "n_eval_episodes": args.n_eval_episodes,
         "checkpoint_freq": args.checkpoint_freq,
         "torch_threads": args.torch_threads,

@@ -116,3 +116,20 @@ def test_a_failing_agent_is_reported_and_sets_the_exit_code(
     assert "boom" in failed[0]["failures"][0]
     assert any(row["agent"] == "ibvs" and row["success_rate"] == 1.0 for row in summary["rows"])
     assert "boom" in (tmp_path / "report.md").read_text()
+
+
+def test_the_learned_baseline_runs_in_every_row_of_the_study() -> None:
+    """sb3 is in every (task, env kwargs, condition) row but those that perturb the
+    calibration only IBVS reads; a model is shipped for every registered ID."""
+    import uvs_gym
+    from agents.sb3 import shipped_env_ids
+    from agents.study.plan import TASKS, build_plan
+
+    def key(run: object) -> str:
+        return repr((run.task, run.env_id, sorted(run.env_kwargs.items()), run.condition))  # type: ignore[attr-defined]
+
+    runs = build_plan()
+    rows = {key(r) for r in runs if "calibration_error" not in r.env_kwargs}
+    assert rows == {key(r) for r in runs if r.agent == "sb3"}
+    assert {r.task for r in runs if r.agent == "sb3"} == set(TASKS)
+    assert shipped_env_ids() == list(uvs_gym.ENV_IDS)

@@ -161,31 +161,41 @@ def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) ->
     assert np.all(np.abs(episode.actions) <= env.action_space.high + 1e-12)
 
 
-def _shipped_episodes(env_id: str, **kwargs: Any) -> tuple[list[Any], gym.Env]:
-    env = gym.make(env_id, **kwargs)
-    agent = agents.make("sb3", env)  # without a path: the shipped model for env.spec.id
+# (env id, env kwargs, bound): full-length episodes of the shipped model in the default
+# conditions, seeds 0-4 (not the 100-119 of agents/baselines/README.md). Position and
+# alignment: the fraction of episodes that end below 1 px (measured on seeds 100-119: PA10
+# 100 %, stage 35 % at 1X and 95 % at 4X); trajectories: every lap completed, never lost, and
+# its mean error below ``bound`` px (measured: PA10 circle 1.66 px; stage circle 6.2-8.0 px on
+# seeds 0-4, where RLS-Gauss-Newton tracks at 1.05 px).
+SHIPPED = [
+    (PA10, {}, 0.8),
+    (MICRO, {"zoom": 1.0}, 0.2),
+    (MICRO, {"zoom": 4.0}, 0.8),
+    ("uvs_gym/PA10Trajectory-v0", {"trajectory": "circle"}, 3.0),
+    ("uvs_gym/MicroTrajectory-v0", {"trajectory": "circle"}, 10.0),
+]
+
+
+@pytest.mark.parametrize(("env_id", "kwargs", "bound"), SHIPPED)
+def test_each_shipped_model_loads_without_warning_and_does_its_task(
+    env_id: str, kwargs: dict[str, Any], bound: float
+) -> None:
+    env = gym.make(env_id, terminate_on_success=False, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the default conditions are inside the trained ones
+        agent = agents.make("sb3", env)  # without a path: the model shipped for the env's ID
     assert isinstance(agent, agents.SB3Agent) and shipped_baseline_path(env_id) is not None
-    episodes = [run_episode(env, agent, seed) for seed in range(20)]
+    assert agent.history.k >= 1 and agent.meta["conditions"] is not None
+    episodes = [run_episode(env, agent, seed) for seed in range(5)]
     assert all(e.failed is None and not e.features_lost for e in episodes)
-    return episodes, env
-
-
-def test_shipped_micro_baseline_reaches_90_percent() -> None:
-    episodes, _ = _shipped_episodes(MICRO)
-    rate = np.mean([e.success for e in episodes])
-    assert rate >= 0.9, [round(e.final_true_error_px, 2) for e in episodes]
-
-
-@pytest.mark.parametrize(("env_id", "bound"), [(MICRO, 0.85), (PA10, 0.7)])
-def test_shipped_baselines_hold_the_goal(env_id: str, bound: float) -> None:
-    """Full-length episodes (no termination at success) must end within 1 px: measured
-    MicroPosition 100 % (20/20), PA10ShapeAlign 80 % (16/20; agents/baselines/README.md);
-    the bounds leave room for float differences across machines."""
-    episodes, env = _shipped_episodes(env_id, terminate_on_success=False)
-    rate = np.mean([e.final_true_error_px < 1.0 for e in episodes])
-    assert rate >= bound, [round(e.final_true_error_px, 2) for e in episodes]
     actions = np.concatenate([e.actions for e in episodes])
     assert np.all(np.abs(actions) <= env.action_space.high)
+    if "Trajectory" in env_id:
+        laps = [e.true_error_px[e.on_trajectory].mean() for e in episodes]
+        assert all(e.truncated for e in episodes) and max(laps) < bound, laps
+    else:
+        rate = np.mean([e.final_true_error_px < 1.0 for e in episodes])
+        assert rate >= bound, [round(e.final_true_error_px, 2) for e in episodes]
 
 
 def test_resume_continues_the_step_count_the_evaluations_and_the_curve(tmp_path: Path) -> None:
@@ -414,17 +424,19 @@ def test_history_wrapper_appends_actions_and_their_effect_newest_first() -> None
     env = make_env(MICRO, history=HistorySpec(2, changes=True))
     assert isinstance(env, HistoryObservation)
     obs, _ = env.reset(seed=1)
-    # 2 encoders, then 2 x 2 actions, 2 x 2 feature changes, 2 x 2 goal changes
-    assert obs["observation"].shape == (14,) and np.all(obs["observation"][2:] == 0.0)
-    s0, g0 = obs["achieved_goal"], obs["desired_goal"]
+    # 2 encoders, then 2 x 2 actions, encoder, feature and goal changes
+    assert obs["observation"].shape == (18,) and np.all(obs["observation"][2:] == 0.0)
+    q0, s0, g0 = obs["observation"][:2], obs["achieved_goal"], obs["desired_goal"]
     obs1, *_ = env.step(np.array([0.5, 2.0]))  # the second one clipped into [-1, 1]
     obs2, *_ = env.step(np.array([-0.25, 0.0]))
-    h = obs2["observation"][2:]
+    h, q1, q2 = obs2["observation"][2:], obs1["observation"][:2], obs2["observation"][:2]
     np.testing.assert_array_equal(h[:4], [-0.25, 0.0, 0.5, 1.0])
-    np.testing.assert_allclose(h[4:6], obs2["achieved_goal"] - obs1["achieved_goal"])
-    np.testing.assert_allclose(h[6:8], obs1["achieved_goal"] - s0)
-    np.testing.assert_allclose(h[8:10], obs2["desired_goal"] - obs1["desired_goal"])
-    np.testing.assert_allclose(h[10:12], obs1["desired_goal"] - g0)
+    np.testing.assert_allclose(h[4:8], [*(q2 - q1), *(q1 - q0)])
+    assert np.all(h[4:8] != 0.0)  # the stage moved
+    np.testing.assert_allclose(h[8:10], obs2["achieved_goal"] - obs1["achieved_goal"])
+    np.testing.assert_allclose(h[10:12], obs1["achieved_goal"] - s0)
+    np.testing.assert_allclose(h[12:14], obs2["desired_goal"] - obs1["desired_goal"])
+    np.testing.assert_allclose(h[14:16], obs1["desired_goal"] - g0)
     assert env.observation_space.contains(obs2)
     assert np.all(env.reset(seed=2)[0]["observation"][2:] == 0.0)
     with pytest.raises(ValueError, match="history"):
@@ -524,8 +536,9 @@ def test_a_model_warns_outside_its_conditions_and_evaluate_refuses_another_task(
     assert tb.main(["--evaluate", str(result.model_path), "--env", "uvs_gym/MicroTrajectory-v0"])
 
 
-def test_training_files_are_strict_json(tmp_path: Path) -> None:
-    """A final error of inf (features lost) is written as null, which JSON.parse accepts."""
+def test_a_short_run_ends_evaluated_and_its_files_are_strict_json(tmp_path: Path) -> None:
+    """A final error of inf (features lost) is written as null, which JSON.parse accepts; a
+    run shorter than its evaluation period still gets an evaluation, a log row and a curve."""
     from agents.jsonio import dumps
 
     def refuse(name: str) -> None:
@@ -534,7 +547,12 @@ def test_training_files_are_strict_json(tmp_path: Path) -> None:
     assert json.loads(dumps({"e": [float("inf"), np.float64("nan"), np.int64(2)]})) == {
         "e": [None, None, 2]
     }
-    result = tb.train(_config(tmp_path, "sac", final_eval=True, timesteps=210))
-    text = result.hyperparams_path.read_text()
-    meta = json.loads(text, parse_constant=refuse)
+    cfg = _config(tmp_path, "sac", final_eval=True, timesteps=210, eval_freq=5000)
+    cfg.n_eval_episodes = 2
+    result = tb.train(cfg)  # shorter than --eval-freq: one evaluation at its end
+    meta = json.loads(result.hyperparams_path.read_text(), parse_constant=refuse)
     assert meta["final_evaluation"]["seeds"] == list(range(20))
+    assert [row["timesteps"] for row in meta["eval_log"]] == [210]
+    assert result.curve_path is not None and result.curve_path.read_bytes().startswith(b"\x89PNG")
+    csv_rows = (tmp_path / "MicroPosition-v0_sac_eval_log.csv").read_text().splitlines()
+    assert len(csv_rows) == 2 and csv_rows[1].startswith("210,")

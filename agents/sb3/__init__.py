@@ -60,8 +60,4 @@ def __getattr__(name: str) -> Any:
         from agents.sb3 import trainer
 
         return getattr(trainer, name)
-    if name == "GoalErrorExtractor":  # models saved before the package split refer to it here
-        from agents.sb3.features import GoalErrorExtractor
-
-        return GoalErrorExtractor
     raise AttributeError(f"module 'agents.sb3' has no attribute {name!r}")

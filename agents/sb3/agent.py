@@ -137,6 +137,18 @@ class SB3Agent(Agent):
         self.history = HistorySpec.from_meta(self.meta)
         if self.history.k and not self.rescaled:
             raise ValueError("a model with an action history must be trained on [-1, 1] actions")
+        env_obs = trained_obs["observation"] if isinstance(trained_obs, spaces.Dict) else None
+        goal = obs_space["achieved_goal"]
+        if isinstance(env_obs, spaces.Box) and isinstance(goal, spaces.Box):
+            n, m = action_space.shape[0], goal.shape[0]
+            expected = env_obs.shape[0] + self.history.size(n, m)
+            if obs_space["observation"].shape != (expected,):
+                raise ValueError(
+                    f"the model{' ' + str(self.path) if self.path else ''} sees "
+                    f"{obs_space['observation'].shape[0]} observation entries, but its env's "
+                    f"{env_obs.shape[0]} and a {self.history} give {expected}: it was saved by "
+                    f"another version of agents.sb3.history"
+                )
         if self.rescaled:  # the backward map of the RescaleAction that training used
             narrow = scaled_box(action_space, self.action_scale)
             ones = np.ones(narrow.shape, dtype=narrow.dtype)

@@ -3,8 +3,9 @@
 A model-free agent adapts because it estimates the Jacobian from the joint steps it took and
 the feature changes they caused (thesis eq. 3.50-3.55). :class:`History` gives a policy the
 same raw material: its last ``k`` actions (in [-1, 1], as the network output them) and, with
-``changes``, the last ``k`` feature changes ``s_t - s_{t-1}`` and goal changes
-``s*_t - s*_{t-1}`` (px per frame; the goal's motion is the feed-forward of eq. 3.56). With a
+``changes``, the last ``k`` encoder changes ``q_t - q_{t-1}`` (the joint steps of eq. 3.50),
+feature changes ``s_t - s_{t-1}`` and goal changes ``s*_t - s*_{t-1}`` (px per frame; the
+goal's motion is the feed-forward of eq. 3.56). With a
 frame of latency and the servo lag the observation alone is not a Markov state either; the
 actions complete it (delayed-MDP state augmentation).
 
@@ -29,7 +30,8 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class HistorySpec:
-    """``k`` past actions, and with ``changes`` the ``k`` past feature and goal changes."""
+    """``k`` past actions, and with ``changes`` the ``k`` past encoder, feature and goal
+    changes."""
 
     k: int = 0
     changes: bool = False
@@ -41,8 +43,8 @@ class HistorySpec:
             raise ValueError("history changes need k >= 1")
 
     def size(self, n_actions: int, n_features: int) -> int:
-        """Entries appended to ``observation``."""
-        return self.k * (n_actions + (2 * n_features if self.changes else 0))
+        """Entries appended to ``observation`` (encoders: one per action)."""
+        return self.k * (n_actions + (n_actions + 2 * n_features if self.changes else 0))
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any]) -> HistorySpec:
@@ -61,17 +63,20 @@ class History:
 
     def __init__(self, spec: HistorySpec, n_actions: int, n_features: int) -> None:
         self.spec = spec
+        k = spec.k if spec.changes else 0
         self.actions = np.zeros((spec.k, n_actions))
-        self.feature_changes = np.zeros((spec.k if spec.changes else 0, n_features))
+        self.joint_changes = np.zeros((k, n_actions))
+        self.feature_changes = np.zeros((k, n_features))
         self.goal_changes = np.zeros_like(self.feature_changes)
+        self._q = np.zeros(n_actions)
         self._s = np.zeros(n_features)
         self._g = np.zeros(n_features)
 
     def reset(self, obs: Mapping[str, Any]) -> None:
         """A new episode starting at ``obs``: no past actions, no changes."""
-        self.actions[:] = 0.0
-        self.feature_changes[:] = 0.0
-        self.goal_changes[:] = 0.0
+        for buffer in (self.actions, self.joint_changes, self.feature_changes, self.goal_changes):
+            buffer[:] = 0.0
+        self._q = np.array(obs["observation"], dtype=np.float64)
         self._s = np.array(obs["achieved_goal"], dtype=np.float64)
         self._g = np.array(obs["desired_goal"], dtype=np.float64)
 
@@ -82,18 +87,20 @@ class History:
         self.actions = np.roll(self.actions, 1, axis=0)
         self.actions[0] = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         if self.spec.changes:
+            q = np.asarray(obs["observation"], dtype=np.float64)
             s = np.asarray(obs["achieved_goal"], dtype=np.float64)
             g = np.asarray(obs["desired_goal"], dtype=np.float64)
+            self.joint_changes = np.roll(self.joint_changes, 1, axis=0)
             self.feature_changes = np.roll(self.feature_changes, 1, axis=0)
             self.goal_changes = np.roll(self.goal_changes, 1, axis=0)
+            self.joint_changes[0] = q - self._q
             self.feature_changes[0] = s - self._s
             self.goal_changes[0] = g - self._g
-            self._s, self._g = s.copy(), g.copy()
+            self._q, self._s, self._g = q.copy(), s.copy(), g.copy()
 
     def vector(self) -> FloatArray:
-        return np.concatenate(
-            [self.actions.ravel(), self.feature_changes.ravel(), self.goal_changes.ravel()]
-        )
+        parts = (self.actions, self.joint_changes, self.feature_changes, self.goal_changes)
+        return np.concatenate([p.ravel() for p in parts])
 
     def augment(self, obs: Mapping[str, Any]) -> dict[str, Any]:
         """``obs`` with the history appended to ``observation`` (its dtype kept)."""
@@ -114,10 +121,10 @@ class HistoryObservation(gym.Wrapper[Any, Any, Any, Any]):
         inner, goal = space["observation"], space["achieved_goal"]
         assert isinstance(inner, spaces.Box) and isinstance(goal, spaces.Box)
         n, m = act.shape[0], goal.shape[0]
+        k = spec.k if spec.changes else 0
+        reach = np.asarray(inner.high - inner.low, dtype=np.float64)
         span = np.asarray(goal.high - goal.low, dtype=np.float64)
-        extra_high = np.concatenate(
-            [np.ones(spec.k * n), np.tile(span, 2 * spec.k if spec.changes else 0)]
-        )
+        extra_high = np.concatenate([np.ones(spec.k * n), np.tile(reach, k), np.tile(span, 2 * k)])
         self.observation_space = spaces.Dict(
             {
                 **space.spaces,

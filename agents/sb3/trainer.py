@@ -88,7 +88,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"net_arch": [64, 64]},
     },
 }
-SCRIPT_KEYS = ("noise_std",)  # hyperparameters this script turns into SB3 objects
+SCRIPT_KEYS = ("noise_std",)  # hyperparameters this module turns into SB3 objects
+SELECT_ON = ("success", "reward")  # how the best evaluated model is chosen
 
 
 @dataclass
@@ -121,7 +122,8 @@ class TrainConfig:
     n_eval_episodes: int = 20
     checkpoint_freq: int = 25_000  # env steps between checkpoints (0: none)
     final_eval: bool = True  # run_episode on EVAL_SEEDS at the end
-    keep_best: bool = True  # also save the best evaluated model (success rate, then reward)
+    keep_best: bool = True  # also save the best evaluated model (see select_on)
+    select_on: str = "success"  # the best model: "success" (then reward) or "reward"
     progress_bar: bool = True
     torch_threads: int = 1
     verbose: int = 0
@@ -245,6 +247,8 @@ def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
         raise ValueError(f"unknown algorithm {cfg.algo!r}; choose one of {ALGORITHMS}")
     if cfg.timesteps < 1 or cfg.n_envs < 1 or cfg.n_eval_episodes < 1:
         raise ValueError("--timesteps, --n-envs and --n-eval-episodes must be >= 1")
+    if cfg.select_on not in SELECT_ON:
+        raise ValueError(f"select_on={cfg.select_on!r}: choose one of {SELECT_ON}")
     if cfg.eval_freq < 0 or cfg.checkpoint_freq < 0:
         raise ValueError("--eval-freq and --checkpoint-freq must be >= 0")
     env = check_env(cfg.env_id, cfg.env_kwargs)
@@ -582,10 +586,13 @@ class Trainer:
         return out
 
     def _evaluated(self, model: Any, rate: float, reward: float) -> None:
-        """Keep the best model so far (success rate, then mean reward) in ``best/``."""
-        if not self.cfg.keep_best or (rate, reward) <= self._best:
+        """Keep the best model so far in ``best/``: by success rate, then mean reward, or
+        (``select_on="reward"``, for tracking, where success at the lap's end says little)
+        by mean reward alone."""
+        score = (rate, reward) if self.cfg.select_on == "success" else (0.0, reward)
+        if not self.cfg.keep_best or score <= self._best:
             return
-        self._best = (rate, reward)
+        self._best = score
         steps = int(model.num_timesteps)
         self.meta.update(
             best={"timesteps": steps, "success_rate": rate, "reward": reward},

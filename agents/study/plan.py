@@ -54,13 +54,6 @@ CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
-def has_baseline(env_id: str, kwargs: dict[str, Any]) -> bool:
-    """A learned baseline is shipped for this env (trained at zoom 1X for the micro stage)."""
-    from agents.sb3 import shipped_baseline_path
-
-    return shipped_baseline_path(env_id) is not None and kwargs.get("zoom", 1.0) == 1.0
-
-
 def build_plan(
     tasks: tuple[str, ...] = TASKS,
     agents: tuple[str, ...] = AGENT_NAMES,
@@ -82,8 +75,6 @@ def build_plan(
 
     def add(task: str, env_id: str, kwargs: dict[str, Any], kind: str, **more: Any) -> None:
         for agent in agents:
-            if agent == "sb3" and not has_baseline(env_id, kwargs):
-                continue
             runs.append(Run(task, env_id, {**base, **kwargs}, agent, kind, **more))
 
     if "shape-align" in tasks:
@@ -141,9 +132,7 @@ def build_plan(
                 ("uvs_gym/MicroPosition-v0", {"zoom": 1.0}, "position"),
             ):
                 for agent in agents:
-                    if (calibration and agent != "ibvs") or (
-                        agent == "sb3" and not has_baseline(env_id, extra)
-                    ):
+                    if calibration and agent != "ibvs":  # the only agent that reads it
                         continue
                     runs.append(
                         Run(
@@ -156,17 +145,19 @@ def build_plan(
                             max_episode_steps=90 if quick else None,
                         )
                     )
-    if "speed" in tasks and "rls-gauss-newton" in agents:
+    speed_agents = [a for a in ("rls-gauss-newton", "sb3") if a in agents]
+    if "speed" in tasks:
         for n_p in (1.0, 4.0) if quick else (0.5, 1.0, 2.0, 3.0, 4.0, 6.0):
-            runs.append(
-                Run(
-                    "speed",
-                    "uvs_gym/PA10Trajectory-v0",
-                    {**base, "trajectory": "circle", "n_p": n_p},
-                    "rls-gauss-newton",
-                    "trajectory",
-                    condition=f"v_mid {30 * n_p:g} px/s",
-                    key="circle",
+            for agent in speed_agents:
+                runs.append(
+                    Run(
+                        "speed",
+                        "uvs_gym/PA10Trajectory-v0",
+                        {**base, "trajectory": "circle", "n_p": n_p},
+                        agent,
+                        "trajectory",
+                        condition=f"v_mid {30 * n_p:g} px/s",
+                        key="circle",
+                    )
                 )
-            )
     return runs

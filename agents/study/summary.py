@@ -12,7 +12,8 @@ Per episode, by task kind (thesis 5.1-5.2 definitions, ``uvs_gym.metrics``):
   the lap completed with the feature in view.
 
 A row averages the per-episode accuracy and precision over its seeds, takes the median
-settling time and the median and 95th percentile of the final true error.
+settling time and the median and 95th percentile of the final true error, and keeps the
+per-seed success, accuracy and final error (``per_seed``) for intervals.
 """
 
 from __future__ import annotations
@@ -134,6 +135,11 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         else None,
         "final_true_error_m": _median([p.get("final_true_error_m") for p in per]),
         "failures": [p["failed"] for p in per if p.get("failed")],
+        "per_seed": {  # in the order of "seeds", for intervals and paired comparisons
+            "success": [bool(p["success"]) for p in per],
+            "accuracy_px": [p.get("accuracy_px") for p in per],
+            "final_true_error_px": finals,
+        },
         "thesis": thesis_entry(run.task, run.agent, run.key)
         if run.condition == "default"
         else None,
