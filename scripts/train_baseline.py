@@ -46,15 +46,9 @@ import uvs_gym  # noqa: F401  (registers the ids)
 from agents.distributed import add_ray_option, check_ray_option
 from agents.jsonio import dumps
 from agents.sb3 import GOAL_ERROR_EXTRACTOR
+from agents.sb3.config import DEFAULTS, TrainConfig, config_from_checkpoint
 from agents.sb3.files import ALGORITHMS
-from agents.sb3.trainer import (
-    DEFAULTS,
-    TrainConfig,
-    config_from_checkpoint,
-    evaluate,
-    train,
-    train_seeds,
-)
+from agents.sb3.trainer import evaluate, train, train_seeds
 
 
 def parse_kwargs(items: Sequence[str] | None, what: str = "--env-kwargs") -> dict[str, Any]:

@@ -8,6 +8,7 @@ interface, and how they are trained.
 - :mod:`agents.sb3.wrappers`: the training env (:func:`make_env`) and the action rescaling;
 - :mod:`agents.sb3.files`: the files of a model and reading them back;
 - :mod:`agents.sb3.features`: the goal-error features extractor (imports torch);
+- :mod:`agents.sb3.config`: :class:`TrainConfig`, the algorithms' defaults and the input checks;
 - :mod:`agents.sb3.trainer` and :mod:`agents.sb3.callbacks`: :class:`Trainer` (imports SB3).
 
 Importing this package loads neither torch nor SB3; a model loads them when it is loaded.
@@ -27,7 +28,8 @@ from agents.sb3.history import History, HistoryObservation, HistorySpec
 from agents.sb3.wrappers import ActionPenalty, LostAsTimeout, RandomStep, make_env
 
 if TYPE_CHECKING:
-    from agents.sb3.trainer import TrainConfig, Trainer
+    from agents.sb3.config import TrainConfig
+    from agents.sb3.trainer import Trainer
 
 GOAL_ERROR_EXTRACTOR = "agents.sb3.features:GoalErrorExtractor"  # for policy_kwargs in JSON
 
@@ -56,8 +58,12 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     """``Trainer`` and ``TrainConfig`` load SB3 on first use."""
-    if name in ("Trainer", "TrainConfig"):
-        from agents.sb3 import trainer
+    if name == "Trainer":
+        from agents.sb3.trainer import Trainer
 
-        return getattr(trainer, name)
+        return Trainer
+    if name == "TrainConfig":
+        from agents.sb3.config import TrainConfig
+
+        return TrainConfig
     raise AttributeError(f"module 'agents.sb3' has no attribute {name!r}")

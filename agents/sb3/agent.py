@@ -142,10 +142,11 @@ class SB3Agent(Agent):
         if isinstance(env_obs, spaces.Box) and isinstance(goal, spaces.Box):
             n, m = action_space.shape[0], goal.shape[0]
             expected = env_obs.shape[0] + self.history.size(n, m)
-            if obs_space["observation"].shape != (expected,):
+            seen = obs_space["observation"].shape
+            if seen != (expected,):
                 raise ValueError(
                     f"the model{' ' + str(self.path) if self.path else ''} sees "
-                    f"{obs_space['observation'].shape[0]} observation entries, but its env's "
+                    f"{seen} observation entries, but its env's "
                     f"{env_obs.shape[0]} and a {self.history} give {expected}: it was saved by "
                     f"another version of agents.sb3.history"
                 )
