@@ -61,7 +61,7 @@ CLASSICAL_AGENTS: tuple[str, ...] = (
     "ibvs",
 )
 # "sb3": a trained Stable-Baselines3 policy (agents.sb3); without a ``path`` it loads the model
-# shipped for the env's id (agents/baselines), where there is one.
+# shipped for the env's ID (agents/baselines: one per registered ID).
 AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, "sb3")
 
 _PA10 = {
