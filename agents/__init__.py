@@ -1,4 +1,4 @@
-"""Agents for the uvs_gym envs, all behind one policy interface (DESIGN.md §3).
+"""Agents for the uvs_gym envs, all behind one policy interface (:class:`agents.base.Agent`).
 
 They see observations (and the actions they sent) only; the model-based one (IBVS) also reads
 the env's ``uvs_gym.Calibration``. Thesis chapter 3:

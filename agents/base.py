@@ -1,4 +1,4 @@
-"""The one policy interface every agent meets (DESIGN.md §3).
+"""The one policy interface every agent meets: ``reset``, ``act`` and SB3's ``predict``.
 
 An :class:`Agent` is driven either step by step (``reset`` then ``act``) or through SB3's
 ``PolicyPredictor`` protocol (``predict``), which also accepts a batch of observations from a

@@ -285,7 +285,7 @@ def test_unknown_names_and_parameters_raise(env: gym.Env) -> None:
 
 
 def test_factory_defaults_per_task(env: gym.Env) -> None:
-    assert set(agents.AGENT_NAMES) == {  # DESIGN.md section 3
+    assert set(agents.AGENT_NAMES) == {  # the public agent names
         "rls-gauss-newton",
         "rls-optimal",
         "broyden-gauss-newton",

@@ -148,7 +148,7 @@ def check_number(
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
 
-    Common keyword arguments (DESIGN.md §3): ``features`` ("model" | "pixels"), ``noise_px``,
+    Common keyword arguments (every ID takes them): ``features`` ("model" | "pixels"), ``noise_px``,
     ``latency_frames``, ``reward_type`` ("dense" | "sparse"), ``success_px``,
     ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array"),
     ``calibration_error`` and ``dropout_prob`` (the chance that a frame's measurement is
