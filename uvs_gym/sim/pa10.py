@@ -1,12 +1,13 @@
 """The Mitsubishi PA10-7C arm: one MjSpec builder and a thin robot wrapper.
 
-Geometry (the PA10-7C's link lengths): shoulder height 0.317 m, upper arm 0.45 m, forearm 0.48
-m, wrist to flange 0.07 m; joints S1 S2 S3 E1 E2 W1 W2 alternate vertical (roll) and pitch
+Geometry (the PA10-7C's link lengths): shoulder height 0.317 m, upper arm 0.45 m, forearm
+0.48 m, wrist to flange 0.07 m; joints S1 S2 S3 E1 E2 W1 W2 alternate vertical (roll) and pitch
 axes, and in the upright zero pose every pitch axis is the robot y axis, so joints 2, 4, 6 move
 the tool in the robot xz-plane (thesis 5.1.1). Each actuated joint has a joint-velocity servo
 (first-order lag on the command, a stiff velocity loop, saturation at the joint speed and
 torque limits); joints a task does not actuate are held at their configured angles by stiff
-position servos (``uvs_gym.sim.axes``). Gravity is compensated, as on the real controller. """
+position servos (``uvs_gym.sim.axes``). Gravity is compensated, as on the real controller.
+"""
 
 from __future__ import annotations
 
