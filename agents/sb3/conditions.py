@@ -65,7 +65,7 @@ class Conditions:
 
     def drawn(self) -> list[str]:
         """The env arguments drawn per episode."""
-        names = [n for n in ("noise_px", "latency_frames", "dropout_prob", "trajectory", "n_p")]
+        names = ("noise_px", "latency_frames", "dropout_prob", "trajectory", "n_p")
         out = [n for n in names if getattr(self, n) is not None]
         if self.zoom is not None:
             out += ["zoom", "zoom_schedule"] if self.zoom_change_prob else ["zoom"]

@@ -48,11 +48,11 @@ class HistorySpec:
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any]) -> HistorySpec:
-        """The spec a model was trained with (older models: ``previous_action``)."""
+        """The spec a model was trained with (none: no history)."""
         history = meta.get("history")
         if isinstance(history, Mapping):
             return cls(int(history.get("k", 0)), bool(history.get("changes", False)))
-        return cls(1 if meta.get("previous_action") else 0)
+        return cls()
 
     def to_meta(self) -> dict[str, Any]:
         return {"k": self.k, "changes": self.changes}
