@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 from agents.base import Agent
 from agents.controllers import GaussNewtonAgent, OptimalAgent
 from agents.estimators import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
-from agents.factory import AGENT_NAMES, CLASSICAL_AGENTS, make
+from agents.factory import AGENT_NAMES, CLASSICAL_AGENTS, STUDY_AGENTS, make
 from agents.ibvs import IBVSAgent
 
 if TYPE_CHECKING:
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 __all__ = [
     "AGENT_NAMES",
     "CLASSICAL_AGENTS",
+    "STUDY_AGENTS",
     "Agent",
     "BroydenEstimator",
     "GaussNewtonAgent",

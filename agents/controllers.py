@@ -16,8 +16,22 @@ period T in the model eq. 3.40, so no division by T is applied (a per-frame read
 for the per-task gains and the measured stability margin.
 
 Episodes start by probing the Jacobian (thesis 5.2.1, ``agents.probing``) unless ``J0`` is
-given. ``feature_delay`` pairs ``Delta e`` with the joint motion that caused it when the camera
-lags the encoders by that many frames (``h_theta = theta_{k-d} - theta_{k-d-1}``).
+given.
+
+Latency and dropped frames. The features seen at camera frame k show the robot at frame k - d
+(``feature_delay`` = the camera's latency); a frame without valid features holds the last
+valid ones. The encoders are kept per camera frame, so each secant pairs the feature change
+between two valid frames j < k with the joint step of the same frames:
+``h_theta = theta_{k-d} - theta_{j-d}`` (``theta_{k-d} - theta_{k-d-1}`` without dropouts).
+
+Prediction over the delay (``predictor=True``, a Smith predictor). The encoders are current,
+the features are d frames old, so the law is fed the features predicted for now,
+
+    s_hat_k = s_k + J_k (theta_k - theta_{k-d}),    e_hat_k = s_hat_k - s*_k,
+
+in place of e_k in eq. 3.39 and 3.42. Without it a model-free tracker lags its target by the
+d frames of latency (1 px at n_p = 1 px per frame); ``predictor=False`` is the thesis's law as
+printed (the thesis's cameras had no latency to compensate).
 
 Discontinuities (a zoom change of the microscope). A zoom change scales the image about its
 centre: the desired features jump at once (the goal is a physical point) and the measured ones
@@ -46,8 +60,8 @@ from __future__ import annotations
 import copy
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from gymnasium import spaces
@@ -63,6 +77,7 @@ PROBE_FRACTION = 0.1  # default probe speed: this fraction of each axis's speed 
 RCOND = 1e-6  # pseudo-inverse: singular values below RCOND x the largest count as zero
 JUMP_PX = 5.0  # a target step or innovation this far (px) off the expected one is a jump
 JUMP_RATIO = 2.0  # ... for innovations: plus this many times the predicted motion ||J h||
+MAX_GAP = 30  # frames without valid features after which no secant spans the gap
 
 
 def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
@@ -86,22 +101,48 @@ def _check_weight(name: str, w: ArrayLike, allow_zero: bool = False) -> ArrayLik
     return w
 
 
+class _StepMemory(Protocol):
+    prev_step: FloatArray | None
+
+
+def target_jump(step: FloatArray, memory: _StepMemory, jump_px: float | None) -> bool:
+    """True when the target's step ``s*_k - s*_{k-1}`` differs from the last smooth one
+    (``memory.prev_step``, zero at first) by more than ``jump_px``; a smooth step is kept."""
+    prev = np.zeros_like(step) if memory.prev_step is None else memory.prev_step
+    jump = jump_px is not None and float(np.linalg.norm(step - prev)) > jump_px
+    if not jump:
+        memory.prev_step = step
+    return jump
+
+
 @dataclass
 class ServoState:
-    """Per-episode memory of a model-free agent."""
+    """Per-episode memory of a model-free agent. Frames count camera frames from the episode
+    start (the first ``act``); the features seen at frame k show the robot at frame k - d."""
 
     estimator: JacobianEstimator
     probe: Probe | None
-    q_hist: deque[FloatArray] = field(default_factory=deque)  # encoders of valid frames
+    q_hist: deque[FloatArray]  # encoders of the last frames, newest last (every frame)
+    frame: int = -1  # the current frame
+    seen: int = 0  # the frame whose robot state the current features show
+    prev_seen: int | None = None  # ... the same for the last valid features used, e_{k-1}
     prev_e: FloatArray | None = None  # e_{k-1} of the last valid frame
     prev_sd: FloatArray | None = None  # s*_{k-1}
     prev_t: float = 0.0
     t: float = 0.0  # time since the episode start (frames x T)
-    prev_step_sd: FloatArray | None = None  # s*_{k-1} - s*_{k-2} of the last smooth frame
+    prev_step: FloatArray | None = None  # s*_{k-1} - s*_{k-2} of the last smooth frame
     hold: int = 0  # frames left to hold still after a target jump
     n_target_jumps: int = 0  # target jumps seen this episode
     n_feature_jumps: int = 0  # feature jumps (estimator restarts) this episode
     jumped: bool = False  # the last update was a feature jump
+    integral: Any = 0.0  # the integral of the (predicted) error, px s
+
+    def q_at(self, frame: int | None) -> FloatArray | None:
+        """The encoders at ``frame``, None when it is older than the history (or None)."""
+        if frame is None:
+            return None
+        back = self.frame - frame
+        return self.q_hist[-1 - back] if 0 <= back < len(self.q_hist) else None
 
 
 class ModelFreeAgent(Agent):
@@ -114,10 +155,18 @@ class ModelFreeAgent(Agent):
         action_space: the env's action Box (actions are clipped into it).
         J0: initial Jacobian (m x n); None = probe it at the start of every episode.
         P0: initial covariance with ``J0`` (None: the estimator's default).
-        probe_speed: speed per axis for probing (scalar or (n,)); None = 10 % of the action
-            bound (needs ``action_space``).
+        probe_speed: initial speed per axis for probing (scalar or (n,)); None = 10 % of the
+            action bound (needs ``action_space``).
         probe_frames, settle_frames: probing schedule (``agents.probing``).
+        probe_px: a probe move must shift the features by this many px; a smaller one is
+            repeated faster, up to the action bound (None: no check).
+        min_step_px: the estimator's ``min_step`` (no update for smaller joint steps) set per
+            episode to the step that moves the features by this many px along the most
+            sensitive axis of J0 (None: the estimator's own ``min_step``).
         feature_delay: frames by which the features lag the encoders (0 = thesis).
+        predictor: feed the law the features predicted over the delay, ``s_k + J (theta_k -
+            theta_{k-d})`` (a Smith predictor, module docstring); False = the thesis's law,
+            on the features as seen.
         rcond: pseudo-inverse cut-off.
         jump_px, jump_ratio: thresholds of the discontinuity handling (module docstring);
             ``jump_px=None`` turns it off.
@@ -134,7 +183,11 @@ class ModelFreeAgent(Agent):
         probe_speed: ArrayLike | None = None,
         probe_frames: int = MOVE_FRAMES,
         settle_frames: int = SETTLE_FRAMES,
+        probe_px: float | None = None,
+        min_step_px: float | None = None,
         feature_delay: int = 0,
+        predictor: bool = True,
+        ki: float = 0.0,
         rcond: float = RCOND,
         jump_px: float | None = JUMP_PX,
         jump_ratio: float = JUMP_RATIO,
@@ -149,8 +202,10 @@ class ModelFreeAgent(Agent):
             ("settle_frames", settle_frames, 0),
             ("feature_delay", feature_delay, 0),
         ):
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        if not isinstance(predictor, bool | np.bool_):
+            raise ValueError(f"predictor must be True or False, got {predictor!r}")
         self.estimator_template = estimator
         self.dt = float(dt)
         self.J0 = None if J0 is None else np.array(J0, dtype=np.float64)
@@ -167,16 +222,22 @@ class ModelFreeAgent(Agent):
             not np.all(np.isfinite(self.probe_speed)) or np.any(self.probe_speed == 0)
         ):
             raise ValueError(f"probe_speed must be finite and non-zero, got {probe_speed!r}")
-        self.probe_frames, self.settle_frames = probe_frames, settle_frames
-        self.feature_delay = feature_delay
+        self.probe_frames, self.settle_frames = int(probe_frames), int(settle_frames)
+        self.feature_delay = int(feature_delay)
+        self.predictor = bool(predictor)
+        self.ki = float(ki)
         self.rcond = float(rcond)
-        jumps: tuple[tuple[str, float | None], ...] = (
+        checks: tuple[tuple[str, float | None], ...] = (
+            ("probe_px", probe_px),
+            ("min_step_px", min_step_px),
             ("jump_px", jump_px),
             ("jump_ratio", jump_ratio),
         )
-        for label, w in jumps:
+        for label, w in checks:
             if w is not None and (isinstance(w, bool) or not np.isfinite(w) or w < 0):
                 raise ValueError(f"{label} must be a finite number >= 0, got {w!r}")
+        self.probe_px = None if probe_px is None else float(probe_px)
+        self.min_step_px = None if min_step_px is None else float(min_step_px)
         self.jump_px = None if jump_px is None else float(jump_px)
         self.jump_ratio = float(jump_ratio)
 
@@ -191,12 +252,22 @@ class ModelFreeAgent(Agent):
         probe = None
         if self.J0 is not None:
             est.reset(self.J0, self.P0)
+            self._set_min_step(est, self.J0)
         else:
             assert self.probe_speed is not None
             n = obs["observation"].size
             speed = np.broadcast_to(self.probe_speed, (n,)).astype(float)
-            probe = Probe(speed, self.probe_frames, self.settle_frames)
-        return ServoState(est, probe, deque(maxlen=self.feature_delay + 2))
+            bound = None if self._bounds is None else np.abs(self._bounds[1])
+            probe = Probe(speed, self.probe_frames, self.settle_frames, self.probe_px, bound)
+        return ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
+
+    def _set_min_step(self, estimator: JacobianEstimator, J0: FloatArray) -> None:
+        """``min_step`` = the joint step moving the features ``min_step_px`` along J0's most
+        sensitive axis (its largest column norm)."""
+        if self.min_step_px is not None:
+            gain = float(np.max(np.linalg.norm(J0, axis=0)))
+            if gain > 0 and np.isfinite(gain):
+                estimator.min_step = self.min_step_px / gain
 
     def _act(
         self, state: ServoState, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
@@ -204,10 +275,14 @@ class ModelFreeAgent(Agent):
         q, s, sd = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
         e = s - sd  # eq. 3.27
         valid = info is None or bool(info.get("features_valid", True))
+        state.frame += 1
+        state.q_hist.append(q.copy())
+        if valid:  # frames before the start show the start (the robot was at rest)
+            state.seen = max(state.frame - self.feature_delay, 0)
         t = state.t
         state.t += self.dt
         if state.probe is not None:
-            u = state.probe.step(q, s)
+            u = state.probe.step(q, s, valid)
             if u is not None:
                 return u
             J0, P0 = state.probe.result()
@@ -218,42 +293,50 @@ class ModelFreeAgent(Agent):
             rls = isinstance(state.estimator, RLSEstimator)
             moved = bool(np.isfinite(P0).all())  # False: the probe did not move the axes
             state.estimator.reset(J0, P0 if rls and moved else None)
+            self._set_min_step(state.estimator, J0)
             state.probe = None
-            state.q_hist.clear()
             state.prev_e = None
         de_dt = None
         jump = False
+        before: FloatArray | None = None
+        h_t = self.dt
         if valid:
-            state.q_hist.append(q.copy())
             if state.prev_e is not None and state.prev_sd is not None:
                 h_t = t - state.prev_t
                 step_sd = sd - state.prev_sd
                 if np.any(step_sd != 0):
                     de_dt = -step_sd / h_t  # eq. 3.56
-                jump = self._target_jump(step_sd, state.prev_step_sd)
-                if len(state.q_hist) == state.q_hist.maxlen:
-                    d = self.feature_delay
-                    dq = state.q_hist[-1 - d] - state.q_hist[-2 - d]  # h_theta
-                    self._estimate(state, dq, e - state.prev_e, de_dt, h_t)  # Delta e
+                before = state.prev_step
+                jump = target_jump(step_sd, state, self.jump_px)
+                # h_theta over the frames the feature change came from (camera frames, so a
+                # dropped frame or the latency never pairs it with another joint step)
+                q_now, q_then = state.q_at(state.seen), state.q_at(state.prev_seen)
+                if q_now is not None and q_then is not None:
+                    self._estimate(state, q_now - q_then, e - state.prev_e, de_dt, h_t)
                 if jump:
                     state.n_target_jumps += 1
                     state.hold = self.feature_delay
-                else:
-                    state.prev_step_sd = step_sd
             state.prev_e, state.prev_sd, state.prev_t = e, sd, t
+            state.prev_seen = state.seen
         if jump:
             de_dt = None  # a jump of s* is not a target velocity (module docstring)
         if state.hold > 0:
             state.hold -= 1  # the features still show the old optics: wait for the camera
             return np.zeros(q.size)
-        return self._law(state.estimator.J, e, sd, de_dt, state)
+        J = state.estimator.J
+        if self.predictor:
+            e = e + J @ (q - self._q_seen(state))  # the features now, not d frames ago
+            if de_dt is not None and before is not None:  # the target's next step, extrapolated
+                de_dt = de_dt + (de_dt + before / h_t)  # -(2 step_k - step_{k-1}) / h_t
+        if self.ki:
+            state.integral = state.integral + e * self.dt
+            e = e + self.ki * state.integral
+        return self._law(J, e, sd, de_dt, state)
 
-    def _target_jump(self, step_sd: FloatArray, prev_step_sd: FloatArray | None) -> bool:
-        """True when the target's step differs from its last smooth one by > ``jump_px``."""
-        if self.jump_px is None:
-            return False
-        prev = np.zeros_like(step_sd) if prev_step_sd is None else prev_step_sd
-        return bool(np.linalg.norm(step_sd - prev) > self.jump_px)
+    def _q_seen(self, state: ServoState) -> FloatArray:
+        """The encoders at the frame the features show (the oldest kept if beyond history)."""
+        q = state.q_at(state.seen)
+        return state.q_hist[0] if q is None else q
 
     def _estimate(
         self,
@@ -377,6 +460,8 @@ class OptimalAgent(ModelFreeAgent):
         sd_next = sd if de_dt is None else sd - de_dt * T  # s*_{k+1} = s*_k + (s*_k - s*_{k-1})
         s = e + sd
         A = T * J.T @ Q @ (T * J) + L  # T J^T Q T J + L (eq. 3.42)
-        b = T * J.T @ Q @ (s - sd_next)  # T J^T Q (s_k - s*_{k+1})
+        b = T * J.T @ Q @ (sd_next - s)  # -T J^T Q (s_k - s*_{k+1})
+        if self.predictor and de_dt is not None:  # L weighs u - u_ff, u_ff = -J^+ de/dt
+            b = b + L @ np.linalg.pinv(J, rcond=self.rcond) @ -de_dt
         u = np.linalg.lstsq(A, b, rcond=self.rcond)[0]
-        return np.asarray(-u, dtype=np.float64)  # eq. 3.42
+        return np.asarray(u, dtype=np.float64)  # eq. 3.42

@@ -7,6 +7,7 @@ The only model-based agent: besides observations it reads the env's ``uvs_gym.Ca
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from agents.base import Agent
+from agents.controllers import JUMP_PX, target_jump
 from uvs_gym.calibration import Calibration
 from uvs_gym.vision import point_interaction_matrix, velocity_transform
 
@@ -41,6 +43,15 @@ class IBVSAgent(Agent):
 
     ``gain`` (1/s, scalar or n x n) is the thesis's Lambda (0.3, thesis 5.1.1); the output is
     the joint VELOCITY theta_dot.
+
+    Moving targets (``feedforward=True``, needs ``dt``): the tracking form of eq. 3.26,
+    ``e_dot = -Lambda e`` with ``e_dot = J theta_dot + de/dt``, gives
+
+        theta_dot = -J^+ (Lambda e + de/dt),   de/dt = -(s*_k - s*_{k-1}) / T,
+
+    the calibrated feed-forward of the target's motion. A target step that differs from the
+    last smooth one by more than ``jump_px`` (a zoom change, ``agents.controllers``) is not
+    fed forward.
     """
 
     def __init__(
@@ -51,8 +62,15 @@ class IBVSAgent(Agent):
         *,
         action_space: spaces.Box | None = None,
         rcond: float = RCOND,
+        feedforward: bool = False,
+        dt: float | None = None,
+        jump_px: float | None = JUMP_PX,
     ) -> None:
         super().__init__(action_space)
+        if not isinstance(feedforward, bool | np.bool_):
+            raise ValueError(f"feedforward must be True or False, got {feedforward!r}")
+        if feedforward and (dt is None or not (np.isfinite(dt) and dt > 0)):
+            raise ValueError(f"feedforward needs the camera period dt > 0, got dt={dt!r}")
         if not isinstance(calibration, Calibration):
             raise ValueError(f"calibration must be a uvs_gym.Calibration, got {calibration!r}")
         if interaction not in INTERACTIONS:
@@ -66,10 +84,13 @@ class IBVSAgent(Agent):
         self.gain = g
         self.interaction = interaction
         self.rcond = float(rcond)
+        self.feedforward = bool(feedforward)
+        self.dt = None if dt is None else float(dt)
+        self.jump_px = jump_px
         self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
-        return None  # IBVS is memoryless
+        return _Target()  # the target's last position and step, for the feed-forward
 
     def image_jacobian(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """J_I T (2N x 6): feature motion per robot-frame screw (V, Omega) (eq. 3.19-3.24)."""
@@ -103,4 +124,24 @@ class IBVSAgent(Agent):
             raise ValueError("IBVS needs point features (x1, y1, x2, y2, ...)")
         J = self.jacobian(q, s, s_star)
         gain = self.gain * np.eye(J.shape[1]) if self.gain.ndim == 0 else self.gain
-        return -gain @ np.linalg.pinv(J, rcond=self.rcond) @ (s - s_star)  # eq. 3.26
+        J_pinv = np.linalg.pinv(J, rcond=self.rcond)
+        u = -gain @ J_pinv @ (s - s_star)  # eq. 3.26
+        step = state.step(s_star)
+        if self.feedforward and step is not None and not target_jump(step, state, self.jump_px):
+            assert self.dt is not None
+            u = u - J_pinv @ (-step / self.dt)  # -J^+ de/dt, de/dt = -(s*_k - s*_{k-1}) / T
+        return u
+
+
+@dataclass
+class _Target:
+    """The desired features of the last frame and their last smooth step."""
+
+    last: FloatArray | None = None
+    prev_step: FloatArray | None = None
+
+    def step(self, s_star: FloatArray) -> FloatArray | None:
+        """s*_k - s*_{k-1} (None on the first frame); remembers s*_k."""
+        step = None if self.last is None else s_star - self.last
+        self.last = s_star.copy()
+        return step

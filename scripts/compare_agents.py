@@ -31,7 +31,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.distributed import add_ray_option, check_ray_option
-from agents.factory import AGENT_NAMES
+from agents.factory import AGENT_NAMES, STUDY_AGENTS
 from agents.jsonio import dumps
 from agents.study.execute import run_all
 from agents.study.figures import all_figures
@@ -49,9 +49,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--agents",
         nargs="+",
-        default=list(AGENT_NAMES),
+        default=list(STUDY_AGENTS),
         metavar="NAME",
-        help=f"agents, from {', '.join(AGENT_NAMES)}",
+        help=f"agents, from {', '.join(AGENT_NAMES)} (default: all but the -thesis variants, "
+        "which run beside their law on the trajectory tables)",
     )
     parser.add_argument(
         "--tasks",

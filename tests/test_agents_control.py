@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from types import SimpleNamespace
 from typing import Any
 
@@ -9,22 +10,27 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
 
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
-from agents.estimators import BroydenEstimator
+from agents.estimators import BroydenEstimator, KalmanEstimator
 from uvs_gym.calibration import Calibration
+from uvs_gym.envs.micro_position import MicroPositionEnv
+from uvs_gym.profile import ServoingProfile
 from uvs_gym.vision.camera import project_points, skew
 
 ENV_ID = "uvs_gym/PA10ShapeAlign-v0"
+MICRO = "uvs_gym/MicroPosition-v0"
 SEEDS = range(5)
+IBVS_STEPS = 600  # 20 s: the thesis's Lambda = 0.3/s takes about 16 s to bring 66 px under 0.5
 
 
 def _episode(
     name: str, seed: int, steps: int = 300, params: dict | None = None, **env_kwargs: Any
 ) -> tuple[float, int | None]:
     """(final true error in px, first step with success) of one closed-loop episode."""
-    env = gym.make(ENV_ID, terminate_on_success=False, **env_kwargs)
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=steps, **env_kwargs)
     obs, info = env.reset(seed=seed)
     agent = agents.make(name, env, **(params or {}))
     agent.reset(obs, info)
@@ -40,24 +46,27 @@ def _episode(
 
 
 @pytest.mark.parametrize(
-    ("name", "limit_px", "env_kwargs"),
+    ("name", "limit_px", "steps", "env_kwargs"),
     [
-        ("ibvs", 1.0, {}),  # thesis 5.1.1 A: below 1 px
-        ("rls-gauss-newton", 1.5, {}),  # thesis 5.1.1 B: below 1.5 px
-        ("broyden-gauss-newton", 1.5, {}),
-        ("rls-optimal", 1.5, {}),
-        ("ibvs", 1.0, {"calibration_error": 0.1}),
+        ("ibvs", 1.0, IBVS_STEPS, {}),  # thesis 5.1.1 A: below 1 px
+        ("rls-gauss-newton", 1.5, 300, {}),  # thesis 5.1.1 B: below 1.5 px
+        ("broyden-gauss-newton", 1.5, 300, {}),
+        ("kalman-gauss-newton", 1.5, 300, {}),
+        ("rls-optimal", 1.5, 300, {}),
+        ("ibvs", 1.0, IBVS_STEPS, {"calibration_error": 0.1}),
     ],
 )
-def test_closed_loop_shape_alignment(name: str, limit_px: float, env_kwargs: dict) -> None:
-    finals = [_episode(name, seed, **env_kwargs)[0] for seed in SEEDS]
+def test_closed_loop_shape_alignment(
+    name: str, limit_px: float, steps: int, env_kwargs: dict
+) -> None:
+    finals = [_episode(name, seed, steps, **env_kwargs)[0] for seed in SEEDS]
     assert np.all(np.isfinite(finals)), finals
     assert max(finals) < limit_px, finals
 
 
 @pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
 def test_ibvs_interaction_choices_converge(interaction: str) -> None:
-    final, first = _episode("ibvs", 0, params={"interaction": interaction})
+    final, first = _episode("ibvs", 0, IBVS_STEPS, params={"interaction": interaction})
     assert final < 1.0 and first is not None
 
 
@@ -201,8 +210,8 @@ def test_estimate_held_on_frames_without_valid_features() -> None:
 def test_gauss_newton_and_optimal_laws_and_dynamic_term() -> None:
     J = np.array([[300.0, 10, 0], [0, 200.0, 5], [1, 0, 100.0], [10.0, 20.0, 30.0]])
     T = 0.05
-    gn = GaussNewtonAgent(BroydenEstimator(), 0.6, J0=J, dt=T)
-    opt = OptimalAgent(BroydenEstimator(), 0.9, 0.05, J0=J, dt=T)
+    gn = GaussNewtonAgent(BroydenEstimator(), 0.6, J0=J, dt=T, predictor=False)
+    opt = OptimalAgent(BroydenEstimator(), 0.9, 0.05, J0=J, dt=T, predictor=False)
     q, sd0, s = np.zeros(3), np.zeros(4), np.array([5.0, -3.0, 2.0, 1.0])
     sd1 = sd0 + np.array([1.0, 1.0, 0.0, -1.0])  # the target moved by sd1 - sd0 in one frame
     for agent in (gn, opt):
@@ -217,10 +226,39 @@ def test_gauss_newton_and_optimal_laws_and_dynamic_term() -> None:
     expected = -np.linalg.solve(A, T * J.T @ (0.9 * np.eye(4)) @ (s - sd_next))  # eq. 3.42
     np.testing.assert_allclose(u_opt, expected, rtol=1e-9)
     # Matrix weights: the same law with Q, L as matrices (and a diagonal given as a vector).
-    opt_m = OptimalAgent(BroydenEstimator(), 0.9 * np.eye(4), [0.05] * 3, J0=J, dt=T)
+    opt_m = OptimalAgent(
+        BroydenEstimator(), 0.9 * np.eye(4), [0.05] * 3, J0=J, dt=T, predictor=False
+    )
     opt_m.reset(_obs(q, s, sd0))
     opt_m.act(_obs(q, s, sd0))
     np.testing.assert_allclose(opt_m.act(_obs(q, s, sd1)), expected, rtol=1e-9)
+
+
+def test_extended_laws_follow_a_target_at_constant_velocity_exactly() -> None:
+    """On the target and moving with it: the extended Gauss-Newton and the tracking form of the
+    optimal law (L weighs u - u_ff) command exactly the target's velocity J^+ v; the thesis's
+    optimal law, which weighs u itself, commands less."""
+    J = np.array([[300.0, 10], [0, 200.0], [1, 0], [10.0, 20.0]])
+    T, step = 0.05, np.array([1.0, -0.5, 0.2, 0.3])  # the target's step per frame
+    expected = np.linalg.pinv(J) @ (step / T)
+    made = {
+        "gn": GaussNewtonAgent(BroydenEstimator(), 4.0, True, J0=J, dt=T, jump_px=None),
+        "opt": OptimalAgent(BroydenEstimator(), 0.9, 50.0, J0=J, dt=T, jump_px=None),
+        "opt-thesis": OptimalAgent(
+            BroydenEstimator(), 0.9, 50.0, J0=J, dt=T, jump_px=None, predictor=False
+        ),
+    }
+    for name, agent in made.items():
+        q = np.zeros(2)
+        sd = np.zeros(4)
+        agent.reset(_obs(q, J @ q, sd))
+        for _ in range(4):  # s = J q stays on the target while q moves with it
+            u = agent.act(_obs(q, J @ q, sd))
+            q, sd = q + expected * T, sd + J @ expected * T
+        if name == "opt-thesis":
+            assert np.linalg.norm(u) < 0.9 * np.linalg.norm(expected), (u, expected)
+        else:
+            np.testing.assert_allclose(u, expected, rtol=1e-9, err_msg=name)
 
 
 # -- bad input -------------------------------------------------------------------------------
@@ -289,7 +327,10 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
         "rls-gauss-newton",
         "rls-optimal",
         "broyden-gauss-newton",
+        "kalman-gauss-newton",
         "ibvs",
+        "rls-gauss-newton-thesis",
+        "rls-optimal-thesis",
         "sb3",
     }
     assert set(agents.CLASSICAL_AGENTS) == set(agents.AGENT_NAMES) - {"sb3"}
@@ -298,25 +339,62 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
     assert isinstance(gn.estimator, RLSEstimator) and gn.estimator.forgetting == 0.96
     assert gn.dt == pytest.approx(1 / 30)
     assert agents.make("rls-gauss-newton", env, kp=0.2).kp == 0.2
-    assert gn.feedforward and gn.feature_delay == 1  # the env's one frame of latency
-    box = spaces.Box(-1e-3, 1e-3, (3,), np.float32)
+    assert not gn.feedforward and gn.feature_delay == 1  # a static goal; one frame of latency
+    assert gn.predictor and not agents.make("rls-gauss-newton-thesis", env).predictor
+    assert isinstance(agents.make("kalman-gauss-newton", env).estimator, KalmanEstimator)
+    ibvs = agents.make("ibvs", env)
+    assert isinstance(ibvs, IBVSAgent) and float(ibvs.gain) == 0.3  # thesis 5.1.1
+    box = spaces.Box(-1e-3, 1e-3, (2,), np.float32)
     for zoom, kp, q, weight_l in ((1, 4.0, 0.9, 0.05), (4, 2.0, 0.6, 0.4)):  # thesis Tables 5.3-5.4
-        micro = SimpleNamespace(
-            spec=SimpleNamespace(id="uvs_gym/MicroPosition-v0", kwargs={"zoom": zoom}),
-            unwrapped=SimpleNamespace(dt=1 / 33, calibration=None),
-            action_space=box,
-        )
+        profile = ServoingProfile("micro-stage", "trajectory", ("X", "Y"), "m", 1 / 33, 3, zoom)
+        micro = SimpleNamespace(servoing_profile=profile, action_space=box)
         m_gn = agents.make("rls-gauss-newton", micro)
         m_opt = agents.make("rls-optimal", micro)
-        assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp
+        assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp and m_gn.feedforward
+        assert m_gn.feature_delay == 3 and m_gn.settle_frames == 5  # latency + 2
         # L of Table 5.4 is per (um per frame)^2: ours per (m/s)^2, x (T / 1 um)^2.
         assert isinstance(m_opt, OptimalAgent) and m_opt.q == q
         assert m_opt.l == pytest.approx(weight_l * (1 / 33 / 1e-6) ** 2)
         assert agents.factory.micro_l(weight_l, 1 / 33) == pytest.approx(m_opt.l)
 
 
+def test_factory_reads_the_profile_never_the_spec() -> None:
+    """gym.make, the class in a TimeLimit, and a pickled copy: the same agent, the same actions;
+    an env without a profile is refused, not served generic gains."""
+    made = gym.make(MICRO, zoom=4.0)
+    built = TimeLimit(MicroPositionEnv(zoom=4.0), 200)
+    pickled = pickle.loads(pickle.dumps(built))
+    assert built.spec is None and pickled.spec is None
+    runs = []
+    for e in (made, built, pickled):
+        agent = agents.make("rls-gauss-newton", e)
+        assert agent.kp == 2.0  # the 4X gain (Table 5.3), whatever the env was built with
+        obs, info = e.reset(seed=3)
+        actions = []
+        for _ in range(40):
+            actions.append(agent.act(obs, info))
+            obs, *_, info = e.step(actions[-1])
+        runs.append(np.array(actions))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+    bare = SimpleNamespace(action_space=made.action_space, unwrapped=SimpleNamespace(dt=0.03))
+    with pytest.raises(ValueError, match="servoing profile"):
+        agents.make("rls-gauss-newton", bare)
+
+
+def test_recipes_are_checked_against_the_constructors() -> None:
+    from agents.factory import Recipe
+
+    assert "forgetting" in agents.factory.PARAMS["rls-optimal"]  # the estimator's
+    assert "l" in agents.factory.PARAMS["rls-optimal"]  # the controller's
+    assert "predictor" not in agents.factory.PARAMS["rls-optimal-thesis"]  # fixed by the name
+    with pytest.raises(ValueError, match="no constructor"):
+        Recipe(GaussNewtonAgent, RLSEstimator, {"forgeting": 0.9})
+    with pytest.raises(ValueError, match="both"):
+        Recipe(OptimalAgent, KalmanEstimator)  # q is the optimal weight and Kalman's noise
+
+
 # -- micro stage and trajectories ------------------------------------------------------------
-MICRO = "uvs_gym/MicroPosition-v0"
 
 
 def _micro_episode(name: str, seed: int, steps: int, **env_kwargs: Any) -> tuple[Any, ...]:

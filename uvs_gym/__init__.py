@@ -16,6 +16,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platf
 import gymnasium as gym
 
 from uvs_gym.calibration import Calibration
+from uvs_gym.profile import ServoingProfile, servoing_profile
 
 __version__ = "0.1.0"
 
@@ -38,4 +39,4 @@ for _env_id, (_entry, _steps) in _ENTRY_POINTS.items():
     if _env_id not in gym.registry:
         gym.register(id=_env_id, entry_point=_entry, max_episode_steps=_steps)
 
-__all__ = ["ENV_IDS", "Calibration", "__version__"]
+__all__ = ["ENV_IDS", "Calibration", "ServoingProfile", "__version__", "servoing_profile"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from agents.factory import AGENT_NAMES
+from agents.factory import AGENT_NAMES, STUDY_AGENTS, THESIS_VARIANTS
 
 TASKS = (
     "shape-align",  # thesis 5.1.1: IBVS vs RLS-Gauss-Newton (and the others)
@@ -19,6 +19,7 @@ TASKS = (
 PATHS = ("square", "circle", "sine")
 ZOOMS = (1.0, 4.0)
 ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
+ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
 
 
 @dataclass
@@ -56,12 +57,13 @@ CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
 
 def build_plan(
     tasks: tuple[str, ...] = TASKS,
-    agents: tuple[str, ...] = AGENT_NAMES,
+    agents: tuple[str, ...] = STUDY_AGENTS,
     features: str = "model",
     quick: bool = False,
 ) -> list[Run]:
     """The study's runs. ``quick``: one trajectory per family, a short step response and two
-    robustness conditions (for tests and a first look)."""
+    robustness conditions (for tests and a first look). On the trajectory tables each law in
+    ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it."""
     bad = [t for t in tasks if t not in TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; valid: {list(TASKS)}")
@@ -74,7 +76,11 @@ def build_plan(
     runs: list[Run] = []
 
     def add(task: str, env_id: str, kwargs: dict[str, Any], kind: str, **more: Any) -> None:
-        for agent in agents:
+        names = list(agents)
+        if kind == "trajectory":
+            thesis = (THESIS_VARIANTS[a] for a in agents if a in THESIS_VARIANTS)
+            names += [v for v in thesis if v not in names]
+        for agent in names:
             runs.append(Run(task, env_id, {**base, **kwargs}, agent, kind, **more))
 
     if "shape-align" in tasks:
@@ -83,7 +89,7 @@ def build_plan(
             "uvs_gym/PA10ShapeAlign-v0",
             {},
             "align",
-            max_episode_steps=90 if quick else None,
+            max_episode_steps=90 if quick else ALIGN_STEPS,
         )
     if "pa10-trajectory" in tasks:
         for path in paths:
@@ -125,6 +131,7 @@ def build_plan(
         )
     if "robustness" in tasks:
         conditions = CONDITIONS[1:3] if quick else CONDITIONS
+        steps: dict[str, int | None] = {"align": ALIGN_STEPS, "position": None}
         for name, kwargs in conditions:
             calibration = "calibration_error" in kwargs
             for env_id, extra, kind in (
@@ -142,7 +149,7 @@ def build_plan(
                             agent,
                             kind,
                             condition=name,
-                            max_episode_steps=90 if quick else None,
+                            max_episode_steps=90 if quick else steps[kind],
                         )
                     )
     speed_agents = [a for a in ("rls-gauss-newton", "sb3") if a in agents]

@@ -80,5 +80,6 @@ for (_agent, _zoom), _by_path in _MICRO_TRAJ.items():
 
 
 def thesis_entry(section: str, agent: str, key: Any) -> Entry | None:
-    """The thesis's numbers for a study row, or None where the thesis reports none."""
-    return THESIS.get((section, agent, key))
+    """The thesis's numbers for a study row, or None where the thesis reports none (a
+    ``-thesis`` variant of a law is compared with the same numbers as the law)."""
+    return THESIS.get((section, agent.removesuffix("-thesis"), key))

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
+from uvs_gym.profile import ServoingProfile
 from uvs_gym.sim.camera import CameraRenderer
 
 FloatArray = NDArray[np.float64]
@@ -34,6 +35,8 @@ class Robot(Protocol):
 
     max_speed: FloatArray  # per actuated axis, the action bounds
     limits: FloatArray  # |position| bound per actuated axis (observation space)
+    axis_names: tuple[str, ...]  # the actuated axes, in action order
+    axis_unit: str  # "rad" | "m"
 
     @property
     def n_actuated(self) -> int: ...
@@ -57,9 +60,16 @@ class SensorCamera(Protocol):
 
 
 class Task(ABC):
-    """What a task defines: features, goal, reset, and the conversions its info needs."""
+    """What a task defines: features, goal, reset, and the conversions its info needs.
+
+    ``platform`` and ``kind`` are the task's part of the env's ``ServoingProfile``; ``zoom``
+    the microscope's initial zoom (None without one).
+    """
 
     n_features: int
+    platform: str
+    kind: str
+    zoom: float | None = None
 
     @abstractmethod
     def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
@@ -232,6 +242,19 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     def dt(self) -> float:
         """Camera period: frame_skip x model.opt.timestep."""
         return self.frame_skip * self.model.opt.timestep
+
+    @property
+    def servoing_profile(self) -> ServoingProfile:
+        """The set-up facts agents are configured from (``uvs_gym.ServoingProfile``)."""
+        return ServoingProfile(
+            platform=self.task.platform,
+            task=self.task.kind,
+            axes=self.robot.axis_names,
+            axis_unit=self.robot.axis_unit,
+            camera_period_s=self.dt,
+            latency_frames=self.latency_frames,
+            zoom=self.task.zoom,
+        )
 
     @property
     def calibration(self) -> Calibration:

@@ -55,9 +55,10 @@ class MicroTask(Task):
     """
 
     n_features = 2
+    platform = "micro-stage"
 
     def __init__(self, zoom: float, zoom_schedule: object) -> None:
-        self.zoom0 = MicroscopeCamera.check_zoom(zoom)
+        self.zoom0 = self.zoom = MicroscopeCamera.check_zoom(zoom)
         self.zooms = check_zoom_schedule(zoom_schedule)
         self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3))
         self.stage = Stage(self.scene.model, XY_AXES, np.zeros(3))

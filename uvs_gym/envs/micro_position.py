@@ -25,6 +25,8 @@ class MicroPositionTask(MicroTask):
     moves (and scales) it about the image centre just as it moves the tip.
     """
 
+    kind = "position"
+
     def __init__(self, zoom: float, zoom_schedule: object, step_px: FloatArray) -> None:
         super().__init__(zoom, zoom_schedule)
         self.step_px = step_px

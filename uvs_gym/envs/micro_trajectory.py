@@ -24,6 +24,8 @@ class MicroTrajectoryTask(FollowsSchedule, MicroTask):
     """Midway targets along an image reference (pixels: the reference lives in the image,
     so a zoom change does not move it; the tip's image does)."""
 
+    kind = "trajectory"
+
     def __init__(self, zoom: float, zoom_schedule: object, schedule: TrajectorySchedule) -> None:
         super().__init__(zoom, zoom_schedule)
         self.schedule = schedule

@@ -38,6 +38,7 @@ class PointTrajectoryTask(FollowsSchedule, Task):
     """
 
     n_features = 2
+    platform, kind = "pa10", "trajectory"
 
     def __init__(self, scene: PA10Scene, robot: PA10, schedule: TrajectorySchedule) -> None:
         self.scene = scene

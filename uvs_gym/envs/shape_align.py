@@ -38,6 +38,8 @@ class ShapeAlignTask(Task):
     without re-running hull extraction per frame (a test checks both routes agree).
     """
 
+    platform, kind = "pa10", "align"
+
     def __init__(self, scene: PA10Scene, robot: PA10, plate: Plate) -> None:
         self.scene = scene
         self.robot = robot

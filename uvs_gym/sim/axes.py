@@ -69,7 +69,10 @@ class ServoAxes:
 
     ``names`` are the joints (= actuators) in order, ``actuated`` the 0-based indices driven
     by velocity commands, ``hold`` the positions of all axes (held ones stay there).
+    ``axis_names`` are the actuated ones, ``axis_unit`` the unit of their positions.
     """
+
+    axis_unit = "rad"
 
     def __init__(
         self,
@@ -87,6 +90,7 @@ class ServoAxes:
         self.dof_adr = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
         self.act_ids = np.array([model.actuator(n).id for n in names])
         self._cols = list(self.actuated)
+        self.axis_names = tuple(names[i] for i in self.actuated)
         self.max_speed = np.asarray(max_speed, dtype=float)[self._cols]
         self.limits = np.asarray(limits, dtype=float)[self._cols]
         self._scratch = mujoco.MjData(model)

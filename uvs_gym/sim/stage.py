@@ -107,6 +107,8 @@ def add_stage(
 class Stage(ServoAxes):
     """The compiled stage: positions in m, velocity commands in m/s, 50 nm encoders."""
 
+    axis_unit = "m"
+
     def __init__(self, model: mujoco.MjModel, actuated: tuple[int, ...], hold: FloatArray):
         super().__init__(
             model,
