@@ -68,8 +68,8 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from agents.base import Agent
-from agents.estimators import JacobianEstimator, RLSEstimator
-from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe
+from agents.estimators import JacobianEstimator
+from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
 
 FloatArray = NDArray[np.float64]
 
@@ -78,6 +78,8 @@ RCOND = 1e-6  # pseudo-inverse: singular values below RCOND x the largest count 
 JUMP_PX = 5.0  # a target step or innovation this far (px) off the expected one is a jump
 JUMP_RATIO = 2.0  # ... for innovations: plus this many times the predicted motion ||J h||
 MAX_GAP = 30  # frames without valid features after which no secant spans the gap
+EXCITATION_SNR = 3.0  # an update's feature motion >= this x the noise of a difference
+JUMP_SNR = 4.0  # a feature jump's innovation >= this x the noise of a difference
 
 
 def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
@@ -136,6 +138,8 @@ class ServoState:
     n_feature_jumps: int = 0  # feature jumps (estimator restarts) this episode
     jumped: bool = False  # the last update was a feature jump
     integral: Any = 0.0  # the integral of the (predicted) error, px s
+    noise_px: float = 0.0  # the pixel noise measured before probing
+    jump_px: float | None = None  # the innovation's jump threshold for this episode
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""
@@ -252,22 +256,39 @@ class ModelFreeAgent(Agent):
         probe = None
         if self.J0 is not None:
             est.reset(self.J0, self.P0)
-            self._set_min_step(est, self.J0)
         else:
             assert self.probe_speed is not None
             n = obs["observation"].size
             speed = np.broadcast_to(self.probe_speed, (n,)).astype(float)
             bound = None if self._bounds is None else np.abs(self._bounds[1])
-            probe = Probe(speed, self.probe_frames, self.settle_frames, self.probe_px, bound)
-        return ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
+            probe = Probe(
+                speed,
+                self.probe_frames,
+                self.settle_frames,
+                self.probe_px,
+                bound,
+                delay=self.feature_delay,
+            )
+        state = ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
+        state.jump_px = self.jump_px
+        if self.J0 is not None:
+            self._set_min_step(state, self.J0)
+        return state
 
-    def _set_min_step(self, estimator: JacobianEstimator, J0: FloatArray) -> None:
-        """``min_step`` = the joint step moving the features ``min_step_px`` along J0's most
-        sensitive axis (its largest column norm)."""
+    def _set_min_step(self, state: ServoState, J0: FloatArray, noise_px: float = 0.0) -> None:
+        """Thresholds from the image: ``min_step`` = the joint step moving the features
+        ``max(min_step_px, EXCITATION_SNR x sigma sqrt(2 m))`` along J0's most sensitive axis
+        (its largest column norm), so an update's secant stands above the noise of a feature
+        difference; the innovation's jump threshold likewise at least ``JUMP_SNR`` times it."""
+        noise = difference_noise(noise_px, J0.shape[0])
+        state.noise_px = float(noise_px)
+        if self.jump_px is not None:
+            state.jump_px = max(self.jump_px, JUMP_SNR * noise)
         if self.min_step_px is not None:
             gain = float(np.max(np.linalg.norm(J0, axis=0)))
             if gain > 0 and np.isfinite(gain):
-                estimator.min_step = self.min_step_px / gain
+                px = max(self.min_step_px, EXCITATION_SNR * noise)
+                state.estimator.min_step = px / gain
 
     def _act(
         self, state: ServoState, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
@@ -286,14 +307,13 @@ class ModelFreeAgent(Agent):
             if u is not None:
                 return u
             J0, P0 = state.probe.result()
-            # RLS: the covariance of the probe data, (DQ^T DQ)^-1 in the axes' units, so its
-            # gain is right on any scale (a fixed p0 = 1e4 / rad^2 would freeze an RLS on a
-            # stage whose probe moves are 1e-5 m). Others keep their own P0 (Kalman's P is
-            # in (px / axis unit)^2, Broyden has none).
-            rls = isinstance(state.estimator, RLSEstimator)
+            # The estimator starts from the probe's data covariance (DQ^T DQ)^-1, in the axes'
+            # units, so its gain is right on any scale (a fixed p0 = 1e4 / rad^2 would freeze
+            # an RLS on a stage whose probe moves are 1e-5 m), and from the measured noise.
             moved = bool(np.isfinite(P0).all())  # False: the probe did not move the axes
-            state.estimator.reset(J0, P0 if rls and moved else None)
-            self._set_min_step(state.estimator, J0)
+            state.estimator.match_noise(state.probe.noise_px)
+            state.estimator.start(J0, P0 if moved else None)
+            self._set_min_step(state, J0, state.probe.noise_px)
             state.probe = None
             state.prev_e = None
         de_dt = None
@@ -347,11 +367,11 @@ class ModelFreeAgent(Agent):
         h_t: float,
     ) -> None:
         """One estimator update, or a restart when the innovation is a feature jump."""
-        if self.jump_px is not None:
+        if state.jump_px is not None:
             J = state.estimator.J
             target = 0.0 if de_dt is None else de_dt * h_t
             innovation = float(np.linalg.norm(de - target - J @ dq))
-            limit = self.jump_px + self.jump_ratio * float(np.linalg.norm(J @ dq))
+            limit = state.jump_px + self.jump_ratio * float(np.linalg.norm(J @ dq))
             if innovation > limit and not state.jumped:
                 state.n_feature_jumps += 1
                 state.jumped = True

@@ -35,6 +35,9 @@ MIN_STEP = 1e-6  # ||h_theta|| below this: no update (axis units, e.g. rad)
 MAX_COND = 1e6  # condition number of J above this: keep the last good estimate
 P_MAX_RATIO = 1e3  # covariance eigenvalues are kept <= P_MAX_RATIO * max eig(P0)
 P_MIN_RATIO = 1e-12  # ... and >= P_MIN_RATIO * p_max
+BROYDEN_NOISE = 20.0  # Broyden's step is halved where ||J h||^2 = BROYDEN_NOISE x noise^2
+KALMAN_R = 0.08  # Kalman's measurement variance (px^2) until matched: 0.2 px noise
+KALMAN_DRIFT = 0.01  # Kalman's matched random walk: 1 % of rms(J0) per frame
 
 
 def _finite(name: str, a: ArrayLike, shape: tuple[int, ...] | None = None) -> FloatArray:
@@ -133,6 +136,16 @@ class JacobianEstimator(ABC):
         self._P = None if P is None else self._bounded(P.copy())
         self._pending = None
         self.n_updates = self.n_rejected = 0
+
+    def match_noise(self, sigma_px: float) -> None:  # noqa: B027 (an optional hook)
+        """Adapt to the measured pixel noise per feature coordinate (the agents call it after
+        probing); RLS needs nothing (its guard is ``min_step``)."""
+
+    def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
+        """Start from a probe's J0 and the covariance of its moves, ``(DQ^T DQ)^-1`` (None when
+        the probe did not move): RLS takes it as P0 (eq. 3.55 with lambda = 1), so its gain is
+        right on any scale; Broyden needs none."""
+        self.reset(J0, None)
 
     def restart(self) -> None:
         """A discontinuity of the sensor (e.g. a zoom change): re-adapt from the current J.
@@ -235,6 +248,9 @@ class RLSEstimator(JacobianEstimator):
     def _default_P0(self, n: int) -> FloatArray:
         return self.p0 * np.eye(n)
 
+    def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
+        self.reset(J0, probe_cov)
+
     def _step(
         self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
@@ -253,7 +269,10 @@ class BroydenEstimator(JacobianEstimator):
 
     ``J_k = J_{k-1} + alpha (Delta e - J_{k-1} h_theta - de/dt h_t) h_theta^T / h_theta^T h_theta``;
     with ``alpha = 1`` (the thesis) the secant equation eq. 3.47 holds after each update.
-    ``alpha`` in (0, 1] relaxes the step against pixel noise.
+    ``alpha`` in (0, 1] relaxes the step against pixel noise. Once the noise of a feature
+    difference n is known (:meth:`match_noise`), each step is relaxed by its signal-to-noise
+    ratio, ``alpha_k = alpha ||J h||^2 / (||J h||^2 + BROYDEN_NOISE n^2)``: a secant as large
+    as its noise is taken at a fraction, a large one in full (eq. 3.50 as the noise vanishes).
 
     Args:
         alpha: step size in (0, 1]; 1 = eq. 3.50 exactly.
@@ -271,12 +290,19 @@ class BroydenEstimator(JacobianEstimator):
         if not (0.0 < alpha <= 1.0):
             raise ValueError(f"alpha must be in (0, 1], got {alpha!r}")
         self.alpha = float(alpha)
+        self.sigma_px = 0.0  # the pixel noise per coordinate (match_noise)
+
+    def match_noise(self, sigma_px: float) -> None:
+        self.sigma_px = float(sigma_px)
 
     def _step(
         self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
     ) -> tuple[FloatArray, None]:
         innovation = y - J @ h  # Delta e - J_{k-1} h_theta - de/dt h_t (eq. 3.50)
-        return J + self.alpha * np.outer(innovation, h) / (h @ h), None  # eq. 3.50
+        motion = float(np.sum((J @ h) ** 2))  # ||J h||^2
+        noise = 2 * len(y) * self.sigma_px**2  # ||noise of a feature difference||^2
+        alpha = self.alpha * motion / (motion + BROYDEN_NOISE * noise + 1e-300)
+        return J + alpha * np.outer(innovation, h) / (h @ h), None  # eq. 3.50
 
 
 class KalmanEstimator(JacobianEstimator):
@@ -292,27 +318,45 @@ class KalmanEstimator(JacobianEstimator):
         K = P^- h / (h^T P^- h + r)                    (gain)
         J <- J + (y - J h) K^T,  P <- P^- - K h^T P^-  (correct)
 
+    Matched to the probe (:meth:`start`, :meth:`match_noise`, the defaults): r = 2 sigma^2
+    from the measured pixel noise sigma; P0 = r (DQ^T DQ)^-1, the covariance of the probe's
+    least-squares J0 under that noise; q = (KALMAN_DRIFT x rms(J0))^2, a random walk of 1 %
+    of the Jacobian's size per frame. So the filter has the same units and gains on the arm
+    (J ~ 1e2 px/rad) as on the stage (J ~ 1e5 px/m).
+
     Args:
-        q: process-noise variance per Jacobian element per step ((px / axis unit)^2).
+        q: process-noise variance per Jacobian element per step ((px / axis unit)^2); None:
+            matched to J0 (1.0 until then).
         r: measurement-noise variance per feature difference (px^2); 2 x 0.2^2 for
-            0.2 px noise on both frames.
+            0.2 px noise on both frames; None: matched to the measured noise (0.08 until then).
         p0: P0 = p0 I when ``reset`` gets no P0.
         min_step, max_cond, p_max: guards (module docstring).
     """
 
     def __init__(
         self,
-        q: float = 1.0,
-        r: float = 0.08,
+        q: float | None = None,
+        r: float | None = None,
         p0: float = 1e4,
         min_step: float = MIN_STEP,
         max_cond: float = MAX_COND,
         p_max: float | None = None,
     ) -> None:
         super().__init__(min_step, max_cond, p_max)
-        self.q = _positive("q", q)
-        self.r = _positive("r", r)
+        self.match_q, self.match_r = q is None, r is None
+        self.q = 1.0 if q is None else _positive("q", q)
+        self.r = KALMAN_R if r is None else _positive("r", r)
         self.p0 = _positive("p0", p0)
+
+    def match_noise(self, sigma_px: float) -> None:
+        if self.match_r and sigma_px > 0:
+            self.r = 2.0 * float(sigma_px) ** 2  # the variance of a difference of two frames
+
+    def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
+        J = _finite("J0", J0)
+        if self.match_q:
+            self.q = max(float(KALMAN_DRIFT * np.sqrt(np.mean(J**2))) ** 2, 1e-300)
+        self.reset(J, None if probe_cov is None else self.r * np.asarray(probe_cov))
 
     def _default_P0(self, n: int) -> FloatArray:
         return self.p0 * np.eye(n)

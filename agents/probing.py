@@ -8,16 +8,24 @@ change is fully seen); the encoder and feature changes over each block give one 
 (``agents.estimators.probe_jacobian``). With the defaults (2 + 3 frames per axis) a 3-axis
 robot probes for 15 frames (0.5 s at 30 Hz).
 
-How far to move is read from the image, not from a calibration: with ``target_px`` set, a
-block whose features moved less than ``target_px`` is repeated for the same axis at a higher
-speed (``target_px / moved`` x 1.2, at least 2x and at most 10x, up to ``max_speed``), so the
-probe move is always well above pixel noise, at any zoom or scale. A reading is taken only on
-a frame whose features are valid (a dropped frame extends the settling by one frame).
+Pixel noise is measured first: the robot is held still for ``delay`` frames (the features of
+the start pass through the camera's latency line) and then ``still_frames`` more, and the noise
+per coordinate is estimated from the differences of consecutive valid frames,
+
+    sigma^2 = mean_k ||s_{k+1} - s_k||^2 / (2 m)       (m features, still robot).
+
+How far to move is read from the image, not from a calibration: a block whose features moved
+less than ``max(target_px, PROBE_SNR x sigma sqrt(2 m))`` (the noise of a feature difference,
+PROBE_SNR times over) is repeated for the same axis at a higher speed (the shortfall x 1.2,
+at least 2x and at most 10x, up to ``max_speed``), so every column of J0 stands well above the
+noise, at any zoom, scale or noise level. A reading is taken only on a frame whose features
+are valid (a dropped frame extends the settling by one frame).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +38,13 @@ MOVE_FRAMES = 2  # frames each axis is driven for
 SETTLE_FRAMES = 3  # frames it is then held still before its feature change is read
 GROWTH = (2.0, 10.0)  # a repeated probe block is this many times faster, at least / at most
 GROWTH_MARGIN = 1.2  # ... aiming this far beyond target_px
+STILL_FRAMES = 5  # frames held still (after the latency) to measure the pixel noise
+PROBE_SNR = 3.0  # a probe move is at least this many times the noise of a feature difference
+
+
+def difference_noise(sigma: float, m: int) -> float:
+    """The expected norm of the noise of a difference of two frames, ``sigma sqrt(2 m)``."""
+    return float(sigma) * float(np.sqrt(2 * m))
 
 
 @dataclass
@@ -41,7 +56,11 @@ class Probe:
     settle_frames: int = SETTLE_FRAMES
     target_px: float | None = None  # a block must move the features this far (None: any)
     max_speed: FloatArray | None = None  # (n,) the speed bound of the growth
+    delay: int = 0  # camera latency in frames
+    still_frames: int = STILL_FRAMES
+    noise_px: float = 0.0  # the estimated pixel noise per coordinate (after the still phase)
     axis: int = 0
+    still: list[FloatArray | None] = field(default_factory=list)
     phase: int = 0  # frame within the current block
     _start: tuple[FloatArray, FloatArray] | None = None
     dq: list[FloatArray] = field(default_factory=list)
@@ -59,6 +78,11 @@ class Probe:
         """Given encoders ``q``, features ``s`` and whether they are valid this frame, the probe
         velocity to send, or None once every axis has been probed (then read :meth:`result`)."""
         u = np.zeros(len(self.speed))
+        if len(self.still) < self.delay + self.still_frames:
+            self.still.append(s.copy() if valid else None)
+            if len(self.still) == self.delay + self.still_frames:
+                self._measure_noise()
+            return u
         if self.phase == 0:
             if self._start is not None:  # the block is over: read its change
                 if not valid:
@@ -72,14 +96,36 @@ class Probe:
         self.phase = (self.phase + 1) % self.block
         return u
 
+    def _measure_noise(self) -> None:
+        """sigma from consecutive valid still frames after the latency (module docstring)."""
+        frames = self.still[self.delay :]
+        pairs = [(a, b) for a, b in pairwise(frames) if a is not None and b is not None]
+        if pairs:
+            m = len(pairs[0][0])
+            self.noise_px = float(
+                np.sqrt(np.mean([np.sum((b - a) ** 2) for a, b in pairs]) / (2 * m))
+            )
+
+    @property
+    def needed_px(self) -> float | None:
+        """How far a probe move must shift the features (None: any move)."""
+        floor = 0.0
+        if self.still and self.noise_px > 0:
+            m = len(next(s for s in self.still if s is not None))
+            floor = PROBE_SNR * difference_noise(self.noise_px, m)
+        if self.target_px is None and floor == 0.0:
+            return None
+        return max(self.target_px or 0.0, floor)
+
     def _read(self, dq: FloatArray, ds: FloatArray) -> None:
         """Keep the block's change as the axis's column, or repeat the axis faster."""
         moved = float(np.linalg.norm(ds))
-        if self.target_px is not None and moved < self.target_px:
+        needed = self.needed_px
+        if needed is not None and moved < needed:
             v = abs(float(self.speed[self.axis]))
             bound = np.inf if self.max_speed is None else abs(float(self.max_speed[self.axis]))
             if v < bound:
-                growth = np.clip(GROWTH_MARGIN * self.target_px / max(moved, 1e-12), *GROWTH)
+                growth = np.clip(GROWTH_MARGIN * needed / max(moved, 1e-12), *GROWTH)
                 self.speed[self.axis] = np.sign(self.speed[self.axis]) * min(v * growth, bound)
                 return
         self.dq.append(dq)

@@ -125,11 +125,21 @@ def test_predict_batches_keep_one_state_per_env_and_match_act() -> None:
             np.testing.assert_allclose(actions[i], agent.act(obs_list[i]), rtol=0, atol=0)
             obs_list[i] = env.step(actions[i])[0]
         episode_start = np.zeros(2, dtype=bool)
-    # episode_start resets that env's state only: its next action is the first probe again.
-    batch = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
-    actions, _ = proto.predict(batch, state, np.array([True, False]))
-    first_probe = 0.1 * envs[0].action_space.high * np.eye(3)[0]
-    np.testing.assert_allclose(actions[0], first_probe, rtol=1e-6)
+    # episode_start resets that env's state only: env 0 starts again (still frames, then the
+    # first probe), exactly as a fresh agent would from that observation; env 1 goes on.
+    fresh = agents.make("rls-gauss-newton", envs[0])
+    fresh.reset(obs_list[0])
+    episode_start = np.array([True, False])
+    moved = False
+    for _ in range(10):
+        batch = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+        actions, state = proto.predict(batch, state, episode_start)
+        np.testing.assert_allclose(actions[0], fresh.act(obs_list[0]), rtol=0, atol=0)
+        np.testing.assert_allclose(actions[1], singles[1].act(obs_list[1]), rtol=0, atol=0)
+        obs_list = [env.step(a)[0] for env, a in zip(envs, actions, strict=True)]
+        episode_start = np.zeros(2, dtype=bool)
+        moved = moved or bool(np.any(actions[0]))
+    assert moved  # probing by now
     single, _ = proto.predict({k: v[0] for k, v in batch.items()})
     assert single.shape == (3,)
 
@@ -443,7 +453,7 @@ def test_micro_zoom_change_mid_step_rls_re_adapts() -> None:
     """The zoom changes while the stage moves: RLS restarts on the feature jump, re-learns the
     4x larger Jacobian along the motion, and the step settles again within 1 px."""
     errors, _, agent = _micro_episode(
-        "rls-gauss-newton", 0, 60, zoom=1.0, zoom_schedule=[(0.45, 4.0)]
+        "rls-gauss-newton", 0, 60, zoom=1.0, zoom_schedule=[(0.6, 4.0)]
     )
     assert errors[-1] < 1.0, errors[-10:]
     sv = np.linalg.svd(agent.estimator.J, compute_uv=False)

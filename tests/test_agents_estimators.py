@@ -7,7 +7,7 @@ import pytest
 
 from agents import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
 from agents.estimators import JacobianEstimator, condition_number, probe_covariance
-from agents.probing import Probe
+from agents.probing import PROBE_SNR, Probe
 
 M, N = 6, 3
 
@@ -217,9 +217,31 @@ def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant() -> None:
         q = q + u * T
         seen = [seen[-1], J @ q]  # one frame of latency
         seen = seen[-2:]
-    assert len(commands) == N * (probe.move_frames + probe.settle_frames)
+    still = probe.delay + probe.still_frames  # held still first, to measure the noise
+    assert len(commands) == still + N * (probe.move_frames + probe.settle_frames)
+    assert not np.any(commands[:still]) and probe.noise_px == 0.0  # a noise-free plant
     moving = np.array([np.flatnonzero(c) for c in commands if np.any(c)]).ravel()
     np.testing.assert_array_equal(moving, np.repeat(np.arange(N), probe.move_frames))
     J0, P0 = probe.result()
     np.testing.assert_allclose(J0, J, rtol=1e-9, atol=1e-9)
     assert _spd(P0)
+
+
+@pytest.mark.parametrize("sigma", [0.2, 2.0])
+def test_probe_measures_the_noise_and_moves_well_above_it(sigma: float) -> None:
+    """Still frames give sigma; a probe move too small for it is repeated faster, so every
+    column of J0 moves the features PROBE_SNR times the noise of a difference."""
+    rng = np.random.default_rng(11)
+    J, T = rng.normal(scale=300.0, size=(M, N)), 1 / 30
+    probe = Probe(np.full(N, 0.01), target_px=1.0, max_speed=np.full(N, 10.0), delay=1)
+    q, line = np.zeros(N), [J @ np.zeros(N)] * 2
+    while (u := probe.step(q, line[0] + rng.normal(0, sigma, M))) is not None:
+        q = q + u * T
+        line = [line[1], J @ q]
+    assert probe.noise_px == pytest.approx(sigma, rel=0.35)
+    needed = PROBE_SNR * sigma * np.sqrt(2 * M)
+    assert probe.needed_px == pytest.approx(max(1.0, PROBE_SNR * probe.noise_px * np.sqrt(2 * M)))
+    moved = np.linalg.norm(np.array(probe.ds), axis=1)
+    assert np.all(moved > 0.6 * needed), (moved, needed)
+    J0, _ = probe.result()
+    assert np.linalg.norm(J0 - J) / np.linalg.norm(J) < 0.35

@@ -5,13 +5,26 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from agents.study.stats import excludes_zero, mean_interval, paired_difference
+
 Row = dict[str, Any]
+MEDIANS = ("final_true_error_px", "settling_time_s", "probing_time_s")  # medians over seeds
 
 
 def _f(value: Any, digits: int = 2, scale: float = 1.0) -> str:
     if value is None:
         return "-"
     return f"{value * scale:.{digits}f}"
+
+
+def _cell(row: Row, field: str, digits: int = 2, scale: float = 1.0) -> str:
+    """The row's value with its 95 % bootstrap interval over seeds, ``v [lo, hi]``."""
+    text = _f(row.get(field), digits, scale)
+    values = (row.get("per_seed") or {}).get(field)
+    interval = None if values is None else mean_interval(values, median=field in MEDIANS)
+    if interval is None or text == "-":
+        return text
+    return f"{text} [{_f(interval[0], digits, scale)}, {_f(interval[1], digits, scale)}]"
 
 
 def _thesis(row: Row, field: str, scale: float = 1.0) -> str:
@@ -35,17 +48,22 @@ def _rows(rows: list[Row], task: str, condition: str | None = "default") -> list
 
 
 def _ok(row: Row) -> str:
-    return f"{100 * row['success_rate']:.0f} %" + (" (failed)" if row["failures"] else "")
+    """The success rate with its bootstrap interval over seeds."""
+    text = f"{100 * row['success_rate']:.0f} %"
+    interval = mean_interval([float(x) for x in (row.get("per_seed") or {}).get("success", [])])
+    if interval is not None and interval[0] < interval[1]:
+        text += f" [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
+    return text + (" (failed)" if row["failures"] else "")
 
 
 def shape_align_table(rows: list[Row]) -> str:
     lines = [
         [
             r["agent"],
-            _f(r["final_true_error_px"]),
+            _cell(r, "final_true_error_px"),
             _f(r["final_true_error_p95_px"]),
             _f(r["final_true_error_m"], 2, 1e3),
-            _f(r["accuracy_px"]),
+            _cell(r, "accuracy_px"),
             _ok(r),
             _thesis(r, "accuracy"),
         ]
@@ -73,10 +91,10 @@ def pa10_trajectory_table(rows: list[Row]) -> str:
             [
                 r["env_kwargs"]["trajectory"],
                 r["agent"],
-                _f(r["accuracy_px"]),
-                _f(r["precision_px"]),
-                _f(r["accuracy_m"], 2, 100),
-                _f(r["precision_m"], 2, 100),
+                _cell(r, "accuracy_px"),
+                _cell(r, "precision_px"),
+                _cell(r, "accuracy_m", 2, 100),
+                _cell(r, "precision_m", 2, 100),
                 _thesis(r, "accuracy"),
                 _thesis(r, "precision"),
                 _f(alt.get("accuracy")),
@@ -107,10 +125,11 @@ def micro_position_table(rows: list[Row]) -> str:
         [
             _f(r["env_kwargs"]["zoom"], 0) + "X",
             r["agent"],
-            _f(r["settling_time_s"]),
-            _f(r["accuracy_m"], 2, 1e6),
-            _f(r["precision_m"], 2, 1e6),
-            _f(r["final_true_error_px"]),
+            _cell(r, "settling_time_s"),
+            _f(r.get("probing_time_s")),
+            _cell(r, "accuracy_m", 2, 1e6),
+            _cell(r, "precision_m", 2, 1e6),
+            _cell(r, "final_true_error_px"),
             _ok(r),
             _thesis(r, "settling_time_s"),
             _thesis(r, "accuracy"),
@@ -122,7 +141,8 @@ def micro_position_table(rows: list[Row]) -> str:
         [
             "zoom",
             "agent",
-            "t_s s",
+            "t_s s (from the step)",
+            "probing s",
             "acc um",
             "prec um",
             "final px",
@@ -141,9 +161,9 @@ def micro_trajectory_table(rows: list[Row]) -> str:
             _f(r["env_kwargs"]["zoom"], 0) + "X",
             r["env_kwargs"]["trajectory"],
             r["agent"],
-            _f(r["accuracy_m"], 2, 1e6),
-            _f(r["precision_m"], 2, 1e6),
-            _f(r["accuracy_px"]),
+            _cell(r, "accuracy_m", 2, 1e6),
+            _cell(r, "precision_m", 2, 1e6),
+            _cell(r, "accuracy_px"),
             _thesis(r, "accuracy"),
             _thesis(r, "precision"),
             _ok(r),
@@ -171,8 +191,8 @@ def zoom_change_table(rows: list[Row]) -> str:
         [
             r["agent"],
             _ok(r),
-            _f(r["settling_time_s"]),
-            _f(r["final_true_error_px"]),
+            _cell(r, "settling_time_s"),
+            _cell(r, "final_true_error_px"),
             _f(r["final_true_error_p95_px"]),
         ]
         for r in _rows(rows, "zoom-change", None)
@@ -196,7 +216,7 @@ def robustness_table(rows: list[Row]) -> str:
             r["condition"],
             r["agent"],
             _ok(r),
-            _f(r["final_true_error_px"]),
+            _cell(r, "final_true_error_px"),
             _f(r["final_true_error_p95_px"]),
         ]
         for r in _rows(rows, "robustness", None)
@@ -211,9 +231,9 @@ def speed_table(rows: list[Row]) -> str:
         [
             r["condition"],
             r["agent"],
-            _f(r["accuracy_px"]),
-            _f(r["precision_px"]),
-            _f(r["accuracy_m"], 2, 100),
+            _cell(r, "accuracy_px"),
+            _cell(r, "precision_px"),
+            _cell(r, "accuracy_m", 2, 100),
             _ok(r),
         ]
         for r in _rows(rows, "speed", None)
@@ -223,12 +243,14 @@ def speed_table(rows: list[Row]) -> str:
 
 def findings(rows: list[Row]) -> list[str]:
     """The thesis's qualitative finding on the micro tasks, checked on our numbers:
-    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones;
-    then the learned baseline's precision."""
+    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones.
+    One agent is "more accurate" only where the 95 % interval of the paired per-seed
+    difference excludes 0; else the finding says there is no significant difference. Then
+    the learned baseline's precision."""
     out = []
     for zoom in (1.0, 4.0):
 
-        def acc(task: str, agent: str, path: str | None, zoom: float = zoom) -> float | None:
+        def row(task: str, agent: str, path: str | None, zoom: float = zoom) -> Row | None:
             for r in rows:
                 kw = r["env_kwargs"]
                 if (
@@ -236,7 +258,7 @@ def findings(rows: list[Row]) -> list[str]:
                     and kw.get("zoom") == zoom
                     and kw.get("trajectory") == path
                 ):
-                    return r["accuracy_m"]
+                    return r
             return None
 
         for label, task, path, linear in (
@@ -245,17 +267,27 @@ def findings(rows: list[Row]) -> list[str]:
             ("circle", "micro-trajectory", "circle", False),
             ("sine", "micro-trajectory", "sine", False),
         ):
-            gn, opt = acc(task, "rls-gauss-newton", path), acc(task, "rls-optimal", path)
-            if gn is None or opt is None:
+            gn, opt = row(task, "rls-gauss-newton", path), row(task, "rls-optimal", path)
+            if gn is None or opt is None or gn["accuracy_m"] is None or opt["accuracy_m"] is None:
                 continue
-            better = "Gauss-Newton" if gn < opt else "optimal"
-            expected = "Gauss-Newton" if linear else "optimal"
-            verdict = "as in the thesis" if better == expected else "unlike the thesis"
-            out.append(
-                f"{zoom:.0f}X {label}: {better} is more accurate ({gn * 1e6:.2f} vs "
-                f"{opt * 1e6:.2f} um, Gauss-Newton vs optimal) - {verdict}."
-            )
+            out.append(f"{zoom:.0f}X {label}: " + _compare(gn, opt, linear))
     return out + learned_findings(rows)
+
+
+def _compare(gn: Row, opt: Row, linear: bool) -> str:
+    """Gauss-Newton vs optimal accuracy on the same seeds, with the paired interval."""
+    um = 1e6
+    diff, interval = paired_difference(gn["per_seed"]["accuracy_m"], opt["per_seed"]["accuracy_m"])
+    numbers = f"{gn['accuracy_m'] * um:.2f} vs {opt['accuracy_m'] * um:.2f} um, Gauss-Newton vs "
+    numbers += f"optimal; difference {diff * um:+.2f} um"
+    if interval is not None:
+        numbers += f", 95 % interval [{interval[0] * um:+.2f}, {interval[1] * um:+.2f}]"
+    expected = "Gauss-Newton" if linear else "optimal"
+    if not excludes_zero(interval):
+        return f"no significant difference ({numbers}); the thesis found {expected} better."
+    better = "Gauss-Newton" if diff < 0 else "optimal"
+    verdict = "as in the thesis" if better == expected else "unlike the thesis"
+    return f"{better} is more accurate ({numbers}) - {verdict}."
 
 
 def learned_findings(rows: list[Row]) -> list[str]:
@@ -315,7 +347,8 @@ def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str
         "",
         "Accuracy and precision are the mean and standard deviation of the true error norm "
         "(thesis 5.1.2): over the lap for trajectories, after settling (3 % band) for "
-        "positioning, over the last second for alignment; averaged over seeds.",
+        "positioning, over the last second for alignment; averaged over seeds. Brackets: "
+        "the 95 % bootstrap interval over seeds (of the median where the column is one).",
     ]
     for title, table in tables(rows):
         lines += ["", f"## {title}", "", table]

@@ -5,15 +5,16 @@ Per episode, by task kind (thesis 5.1-5.2 definitions, ``uvs_gym.metrics``):
 - align: accuracy and precision of the true error over the last second; success = final
   true error below 1 px;
 - position: the response is the feature's distance to the goal; settling time = when it
-  stays within 3 % of the step (``settling_time``); accuracy and precision of the true error
-  after settling (over the last second if it never settles); success = settled and final
-  error below 1 px;
+  stays within 3 % of the step (``settling_time``), measured from the start of the step
+  (probing included; the probing time, the leading frames without a Jacobian estimate, is
+  reported apart); accuracy and precision of the true error after settling (over the last
+  second if it never settles); success = settled and final error below 1 px;
 - trajectory: accuracy and precision of the tracking error over the lap's frames; success =
   the lap completed with the feature in view.
 
 A row averages the per-episode accuracy and precision over its seeds, takes the median
 settling time and the median and 95th percentile of the final true error, and keeps the
-per-seed success, accuracy and final error (``per_seed``) for intervals.
+per-seed values (``per_seed``) for intervals (``agents.study.stats``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,15 @@ from agents.study.thesis import thesis_entry
 from uvs_gym.metrics import accuracy_precision, settling_time
 
 SUCCESS_PX = 1.0
+# per-seed values kept in each row (besides success and the final error), for intervals
+PER_SEED = (
+    "accuracy_px",
+    "precision_px",
+    "accuracy_m",
+    "precision_m",
+    "settling_time_s",
+    "probing_time_s",
+)
 
 
 def _metres_per_px(ep: Episode) -> float:
@@ -62,6 +72,7 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
     accuracy, precision = accuracy_precision(window)
     scale = _metres_per_px(ep)
     return {
+        "probing_time_s": _probing_time(ep),
         "success": bool(success),
         "failed": None,
         "accuracy_px": accuracy,
@@ -72,6 +83,16 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
         "final_true_error_px": float(e[-1]),
         "final_true_error_m": float(ep.error_m[-1]),
     }
+
+
+def _probing_time(ep: Episode) -> float | None:
+    """How long the agent probed before it had a Jacobian estimate (its leading frames
+    without one), None for an agent that does not estimate one."""
+    if ep.jacobian_error is None or len(ep.jacobian_error) == 0:
+        return None
+    has = np.flatnonzero(np.isfinite(ep.jacobian_error))
+    first = int(has[0]) if len(has) else len(ep.time_s) - 1
+    return float(ep.time_s[first] - ep.time_s[0])
 
 
 def _settled_at(run: Run, t: np.ndarray, e: np.ndarray) -> float | None:
@@ -135,10 +156,11 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         else None,
         "final_true_error_m": _median([p.get("final_true_error_m") for p in per]),
         "failures": [p["failed"] for p in per if p.get("failed")],
+        "probing_time_s": _median([p.get("probing_time_s") for p in per]),
         "per_seed": {  # in the order of "seeds", for intervals and paired comparisons
             "success": [bool(p["success"]) for p in per],
-            "accuracy_px": [p.get("accuracy_px") for p in per],
             "final_true_error_px": finals,
+            **{k: [p.get(k) for p in per] for k in PER_SEED},
         },
         "thesis": thesis_entry(run.task, run.agent, run.key)
         if run.condition == "default"

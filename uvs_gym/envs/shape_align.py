@@ -24,6 +24,10 @@ START_Q = XZ_START_Q  # plate centred in the image
 TEACH_V_MAX = np.array([0.06, 0.05, 0.25])  # |V_x| m/s, |V_z| m/s, |Omega_y| rad/s
 TEACH_DURATION_S = (0.5, 1.5)
 TEACH_MARGIN_PX = 8.0  # the taught pose keeps the whole shape this far inside the image
+# s* is the mean of 1 s of frames at the taught pose, as a teach-by-showing system records it:
+# one noisy frame would leave its noise in the goal (0.9 px off the true pose, median, at 0.5 px
+# of noise: the noise of 6 features seen through 3 joints), which no controller can remove.
+TEACH_FRAMES = 30
 LOST_MARGIN_PX = 1.0  # features are lost once the outline comes this close to the border
 
 
@@ -155,7 +159,8 @@ class ShapeAlignTask(Task):
         self.robot.reset(env.data, START_Q[list(ACTUATED)])
 
     def _teach(self, env: ServoEnv, motion: FloatArray) -> bool:
-        """Move to the taught pose, record s* there; False if it is not a valid pose."""
+        """Move to the taught pose, record s* there (the mean of ``TEACH_FRAMES`` noisy
+        measurements, 1 s of camera frames); False if it is not a valid pose."""
         q = self.taught_pose(motion)
         if np.any(np.abs(q) > self.robot.limits):
             return False
@@ -164,10 +169,15 @@ class ShapeAlignTask(Task):
         pixels = self.camera.project(self._to_world(env.data, self._hull))
         if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
             return False
-        measured, true = env.measure()
-        if measured is None or true is None:
-            return False
-        self._desired, self._true_desired = measured.copy(), true.copy()
+        frames = TEACH_FRAMES if env.features == "model" and env.noise_px > 0 else 1
+        measured, true = [], None
+        for _ in range(frames):  # rendering is deterministic: one frame in pixel mode
+            one, true = env.measure()
+            if one is None or true is None:
+                return False
+            measured.append(one)
+        assert true is not None
+        self._desired, self._true_desired = np.mean(measured, axis=0), true.copy()
         return True
 
 
@@ -199,7 +209,8 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     **Goal** (teach-by-showing, thesis 5.1.1): from the start pose the plate moves with random
     V_x in +/-0.06 m/s, V_z in +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s (poses
     that leave the shape less than 8 px inside the image are redrawn); s* is measured there by
-    the env's own feature route (the camera pipeline in pixel mode) and the arm returns.
+    the env's own feature route (the camera pipeline in pixel mode; in model mode the mean of
+    30 noisy frames, 1 s of teaching) and the arm returns.
 
     **Episode end**: terminated on success when ``terminate_on_success`` (true error below
     ``success_px``) or when the shape leaves the image (``info["features_lost"]``); truncated
