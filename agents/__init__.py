@@ -12,7 +12,10 @@ the env's ``uvs_gym.Calibration``. Thesis chapter 3:
 - the learned baseline :class:`SB3Agent` (``agents.sb3``: a trained Stable-Baselines3 policy
   under the same interface; shipped models in ``agents/baselines``; imported on first use, so
   ``import agents`` does not load torch);
-- :func:`make` builds one by name (:data:`AGENT_NAMES`) with per-task defaults.
+- :func:`make` builds one by name (:data:`AGENT_NAMES`, recipes in ``agents.factory.REGISTRY``)
+  with defaults from the env's ``uvs_gym.ServoingProfile`` (never from ``env.spec``);
+  ``STUDY_AGENTS`` are those the comparison study runs by default (the ``-thesis`` variants,
+  the thesis's laws as printed, run beside their law on the trajectory tables).
 """
 
 from typing import TYPE_CHECKING, Any

@@ -44,12 +44,13 @@ the servo lag have passed before it reads the change. Zoom changes: ``agents.con
 
 Moving targets (PA10Trajectory, MicroTrajectory): Gauss-Newton feeds the target's velocity
 (dynamic term of eq. 3.56 from consecutive desired features) forward in full
-(``feedforward=True``: ``theta_dot = -J^+ (Kp e + de/dt)``), forgetting 0.96 and Kp = 0.6/s as
-in thesis 5.1.2; with eq. 3.39 read literally and Kp in 1/s only 2 % of the target velocity
-is fed forward and the PA10 lags the 30 px/s circle by 30 px. IBVS gets the calibrated
-feed-forward of the target's motion. ``feature_delay`` is the profile's ``latency_frames``,
-and the model-free laws predict the features over it (``predictor``; the ``-thesis`` names run
-the thesis's laws as printed, without the prediction).
+(``feedforward=True``: ``theta_dot = -J^+ (Kp e + de/dt)``), forgetting 0.96; with eq. 3.39
+read literally and Kp in 1/s only 2 % of the target velocity is fed forward and the PA10 lags
+the 30 px/s circle by 30 px. IBVS gets the calibrated feed-forward of the target's motion.
+``feature_delay`` is the profile's ``latency_frames``, and the model-free laws predict the
+features over it (``predictor``) and take the tracking schedule below; the ``-thesis`` names
+run the thesis's laws as printed, without the prediction, at the thesis's gains (Kp = 0.6/s on
+the PA10, thesis 5.1.2).
 """
 
 from __future__ import annotations
@@ -167,11 +168,17 @@ _MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
     1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},
     4: {"kp": 2.0, "q": 0.6, "l": 0.4, "gain": 2.0},
 }
-# Moving targets on the arm (not in the thesis's variants): with the features predicted over
-# the latency the loop takes a tracking gain, Kp = 8/s with integral action at Kp / 4 (a
-# critically damped PI, eq. 3.39 on e + ki int e dt), the optimal law L = 10 and IBVS the same
-# rate as Gauss-Newton.
-_PA10_TRACKING = {"kp": 8.0, "ki": 2.0, "l": 10.0, "gain": 8.0}
+# The tracking schedule, for moving targets (the -thesis variants keep the thesis's gains).
+# With the features predicted over the latency the loop takes a higher rate. On the arm:
+# Kp = 8/s with integral action at Kp / 4 (a critically damped PI, eq. 3.39 on e + ki int e dt;
+# it absorbs the feed-forward's error from a J that changes along the path), the optimal law
+# L = 10 and IBVS the same rate. On the stage, Kp = 4/s (the thesis's 1X rate) at every zoom:
+# at 4X the thesis's 2/s takes 1.5 s to recover the probe's displacement and leaves 0.55 px on
+# the sine (measured).
+_TRACKING = {
+    "pa10": {"kp": 8.0, "ki": 2.0, "l": 10.0, "gain": 8.0},
+    "micro-stage": {"kp": 4.0, "gain": 4.0},
+}
 _MICRO_COMMON = {"forgetting": 0.96, "probe_fraction": 1 / 3, "probe_px": 3.0, "min_step_px": 3.0}
 MICRO_UNIT_M = 1e-6  # the thesis's stage command unit for L: um per camera frame
 
@@ -195,14 +202,14 @@ def task_defaults(
     (``feature_delay``, ``settle_frames``) and the feed-forward of moving targets."""
     if profile.platform == "pa10":
         table: dict[str, Any] = dict(_PA10)
-        if profile.moving_target and not thesis:
-            table.update(_PA10_TRACKING)
     else:
         zoom = profile.zoom
         assert zoom is not None  # ServoingProfile guarantees it on the stage
         nearest = min(_MICRO, key=lambda z: abs(np.log(zoom / z)))
         table = {**_MICRO_COMMON, **_MICRO[nearest]}
         table["l"] = micro_l(table["l"], profile.camera_period_s)
+    if profile.moving_target and not thesis:
+        table.update(_TRACKING[profile.platform])
     high = np.abs(np.asarray(action_space.high, dtype=float))
     return {
         **table,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pickle
 from types import SimpleNamespace
 from typing import Any
@@ -197,6 +198,40 @@ def test_ibvs_orthographic_microscope_model_and_convergence() -> None:
     assert np.linalg.norm(J @ q + s - target) < 0.1
 
 
+def test_ibvs_feed_forward_follows_a_moving_target() -> None:
+    """The tracking form of eq. 3.26: with the target's motion fed forward, IBVS on an exact
+    model follows a target at constant velocity with no lag; without it, it lags by v / gain."""
+    rng = np.random.default_rng(3)
+    R, pixel, T = _random_rotation(rng), 6.18e-6, 1 / 33
+    stage = np.vstack([np.eye(3), np.zeros((3, 3))])
+    calib = Calibration(
+        K=np.eye(3),
+        R=R,
+        t=np.zeros(3),
+        depth_m=0.1,
+        pixel_size_m=pixel,
+        robot_jacobian=lambda q: stage,
+    )
+    velocity = np.array([30.0, -20.0])  # px/s
+    lags = {}
+    for feedforward in (True, False):
+        agent = IBVSAgent(calib, gain=2.0, feedforward=feedforward, dt=T)
+        J = agent.jacobian(np.zeros(3), np.zeros(2), np.zeros(2))
+        q, start = np.zeros(3), np.array([300.0, 200.0])
+        for k in range(200):
+            target = start + velocity * k * T
+            obs = {"observation": q, "achieved_goal": J @ q + start, "desired_goal": target}
+            if k == 0:
+                agent.reset(obs)
+            q = q + T * agent.act(obs)
+        lags[feedforward] = float(np.linalg.norm(J @ q + start - (start + velocity * 200 * T)))
+    speed = float(np.linalg.norm(velocity))
+    assert lags[True] < 1e-6 * speed, lags
+    assert lags[False] == pytest.approx(speed / 2.0, rel=0.1), lags  # v / gain
+    with pytest.raises(ValueError, match="dt"):
+        IBVSAgent(calib, feedforward=True)
+
+
 # -- model-free details ----------------------------------------------------------------------
 def _obs(q: np.ndarray, s: np.ndarray, sd: np.ndarray) -> dict[str, np.ndarray]:
     return {"observation": q, "achieved_goal": s, "desired_goal": sd}
@@ -356,16 +391,23 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
     assert isinstance(ibvs, IBVSAgent) and float(ibvs.gain) == 0.3  # thesis 5.1.1
     box = spaces.Box(-1e-3, 1e-3, (2,), np.float32)
     for zoom, kp, q, weight_l in ((1, 4.0, 0.9, 0.05), (4, 2.0, 0.6, 0.4)):  # thesis Tables 5.3-5.4
-        profile = ServoingProfile("micro-stage", "trajectory", ("X", "Y"), "m", 1 / 33, 3, zoom)
+        profile = ServoingProfile("micro-stage", "position", ("X", "Y"), "m", 1 / 33, 3, zoom)
         micro = SimpleNamespace(servoing_profile=profile, action_space=box)
         m_gn = agents.make("rls-gauss-newton", micro)
         m_opt = agents.make("rls-optimal", micro)
-        assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp and m_gn.feedforward
+        assert isinstance(m_gn, GaussNewtonAgent) and m_gn.kp == kp and not m_gn.feedforward
         assert m_gn.feature_delay == 3 and m_gn.settle_frames == 5  # latency + 2
         # L of Table 5.4 is per (um per frame)^2: ours per (m/s)^2, x (T / 1 um)^2.
         assert isinstance(m_opt, OptimalAgent) and m_opt.q == q
         assert m_opt.l == pytest.approx(weight_l * (1 / 33 / 1e-6) ** 2)
         assert agents.factory.micro_l(weight_l, 1 / 33) == pytest.approx(m_opt.l)
+        # A moving target: the tracking schedule, and the thesis's gains for the -thesis law.
+        tracking = SimpleNamespace(
+            servoing_profile=dataclasses.replace(profile, task="trajectory"), action_space=box
+        )
+        t_gn = agents.make("rls-gauss-newton", tracking)
+        assert t_gn.kp == 4.0 and t_gn.feedforward and t_gn.predictor
+        assert agents.make("rls-gauss-newton-thesis", tracking).kp == kp
 
 
 def test_factory_reads_the_profile_never_the_spec() -> None:

@@ -8,12 +8,17 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
-from agents.runner import Episode
+import uvs_gym  # registers the ids
+from agents.factory import make
+from agents.runner import Episode, run_episode
 from agents.study.plan import Run
+
+gym.register_envs(uvs_gym)
 
 Results = list[tuple[Run, list[Episode]]]
 Figure = tuple[str, str]  # (caption, file name)
@@ -64,39 +69,111 @@ def _image_plane(ax: plt.Axes, ep: Episode, width: int, height: int, title: str)
     ax.set_ylabel("y (px)")
 
 
-def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
-    """Figs. 5.4-5.6 and 5.8-5.10: feature trajectories, error norms, control signals."""
+def _align_runs(results: Results) -> list[tuple[Run, Episode]]:
+    """The first-seed shape-alignment episodes of IBVS (thesis 5.1.1 A) and RLS (B)."""
     found = [_first(results, task="shape-align", agent=a) for a in ("ibvs", "rls-gauss-newton")]
-    runs = [f[0] for f in found if f]
+    return [f[0] for f in found if f]
+
+
+def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.4-5.5 and 5.8-5.9: feature trajectories, per-feature errors, error norms."""
+    runs = _align_runs(results)
     if not runs:
         return
-    fig, axes = plt.subplots(2, len(runs), figsize=(5 * len(runs), 7), squeeze=False)
+    fig, axes = plt.subplots(3, len(runs), figsize=(5 * len(runs), 10), squeeze=False)
     for col, (run, ep) in enumerate(runs):
-        _image_plane(axes[0, col], ep, 320, 240, f"{run.agent}: midpoints s (lines) to s* (x)")
-        axes[1, col].semilogy(ep.time_s, np.maximum(ep.true_error_px, 1e-3))
-        axes[1, col].axhline(1.0, color="k", ls=":", lw=0.8)
-        axes[1, col].set_xlabel("t (s)")
-        axes[1, col].set_ylabel("true error norm (px)")
+        title = f"{run.agent}, seed {ep.seed}: midpoints s (o start) to s* (x)"
+        _image_plane(axes[0, col], ep, 320, 240, title)
+        error = ep.s - ep.s_star
+        for k in range(error.shape[1] // 2):
+            for axis, style in ((0, "-"), (1, "--")):
+                label = f"feature {k + 1} {'xy'[axis]}"
+                axes[1, col].plot(ep.time_s, error[:, 2 * k + axis], style, lw=1, label=label)
+        axes[1, col].set_ylabel("s - s* (px)")
+        axes[1, col].set_title("alignment errors per feature", fontsize=9)
+        axes[1, col].legend(fontsize=6, ncol=3)
+        axes[2, col].semilogy(ep.time_s, np.maximum(ep.true_error_px, 1e-3))
+        axes[2, col].axhline(1.0, color="k", ls=":", lw=0.8)
+        axes[2, col].set_xlabel("t (s)")
+        axes[2, col].set_ylabel("true error norm (px)")
     _save(
         fig,
         out,
         "shape_align.png",
-        "Shape alignment: features and error (Figs. 5.4-5.5, 5.8-5.9)",
+        "Shape alignment: features, errors per feature and error norm (Figs. 5.4-5.5, 5.8-5.9)",
         figures,
     )
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3), squeeze=False)
+
+
+def shape_align_controls(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.6 and 5.10: the commands as the robot-frame screw V_R of eq. 3.22 (V_x, V_z of
+    the tool's point at the robot-frame origin and Omega_y, from the joint velocities through
+    the robot Jacobian of the env's calibration, eq. 3.3) and per joint."""
+    runs = _align_runs(results)
+    if not runs:
+        return
+    fig, axes = plt.subplots(2, len(runs), figsize=(5 * len(runs), 6), squeeze=False)
     for col, (run, ep) in enumerate(runs):
+        env = gym.make(run.env_id, **run.env_kwargs)
+        calibration = env.unwrapped.calibration  # type: ignore[attr-defined]
+        env.close()
+        screw = np.array(
+            [calibration.jacobian(q) @ u for q, u in zip(ep.q[:-1], ep.actions, strict=True)]
+        )
+        ax = axes[0, col]
+        ax.plot(ep.time_s[1:], screw[:, 0], lw=1, label="V_x (m/s)")
+        ax.plot(ep.time_s[1:], screw[:, 2], lw=1, label="V_z (m/s)")
+        ax.plot(ep.time_s[1:], screw[:, 4], lw=1, label="Omega_y (rad/s)")
+        ax.set_title(f"{run.agent}: screw V_R of eq. 3.22 (V at the robot origin)", fontsize=9)
+        ax.set_ylabel("V (m/s), Omega (rad/s)")
+        ax.legend(fontsize=7)
         for j, name in enumerate(("joint 2", "joint 4", "joint 6")):
-            axes[0, col].plot(ep.time_s[1:], ep.actions[:, j], label=name, lw=1)
-        axes[0, col].set_title(f"{run.agent}: joint velocity commands", fontsize=9)
-        axes[0, col].set_xlabel("t (s)")
-        axes[0, col].set_ylabel("rad/s")
-        axes[0, col].legend(fontsize=7)
+            axes[1, col].plot(ep.time_s[1:], ep.actions[:, j], label=name, lw=1)
+        axes[1, col].set_title(f"{run.agent}: joint velocity commands", fontsize=9)
+        axes[1, col].set_xlabel("t (s)")
+        axes[1, col].set_ylabel("rad/s")
+        axes[1, col].legend(fontsize=7)
     _save(
         fig,
         out,
         "shape_align_controls.png",
-        "Shape alignment: control signals (Figs. 5.6, 5.10)",
+        "Shape alignment: control signals V_x, V_z, Omega_y and per joint (Figs. 5.6, 5.10)",
+        figures,
+    )
+
+
+def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.3 and 5.7: the camera image at the start and at the end of the alignment (at
+    the taught pose, to within the final error), with the features s (o) and s* (x). The
+    episode is run again from its seed (episodes are deterministic) to render it."""
+    runs = _align_runs(results)
+    if not runs:
+        return
+    fig, axes = plt.subplots(len(runs), 2, figsize=(9, 3.6 * len(runs)), squeeze=False)
+    for row, (run, ep) in enumerate(runs):
+        kwargs = dict(run.env_kwargs)
+        if run.max_episode_steps is not None:
+            kwargs["max_episode_steps"] = run.max_episode_steps
+        env = gym.make(run.env_id, render_mode="rgb_array", **kwargs)
+        env.reset(seed=ep.seed)
+        start = env.render()
+        again = run_episode(env, make(run.agent, env, **run.agent_params), ep.seed)
+        end = env.render()
+        env.close()
+        for col, (image, k, label) in enumerate(((start, 0, "initial"), (end, -1, "final"))):
+            ax = axes[row, col]
+            ax.imshow(image)
+            ax.plot(again.s[k, 0::2], again.s[k, 1::2], "o", mfc="none", mec="tab:red", label="s")
+            ax.plot(again.s_star[k, 0::2], again.s_star[k, 1::2], "x", color="tab:cyan", label="s*")
+            error = again.true_error_px[k]
+            ax.set_title(f"{run.agent}, seed {ep.seed}: {label} image ({error:.2f} px)", fontsize=9)
+            ax.axis("off")
+            ax.legend(fontsize=7, loc="lower right")
+    _save(
+        fig,
+        out,
+        "camera_images.png",
+        "Shape alignment: initial and final camera images, features s and goal s* (Figs. 5.3, 5.7)",
         figures,
     )
 
@@ -287,7 +364,9 @@ def all_figures(results: Results, out: Path) -> list[Figure]:
     out.mkdir(parents=True, exist_ok=True)
     figures: list[Figure] = []
     makers: list[Callable[[Results, Path, list[Figure]], None]] = [
+        camera_images,
         shape_align,
+        shape_align_controls,
         lambda r, o, f: _trajectories(
             r,
             o,
@@ -314,6 +393,6 @@ def all_figures(results: Results, out: Path) -> list[Figure]:
         jacobian_error,
         speed,
     ]
-    for make in makers:
-        make(results, out, figures)
+    for draw in makers:
+        draw(results, out, figures)
     return figures
