@@ -434,6 +434,34 @@ def test_factory_reads_the_profile_never_the_spec() -> None:
         agents.make("rls-gauss-newton", bare)
 
 
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"platform": "ur5"}, "platform"),
+        ({"task": "grasp"}, "task"),
+        ({"axis_unit": "deg"}, "axis_unit"),
+        ({"axes": ()}, "axes"),
+        ({"camera_period_s": 0.0}, "camera_period_s"),
+        ({"latency_frames": -1}, "latency_frames"),
+        ({"latency_frames": 1.5}, "latency_frames"),
+        ({"zoom": 2.0}, "zoom"),  # a zoom on the PA10
+    ],
+)
+def test_servoing_profile_refuses_what_it_cannot_mean(change: dict, match: str) -> None:
+    fields = {
+        "platform": "pa10",
+        "task": "align",
+        "axes": ("S2", "E1", "W1"),
+        "axis_unit": "rad",
+        "camera_period_s": 1 / 30,
+        "latency_frames": 1,
+        "zoom": None,
+    }
+    ServoingProfile(**fields)  # valid as given
+    with pytest.raises(ValueError, match=match):
+        ServoingProfile(**{**fields, **change})
+
+
 def test_recipes_are_checked_against_the_constructors() -> None:
     from agents.factory import Recipe
 

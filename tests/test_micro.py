@@ -138,6 +138,26 @@ def test_zoom_change_in_pixel_mode_keeps_tracking() -> None:
     assert np.abs(obs["achieved_goal"] - u.task.true_features(u.data)).max() < 1.0
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_zoom_change_while_moving_keeps_tracking_the_tip(seed: int) -> None:
+    """The stage moves through a 1X -> 4X change: the tracker finds the tip with its template
+    scaled by the ratio (not a template grabbed at the predicted spot, which tracked a point
+    one frame's motion away, 10-30 px at 4X), so it stays on the tip."""
+    env = gym.make(POSITION, zoom=1.0, features="pixels", zoom_schedule=[(0.3, 4.0)])
+    obs, _ = env.reset(seed=seed)
+    u = env.unwrapped
+    towards = obs["desired_goal"] - obs["achieved_goal"]  # the step stays in view at 4X
+    image_speed = 3.0 * 33 * towards / np.linalg.norm(towards)  # 3 px per frame at 1X
+    velocity = np.linalg.pinv(u.true_jacobian()) @ image_speed
+    offsets = []
+    for _ in range(16):
+        obs, _, terminated, _, info = env.step(velocity)
+        assert not terminated
+        offsets.append(np.abs(u.task.point.tracker.center - u.task.true_features(u.data)).max())
+    assert info["zoom"] == 4.0
+    assert max(offsets) < 1.0, offsets
+
+
 @pytest.mark.parametrize("trajectory", ["square", "circle", "sine"])
 def test_micro_trajectory_lap(trajectory: str) -> None:
     env = gym.make(TRAJECTORY, trajectory=trajectory, zoom=4.0, n_p=2.0)

@@ -140,3 +140,30 @@ def test_bad_inputs_raise() -> None:
     trk.init(img, (24.5, 24.5))  # touches the top-left corner: fits
     with pytest.raises(ValueError, match="image"):
         trk.update(np.zeros((240, 320), np.int16))
+
+
+@pytest.mark.parametrize(("ratio", "near_border"), [(4.0, False), (4.0, True), (0.5, False)])
+def test_rescale_finds_the_point_after_a_zoom(ratio: float, near_border: bool) -> None:
+    """A zoom by ``ratio`` about the image centre while the pattern also moved: ``rescale``
+    matches the scaled template near the guess and re-centres on the point."""
+    size = (640, 480)
+    pat = pattern(4, sigma=2.0)
+    centre = np.array([319.5, 239.5])
+    motion = np.array([2.0, -1.5])  # the pattern's motion during the frame of the change
+    target = np.array([560.0, 400.0]) if near_border else centre + np.array([-70.2, 60.7])
+    # (near a border: 80 px from two of them after the zoom, so the scaled template is cropped)
+    c0 = centre + (target - centre) / ratio - motion
+    tracker = WindowTracker(window=50, search=30)
+    tracker.init(render(pat, size, c0), c0)
+    m = np.array([[ratio, 0.0, 0.0], [0.0, ratio, 0.0]])  # the pattern itself scaled by ratio
+    m[:, 2] = target - ratio * (N - 1) / 2.0
+    big = cv2.warpAffine(pat, m, size, flags=cv2.INTER_CUBIC, borderValue=BACKGROUND)
+    image = np.clip(np.rint(big), 0, 255).astype(np.uint8)
+    guess = centre + (c0 - centre) * ratio  # the last position scaled: off by the motion
+    found = tracker.rescale(image, guess, ratio)
+    assert found is not None
+    assert np.abs(found - target).max() < 0.5, (found, target)
+    np.testing.assert_allclose(tracker.center, found)
+    assert tracker.update(image) is not None  # the new template tracks in the new view
+    with pytest.raises(ValueError, match="ratio"):
+        tracker.rescale(image, guess, 0.0)

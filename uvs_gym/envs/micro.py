@@ -50,8 +50,9 @@ class MicroTask(Task):
     +-20 deg (unknown to the agents: the nominal calibration assumes aligned axes), and starts
     at the initial zoom; ``zoom_schedule`` changes the zoom during the episode while the
     :class:`Calibration` stays that of the initial zoom, as a calibrated system's would.
-    In pixel mode the tracker's template is taken again after a zoom change, around the last
-    position scaled about the image centre by the zoom ratio (the optics change, not the scene).
+    In pixel mode a zoom change rescales the tracker: its template, scaled by the zoom ratio, is
+    matched near the last position scaled about the image centre (the optics change, not the
+    scene), and a new template is taken where it matched.
     """
 
     n_features = 2
@@ -89,7 +90,8 @@ class MicroTask(Task):
         self._set_camera(env.model, zoom, self.camera.angle)
         if env.features == "pixels":
             centre = self.camera.principal
-            self.point.start_tracking(env, at=centre + (self.point.tracker.center - centre) * ratio)
+            guess = centre + (self.point.tracker.center - centre) * ratio
+            self.point.rescale_tracking(env, guess, ratio)
 
     def place_tip(self, env: ServoEnv, pixel: FloatArray) -> None:
         """Put the stage at rest where the tip images onto ``pixel`` (and, in pixel mode,

@@ -59,6 +59,13 @@ class TrackedPoint:
             raise RuntimeError("the tracked point is not in view at the start")
         self.tracker.init(env.camera_image(), centre)
 
+    def rescale_tracking(self, env: ServoEnv, at: FloatArray, ratio: float) -> None:
+        """After a zoom change by ``ratio``: find the point near ``at`` with the template
+        scaled by the ratio and track it from there (``WindowTracker.rescale``; if it is not
+        found the next measurement reports it lost)."""
+        mujoco.mj_kinematics(env.model, env.data)
+        self.tracker.rescale(env.camera_image(), at, ratio)
+
     def measure(self, image: NDArray[np.uint8]) -> FloatArray | None:
         return self.tracker.update(image)
 

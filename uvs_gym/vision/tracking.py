@@ -14,6 +14,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+# A template scaled by a zoom ratio is blurred (zooming in) or aliased (zooming out) against the
+# new view, so its correlation peak is lower than a tracked frame's (0.4-0.6 measured at 1X ->
+# 4X); re-acquisition accepts it from this score, within the local search window only.
+RESCALE_MIN_SCORE = 0.3
 
 
 def _check_image(image: np.ndarray) -> None:
@@ -96,13 +100,55 @@ class WindowTracker:
         """New centre (2,) of the feature in ``image``, or None if it is lost."""
         if self._template is None:
             raise RuntimeError("call init() before update()")
+        c = self._match(image, self._template, self._center, self.search)
+        if c is None or not self._fits(c, image.shape):
+            return None
+        self._center = c
+        return c.copy()
+
+    def rescale(self, image: np.ndarray, guess: ArrayLike, ratio: float) -> FloatArray | None:
+        """After the optics scaled the view by ``ratio`` (a zoom change): find the feature near
+        ``guess`` with the template scaled by ``ratio`` (``cv2.resize``), searching twice the
+        usual range, and take a new template there. The new centre, or None if it is lost (the
+        tracker is then unchanged)."""
+        if self._template is None:
+            raise RuntimeError("call init() before rescale()")
+        if not (np.isfinite(ratio) and ratio > 0):
+            raise ValueError(f"ratio must be a finite number > 0, got {ratio!r}")
+        size = max(3, round(self.window * ratio))
+        area = cv2.INTER_AREA if ratio < 1 else cv2.INTER_LINEAR
+        scaled = cv2.resize(self._template, (size, size), interpolation=area)
+        guess_c = np.asarray(guess, dtype=np.float64)
+        # Zooming in, keep the centre of the scaled template: at most two windows wide, and
+        # small enough to fit the image around the guess (the point may be near a border).
+        h, w = image.shape[:2]
+        room = 2 * int(min(guess_c[0], guess_c[1], w - 1 - guess_c[0], h - 1 - guess_c[1]))
+        crop = max(3, min(size, 2 * self.window, room))
+        cut = (size - crop) // 2
+        scaled = np.ascontiguousarray(scaled[cut : cut + crop, cut : cut + crop])
+        c = self._match(image, scaled, guess_c, 2 * self.search, RESCALE_MIN_SCORE)
+        if c is None or not self._fits(c, image.shape):
+            return None
+        self.init(image, c)
+        return c.copy()
+
+    def _match(
+        self,
+        image: np.ndarray,
+        template: np.ndarray,
+        center: FloatArray,
+        search: int,
+        min_score: float | None = None,
+    ) -> FloatArray | None:
+        """The sub-pixel centre of the best match of ``template`` within +-``search`` px of
+        ``center``, or None (score below ``min_score``, or pinned to the image border)."""
         _check_image(image)
-        win, h, w = self.window, image.shape[0], image.shape[1]
+        win, h, w = template.shape[0], image.shape[0], image.shape[1]
         half = (win - 1) / 2.0
         # Template top-left corners u (integers) within +-(search + 1) of the current one (the
         # extra pixel gives a peak at +-search its 3x3 neighbourhood), clipped to the image.
-        reach = self.search + 1
-        u0 = np.rint(self._center - half).astype(int)
+        reach = search + 1
+        u0 = np.rint(center - half).astype(int)
         lo = np.maximum(u0 - reach, 0)
         hi = np.minimum(u0 + reach, np.array([w, h]) - win)
         if (hi < lo).any():
@@ -110,20 +156,17 @@ class WindowTracker:
             return None
         # Only the search region is converted to gray.
         region = _gray(image[lo[1] : hi[1] + win, lo[0] : hi[0] + win])
-        res = cv2.matchTemplate(region.astype(np.float32), self._template, cv2.TM_CCOEFF_NORMED)
+        res = cv2.matchTemplate(region.astype(np.float32), template, cv2.TM_CCOEFF_NORMED)
         res = np.nan_to_num(res, nan=-1.0)
         _, best, _, (px, py) = cv2.minMaxLoc(res)
         self._score = float(best)
         peak = np.array([px, py])
         clipped_lo, clipped_hi = lo > u0 - reach, hi < u0 + reach
         at_border = (clipped_lo & (peak == 0)) | (clipped_hi & (peak == hi - lo))
-        if best < self.min_score or at_border.any():  # lost, or pinned to the image border
+        floor = self.min_score if min_score is None else min_score
+        if best < floor or at_border.any():  # lost, or pinned to the image border
             return None
         # Sub-pixel peak: separable parabola fit through the 3x3 neighbourhood, per axis.
         dx = _vertex(*res[py, px - 1 : px + 2]) if 0 < px < res.shape[1] - 1 else 0.0
         dy = _vertex(*res[py - 1 : py + 2, px]) if 0 < py < res.shape[0] - 1 else 0.0
-        c = lo + peak + np.array([dx, dy]) + half
-        if not self._fits(c, image.shape):
-            return None
-        self._center = c
-        return c.copy()
+        return np.asarray(lo + peak + np.array([dx, dy]) + half, dtype=np.float64)
