@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -38,6 +40,46 @@ def test_make_vec_with_a_batched_agent(env_id: str, mode: str) -> None:
     np.testing.assert_array_equal(again["desired_goal"][0], first["desired_goal"])
     envs.close()
     single.close()
+
+
+AFTER_RENDERING = """
+import gymnasium as gym, numpy as np, uvs_gym
+def main():
+    first = gym.make(uvs_gym.ENV_IDS[0], features="pixels")
+    first.reset(seed=0)  # this process has rendered: forked children would inherit its display
+    first.close()
+    for env_id in uvs_gym.ENV_IDS:
+        for features in ("model", "pixels"):
+            envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="async", features=features)
+            envs.reset(seed=[0, 1])
+            envs.step(np.zeros((2, *envs.single_action_space.shape), np.float32))
+            envs.close()
+            print("ok", env_id, features, flush=True)
+    try:
+        envs = gym.vector.AsyncVectorEnv(
+            [lambda: gym.make(uvs_gym.ENV_IDS[2], features="pixels")] * 2, context="fork"
+        )
+        envs.reset(seed=0)
+    except RuntimeError as exc:
+        print("fork refused:", exc, flush=True)
+if __name__ == "__main__":
+    main()
+"""
+
+
+def test_async_vector_envs_work_after_the_process_rendered(tmp_path: Path) -> None:
+    """Mesa's display does not survive fork: after this process rendered, async vector envs
+    start from a fork server, and an explicit "fork" context is refused with the fix named,
+    never a hang (a timeout fails the test)."""
+    script = tmp_path / "after_rendering.py"
+    script.write_text(AFTER_RENDERING)
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    assert sum(line.startswith("ok ") for line in lines) == 2 * len(uvs_gym.ENV_IDS), lines
+    assert any("fork refused" in line and "forkserver" in line for line in lines), lines
 
 
 def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:

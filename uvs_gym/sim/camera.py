@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from uvs_gym.sim.gl import new_renderer
 from uvs_gym.vision import project_points
 
 FloatArray = NDArray[np.float64]
@@ -194,7 +195,7 @@ class CameraRenderer:
     def rgb(self, data: mujoco.MjData) -> NDArray[np.uint8]:
         """The camera image, (H, W, 3) uint8, of ``data`` whose kinematics are current."""
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self._model, *self._size)
+            self._renderer = new_renderer(self._model, *self._size)
         mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
         self._renderer.update_scene(data, self._camera)
         return self._renderer.render()
@@ -202,7 +203,7 @@ class CameraRenderer:
     def depth(self, data: mujoco.MjData) -> NDArray[np.float32]:
         """Depth along the optical axis in metres, (H, W) float32."""
         if self._depth is None:
-            self._depth = mujoco.Renderer(self._model, *self._size)
+            self._depth = new_renderer(self._model, *self._size)
             self._depth.enable_depth_rendering()
         mujoco.mj_camlight(self._model, data)
         self._depth.update_scene(data, self._camera)
