@@ -8,6 +8,7 @@ import pytest
 
 import uvs_gym
 from tests.conftest import INFO_KEYS
+from uvs_gym.envs.base import steps_per_frame
 
 
 def test_every_id_is_registered_and_documented() -> None:
@@ -19,6 +20,28 @@ def test_every_id_is_registered_and_documented() -> None:
         assert env.observation_space.contains(obs)
         assert "**Action space**" in type(env.unwrapped).__doc__
         env.close()
+
+
+@pytest.mark.parametrize(
+    ("env_id", "fps"), list(zip(uvs_gym.ENV_IDS, (30.0, 30.0, 33.0, 33.0), strict=True))
+)
+def test_the_camera_rate_sets_the_frame_and_render_rate(env_id: str, fps: float) -> None:
+    env = gym.make(env_id)
+    assert env.unwrapped.dt == pytest.approx(1.0 / fps, rel=1e-12)
+    assert env.metadata["render_fps"] == fps
+    assert env.unwrapped.frame_skip * env.unwrapped.model.opt.timestep == env.unwrapped.dt
+    env.close()
+
+
+def test_a_camera_period_must_be_a_whole_number_of_physics_steps() -> None:
+    assert steps_per_frame(30.0, 1.0 / 1200.0) == 40
+    assert steps_per_frame(33.0, 1.0 / 990.0) == 30
+    with pytest.raises(ValueError, match="whole number of physics steps"):
+        steps_per_frame(30.0, 1e-3)  # 33.3 steps
+    with pytest.raises(ValueError, match="whole number"):
+        steps_per_frame(2000.0, 1e-3)  # half a step
+    with pytest.raises(ValueError, match="camera_fps"):
+        steps_per_frame(0.0, 1e-3)
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)

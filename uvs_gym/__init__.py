@@ -20,13 +20,6 @@ from uvs_gym.profile import ServoingProfile, servoing_profile
 
 __version__ = "0.1.0"
 
-ENV_IDS: tuple[str, ...] = (
-    "uvs_gym/PA10ShapeAlign-v0",
-    "uvs_gym/PA10Trajectory-v0",
-    "uvs_gym/MicroPosition-v0",
-    "uvs_gym/MicroTrajectory-v0",
-)
-
 # id -> (entry point, registered step limit; None where the task ends its own episode)
 _ENTRY_POINTS: dict[str, tuple[str, int | None]] = {
     "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 300),
@@ -34,6 +27,8 @@ _ENTRY_POINTS: dict[str, tuple[str, int | None]] = {
     "uvs_gym/MicroPosition-v0": ("uvs_gym.envs.micro_position:MicroPositionEnv", 200),
     "uvs_gym/MicroTrajectory-v0": ("uvs_gym.envs.micro_trajectory:MicroTrajectoryEnv", None),
 }
+
+ENV_IDS: tuple[str, ...] = tuple(_ENTRY_POINTS)  # every registered ID
 
 for _env_id, (_entry, _steps) in _ENTRY_POINTS.items():
     if _env_id not in gym.registry:

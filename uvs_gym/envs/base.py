@@ -134,6 +134,19 @@ def check_kwargs(env_name: str, kwargs: dict[str, Any], extra: tuple[str, ...] =
         )
 
 
+def steps_per_frame(camera_fps: float, timestep: float) -> int:
+    """Physics steps per camera frame, ``(1 / camera_fps) / timestep``; ValueError unless that
+    is a whole number (dm_control's ``compute_n_steps``): the camera period must be exact."""
+    check_number("camera_fps", camera_fps, 0.0, strict=True)
+    steps = (1.0 / camera_fps) / timestep
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-6 * steps:
+        raise ValueError(
+            f"the camera period 1/{camera_fps:g} s is not a whole number of physics steps of "
+            f"{timestep:g} s ({steps:.6g}); choose a timestep that divides it"
+        )
+    return round(steps)
+
+
 def _norm(v: FloatArray) -> float:
     """Euclidean norm of a vector (a cheaper np.linalg.norm for the step's hot path)."""
     return math.sqrt(float((v * v).sum()))  # the same sum as compute_reward's
@@ -165,7 +178,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     dropped: ``info["features_valid"]`` False, the last valid features held, not lost).
     """
 
-    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 30}  # noqa: RUF012
+    # render_fps is the camera rate, set per instance from the scene (``__init__``)
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES)}  # noqa: RUF012
 
     def __init__(
         self,
@@ -173,7 +187,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         robot: Robot,
         task: Task,
         camera: SensorCamera,
-        frame_skip: int,
+        camera_fps: float,
         *,
         features: str = "model",
         noise_px: float = 0.2,
@@ -201,7 +215,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.robot = robot
         self.task = task
         self.camera = camera
-        self.frame_skip = frame_skip
+        self.frame_skip = steps_per_frame(camera_fps, model.opt.timestep)
         self.features = features
         self.noise_px = float(noise_px)
         self.latency_frames = int(latency_frames)
@@ -211,7 +225,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.render_mode = render_mode
         self.calibration_error = float(calibration_error)
         self.dropout_prob = float(dropout_prob)
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+        self.metadata = {**self.metadata, "render_fps": float(camera_fps)}
         self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
         self._frame: NDArray[np.uint8] | None = None  # the image of the current step, if any
         self._nominal = task.calibration()

@@ -20,7 +20,6 @@ FloatArray = NDArray[np.float64]
 
 XY_AXES = (0, 1)  # x and y actuated, z held (thesis 5.2.2)
 STAGE_ANGLE_MAX_DEG = 20.0  # the stage axes are turned by U(-20, 20) deg against the image's
-MICRO_FPS = 33.0  # camera rate (thesis 5.2)
 TRACKER_SEARCH_PX = 30  # +-30 px per frame: the stage's 1.5 mm/s is 32 px/frame at 4X
 
 

@@ -9,7 +9,7 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.envs.base import ServoEnv, check_kwargs
-from uvs_gym.envs.micro import MICRO_FPS, MicroTask
+from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.point import WINDOW_PX
 
 FloatArray = NDArray[np.float64]
@@ -93,8 +93,6 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     (True), ``render_mode``, ``calibration_error``.
     """
 
-    metadata = {**ServoEnv.metadata, "render_fps": 33}  # noqa: RUF012
-
     def __init__(
         self,
         zoom: float = 1.0,
@@ -107,8 +105,7 @@ class MicroPositionEnv(ServoEnv, EzPickle):
         task = MicroPositionTask(zoom, zoom_schedule, _check_step(step_px))
         task.start_region()  # the step must fit the view (ValueError otherwise)
         model = task.scene.model
-        frame_skip = round((1.0 / MICRO_FPS) / model.opt.timestep)
-        super().__init__(model, task.stage, task, task.camera, frame_skip, **kwargs)
+        super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)
 
 
 def _check_step(step_px: object) -> FloatArray:

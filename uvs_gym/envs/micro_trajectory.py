@@ -9,13 +9,14 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.envs.base import ServoEnv, check_kwargs
-from uvs_gym.envs.micro import MICRO_FPS, MicroTask
+from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
     FollowsSchedule,
     TrajectorySchedule,
     trajectory_schedule,
 )
+from uvs_gym.sim.scene import MICRO_CAMERA_FPS
 
 FloatArray = NDArray[np.float64]
 
@@ -67,8 +68,6 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
     ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
     """
 
-    metadata = {**ServoEnv.metadata, "render_fps": 33}  # noqa: RUF012
-
     def __init__(
         self,
         zoom: float = 1.0,
@@ -90,9 +89,8 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
             zoom_schedule=zoom_schedule,
             **kwargs,
         )
-        schedule = trajectory_schedule(trajectory, n_p, reference_size, 640, 480, MICRO_FPS)
+        schedule = trajectory_schedule(trajectory, n_p, reference_size, 640, 480, MICRO_CAMERA_FPS)
         task = MicroTrajectoryTask(zoom, zoom_schedule, schedule)
         self.trajectory, self.n_p = trajectory, float(n_p)
         model = task.scene.model
-        frame_skip = round((1.0 / MICRO_FPS) / model.opt.timestep)
-        super().__init__(model, task.stage, task, task.camera, frame_skip, **kwargs)
+        super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)

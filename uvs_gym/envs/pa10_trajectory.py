@@ -137,11 +137,9 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         )
         scene = build_pa10_scene((BACKING, MARKER), XZ_JOINTS, XZ_START_Q)
         robot = PA10(scene.model, XZ_JOINTS, XZ_START_Q)
-        frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
-        fps = 1.0 / (frame_skip * scene.model.opt.timestep)
-        cam = scene.camera
+        cam, fps = scene.camera, scene.camera_fps
         schedule = trajectory_schedule(trajectory, n_p, reference_size, cam.width, cam.height, fps)
         self.trajectory = trajectory
         self.n_p = float(n_p)
         task = PointTrajectoryTask(scene, robot, schedule)
-        super().__init__(scene.model, robot, task, scene.camera, frame_skip, **kwargs)
+        super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

@@ -233,5 +233,4 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
         scene = build_pa10_scene((plate,), ACTUATED, START_Q)
         robot = PA10(scene.model, ACTUATED, START_Q)
         task = ShapeAlignTask(scene, robot, plate)
-        frame_skip = round((1.0 / 30.0) / scene.model.opt.timestep)
-        super().__init__(scene.model, robot, task, scene.camera, frame_skip, **kwargs)
+        super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

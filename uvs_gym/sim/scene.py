@@ -30,6 +30,8 @@ PA10_CAMERA = PinholeCamera(
 # flange points up), so the camera sees the plate's front face with u right and v up.
 PLATE_AXES = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]).T
 PLATE_OFFSET = np.array([0.0, 0.12, 0.0])  # flange -> plate centre, m (in front of the wrist)
+PA10_CAMERA_FPS = 30.0  # camera rate (thesis 5.1)
+MICRO_CAMERA_FPS = 33.0  # camera rate (thesis 5.2)
 TIMESTEP = 1.0 / 1200.0  # s; 40 physics steps per 30 Hz camera frame
 
 
@@ -88,6 +90,7 @@ class PA10Scene:
     camera: PinholeCamera
     plate_body: int  # the tool body carrying the plates (plate frame: u, v, normal)
     flange_body: int
+    camera_fps: float = PA10_CAMERA_FPS
 
     def calibration(self, robot: PA10) -> Calibration:
         """What a coarse calibration of the cell gives (thesis 5.1.1 A): the camera's K, R
@@ -161,6 +164,7 @@ class MicroScene:
     camera: MicroscopeCamera
     gripper_body: int
     points: GripperPoints
+    camera_fps: float = MICRO_CAMERA_FPS
 
 
 MICRO_TIMESTEP = 1.0 / 990.0  # s; 30 physics steps per 33 Hz camera frame
