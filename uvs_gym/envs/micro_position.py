@@ -31,6 +31,7 @@ class MicroPositionTask(MicroTask):
         super().__init__(zoom, zoom_schedule)
         self.step_px = step_px
         self._goal = np.zeros(3)
+        self._target: tuple[tuple[float, float], FloatArray] | None = None  # (optics, s*)
 
     def start_region(self) -> tuple[FloatArray, FloatArray]:
         """Pixels where the tip may start: it and the goal stay 50 px inside the image, also
@@ -52,9 +53,13 @@ class MicroPositionTask(MicroTask):
         start = env.np_random.uniform(*self.start_region())
         self.place_tip(env, start)
         self._goal = self.pixel_to_plane(start + self.step_px)
+        self._target = None
 
     def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
-        target = self.camera.project(self._goal[None])[0]
+        optics = (self.camera.zoom, self.camera.angle)  # s* moves only when the optics change
+        if self._target is None or self._target[0] != optics:
+            self._target = (optics, self.camera.project(self._goal[None])[0])
+        target = self._target[1]
         return target, target
 
 

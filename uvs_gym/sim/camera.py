@@ -87,7 +87,10 @@ class PinholeCamera:
 
 def inside_image(pixels: FloatArray, width: int, height: int, margin: float = 0.0) -> bool:
     """True when every pixel (N, 2) lies inside a width x height image, ``margin`` px in."""
-    low, high = pixels.min(axis=0), pixels.max(axis=0)
+    if len(pixels) == 1:  # one point (the hot path of the point tasks): no reductions
+        low = high = pixels[0].tolist()
+    else:
+        low, high = pixels.min(axis=0).tolist(), pixels.max(axis=0).tolist()
     return bool(
         low[0] >= margin - 0.5
         and low[1] >= margin - 0.5

@@ -121,4 +121,4 @@ class Stage(ServoAxes):
 
     def encoders(self, data: mujoco.MjData) -> FloatArray:
         """Actuated axis positions in m, quantised to the 50 nm encoder step."""
-        return np.round(super().encoders(data) / ENCODER_STEP) * ENCODER_STEP
+        return (super().encoders(data) / ENCODER_STEP).round() * ENCODER_STEP
