@@ -8,7 +8,6 @@ success, termination and ``info``. A task says what its features, goal and reset
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
 from collections import deque
 from typing import Any, Protocol
 
@@ -19,6 +18,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
+from uvs_gym.envs.checks import check_number
+from uvs_gym.envs.task import Reading, Task, TaskContext
 from uvs_gym.profile import ServoingProfile
 from uvs_gym.sim.camera import CameraRenderer
 
@@ -57,59 +58,6 @@ class SensorCamera(Protocol):
 
     @property
     def height(self) -> int: ...
-
-
-class Task(ABC):
-    """What a task defines: features, goal, reset, and the conversions its info needs.
-
-    ``platform`` and ``kind`` are the task's part of the env's ``ServoingProfile``; ``zoom``
-    the microscope's initial zoom (None without one).
-    """
-
-    n_features: int
-    platform: str
-    kind: str
-    zoom: float | None = None
-
-    @abstractmethod
-    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
-        """Put the robot at its start state and choose the goal (may call ``env.measure``)."""
-
-    @abstractmethod
-    def true_features(self, data: mujoco.MjData) -> FloatArray | None:
-        """Noise-free features through the true camera, or None if they left the image."""
-
-    @abstractmethod
-    def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        """Features measured on a rendered image, or None if they cannot be extracted."""
-
-    @abstractmethod
-    def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
-        """(observed, true) desired features at ``time_s``."""
-
-    @abstractmethod
-    def metres_per_pixel(self, data: mujoco.MjData) -> float:
-        """Scale that turns a pixel error into metres on the object."""
-
-    @abstractmethod
-    def calibration(self) -> Calibration:
-        """The nominal (coarse) calibration of this set-up."""
-
-    @abstractmethod
-    def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
-        """True composite Jacobian ds/dq of the actuated axes (m x n), eq. 3.4-3.5."""
-
-    def on_frame(self, env: ServoEnv) -> None:  # noqa: B027 (an optional hook)
-        """Called after each physics step, before measuring (e.g. to change the zoom)."""
-
-    def truncated(self, time_s: float) -> bool:
-        """True once the task's time is up (a trajectory's lap); the registered step limit
-        truncates the others."""
-        return False
-
-    def info(self, time_s: float) -> dict[str, Any]:
-        """Task-specific ``info`` entries added to the common ones."""
-        return {}
 
 
 COMMON_KWARGS = (
@@ -155,17 +103,6 @@ def _norm(v: FloatArray) -> float:
 def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
     if value not in valid:
         raise ValueError(f"{name}={value!r} is not valid; choose one of {valid}")
-
-
-def check_number(
-    name: str, value: object, low: float, integer: bool = False, strict: bool = False
-) -> None:
-    """Raise ValueError unless ``value`` is a finite number (integer) >= ``low`` (> if strict)."""
-    kind = int if integer else (int, float, np.floating, np.integer)
-    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
-        raise ValueError(f"{name}={value!r} must be a finite {'integer' if integer else 'number'}")
-    if value < low or (strict and value == low):
-        raise ValueError(f"{name}={value!r} must be {'>' if strict else '>='} {low}")
 
 
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
@@ -227,7 +164,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.dropout_prob = float(dropout_prob)
         self.metadata = {**self.metadata, "render_fps": float(camera_fps)}
         self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
-        self._frame: NDArray[np.uint8] | None = None  # the image of the current step, if any
+        self._frame: NDArray[np.uint8] | None = None  # the image of the current state, if any
+        self._kinematics_current = False  # xpos, xmat... match qpos (one pass per frame)
+        self._ctx = self._context()
         self._nominal = task.calibration()
         self._calibration = self._nominal
         self._history: deque[tuple[FloatArray, bool]] = deque(maxlen=self.latency_frames + 1)
@@ -275,17 +214,47 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         """The calibration handed to model-based agents (perturbed by ``calibration_error``)."""
         return self._calibration
 
+    def _context(self) -> TaskContext:
+        """What the task sees of this env (made again at each reset: an unpickled env is a
+        copy of another object's attributes, whose methods are bound to that object)."""
+        return TaskContext(
+            self.model,
+            self.data,
+            lambda: self.np_random,
+            self._update_kinematics,
+            self.camera_image,
+            self._read,
+        )
+
     # -- measurement ------------------------------------------------------------------------
-    def camera_image(self) -> NDArray[np.uint8]:
-        """Render the sensor camera at the current state (kept for ``render``)."""
+    def _moved(self) -> None:
+        """The state changed (a physics step, a reset): kinematics and image are stale."""
+        self._kinematics_current = False
+        self._frame = None
+
+    def _update_kinematics(self) -> None:
+        """Recompute the kinematics now (a task moved the robot)."""
         mujoco.mj_kinematics(self.model, self.data)
-        self._frame = self._renderer.rgb(self.data)
+        self._kinematics_current = True
+        self._frame = None
+
+    def _kinematics(self) -> None:
+        """Make the kinematics current, once per state."""
+        if not self._kinematics_current:
+            self._update_kinematics()
+
+    def camera_image(self) -> NDArray[np.uint8]:
+        """The sensor camera's image of the current state (rendered once, kept for
+        ``render``)."""
+        self._kinematics()
+        if self._frame is None:
+            self._frame = self._renderer.rgb(self.data)
         return self._frame
 
-    def measure(self) -> tuple[FloatArray | None, FloatArray | None]:
+    def measure(self) -> Reading:
         """(measured, true) features of the current state; measured is what the camera gives
         (noisy model projection, or the vision pipeline on the rendered image)."""
-        mujoco.mj_kinematics(self.model, self.data)
+        self._kinematics()
         true = self.task.true_features(self.data)
         if self.features == "pixels":
             return self.task.image_features(self.camera_image()), true
@@ -293,6 +262,19 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             return None, None
         noise = self.np_random.normal(0.0, self.noise_px, true.shape) if self.noise_px else 0.0
         return true + noise, true
+
+    def _read(self, frames: int) -> Reading:
+        """The mean of ``frames`` measurements where they differ (noisy model features), one
+        measurement otherwise (rendering and noise-free projection are deterministic)."""
+        n = frames if self.features == "model" and self.noise_px > 0 else 1
+        measured: list[FloatArray] = []
+        true = None
+        for _ in range(n):
+            one, true = self.measure()
+            if one is None or true is None:
+                return None, true
+            measured.append(one)
+        return np.mean(measured, axis=0), true
 
     def _observe(self, measured: FloatArray | None) -> tuple[FloatArray, bool]:
         """Push a measurement through the latency line; return the delayed features and
@@ -310,8 +292,13 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         super().reset(seed=seed)
         self._closed = False
         mujoco.mj_resetData(self.model, self.data)
-        self.task.reset(self, dict(options or {}))
+        self._moved()
+        self._ctx = self._context()
+        self.task.reset(self._ctx, dict(options or {}))
         mujoco.mj_forward(self.model, self.data)
+        self._kinematics_current, self._frame = True, None
+        if self.features == "pixels":
+            self.task.start_tracking(self._ctx)
         self._calibration = self._nominal.perturbed(self.calibration_error, self.np_random)
         measured, true = self.measure()
         if measured is None or true is None:
@@ -336,7 +323,10 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         clipped = a.clip(self._low, self._high)
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
-        self.task.on_frame(self)
+        self._moved()
+        ratio = self.task.on_frame(self._ctx)
+        if ratio is not None and self.features == "pixels":
+            self.task.rescale_tracking(self._ctx, ratio)
         measured, true = self.measure()
         lost = true is None or measured is None  # out of view, or the vision pipeline failed
         if not lost and self.dropout_prob and self.np_random.random() < self.dropout_prob:
@@ -389,17 +379,15 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     def render(self) -> NDArray[Any] | None:
         if self.render_mode == "rgb_array":
-            if self._frame is None:
-                mujoco.mj_kinematics(self.model, self.data)
-                return self._renderer.rgb(self.data).copy()
-            return self._frame.copy()
+            return self.camera_image().copy()
         if self.render_mode == "depth_array":
+            self._kinematics()
             return self._renderer.depth(self.data).copy()
         return None
 
     def true_jacobian(self) -> FloatArray:
         """The true composite Jacobian ds/dq at the current state (an oracle, eq. 3.4)."""
-        mujoco.mj_kinematics(self.model, self.data)
+        self._kinematics()
         mujoco.mj_comPos(self.model, self.data)
         return self.task.feature_jacobian(self.data)
 

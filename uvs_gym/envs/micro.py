@@ -10,8 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.base import ServoEnv, Task, check_number
+from uvs_gym.envs.checks import check_number
 from uvs_gym.envs.point import TrackedPoint
+from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.camera import MicroscopeCamera
 from uvs_gym.sim.scene import MicroScene, build_micro_scene
 from uvs_gym.sim.stage import Stage
@@ -81,27 +82,29 @@ class MicroTask(Task):
         self.camera.zoom, self.camera.angle = zoom, angle
         self.camera.apply(model)
 
-    def on_frame(self, env: ServoEnv) -> None:
-        zoom = self.zoom_at(float(env.data.time))
+    def on_frame(self, ctx: TaskContext) -> float | None:
+        zoom = self.zoom_at(float(ctx.data.time))
         if zoom == self.camera.zoom:
-            return
+            return None
         ratio = zoom / self.camera.zoom
-        self._set_camera(env.model, zoom, self.camera.angle)
-        if env.features == "pixels":
-            centre = self.camera.principal
-            guess = centre + (self.point.tracker.center - centre) * ratio
-            self.point.rescale_tracking(env, guess, ratio)
+        self._set_camera(ctx.model, zoom, self.camera.angle)
+        return ratio
 
-    def place_tip(self, env: ServoEnv, pixel: FloatArray) -> None:
-        """Put the stage at rest where the tip images onto ``pixel`` (and, in pixel mode,
-        start the tracker there)."""
-        self.stage.reset(env.data, np.zeros(2))
-        mujoco.mj_kinematics(env.model, env.data)
+    def rescale_tracking(self, ctx: TaskContext, ratio: float) -> None:
+        centre = self.camera.principal
+        guess = centre + (self.point.tracker.center - centre) * ratio
+        self.point.rescale_tracking(ctx.image(), guess, ratio)
+
+    def start_tracking(self, ctx: TaskContext) -> None:
+        self.point.start_tracking(ctx.image(), ctx.data)
+
+    def place_tip(self, ctx: TaskContext, pixel: FloatArray) -> None:
+        """Put the stage at rest where the tip images onto ``pixel``."""
+        self.stage.reset(ctx.data, np.zeros(2))
+        ctx.kinematics()
         target = self.pixel_to_plane(pixel)
-        tip = self.point.world(env.data)
-        self.stage.reset(env.data, target[:2] - tip[:2])
-        if env.features == "pixels":
-            self.point.start_tracking(env)
+        tip = self.point.world(ctx.data)
+        self.stage.reset(ctx.data, target[:2] - tip[:2])
 
     def pixel_to_plane(self, pixel: FloatArray) -> FloatArray:
         """The point of the tip's plane (z = 0 of the stage frame) imaged at ``pixel``."""
@@ -111,12 +114,12 @@ class MicroTask(Task):
         )
         return np.array([xy[0], xy[1], 0.0])
 
-    def start(self, env: ServoEnv, options: dict[str, Any]) -> None:
+    def start(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         """Draw the episode's stage angle and set the initial zoom."""
         if options:
             raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
-        angle = np.deg2rad(env.np_random.uniform(-STAGE_ANGLE_MAX_DEG, STAGE_ANGLE_MAX_DEG))
-        self._set_camera(env.model, self.zoom0, float(angle))
+        angle = np.deg2rad(ctx.rng.uniform(-STAGE_ANGLE_MAX_DEG, STAGE_ANGLE_MAX_DEG))
+        self._set_camera(ctx.model, self.zoom0, float(angle))
 
     # -- Task ------------------------------------------------------------------------------
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.point import WINDOW_PX
+from uvs_gym.envs.task import TaskContext
 
 FloatArray = NDArray[np.float64]
 
@@ -48,10 +49,10 @@ class MicroPositionTask(MicroTask):
             )
         return low, high
 
-    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
-        self.start(env, options)
-        start = env.np_random.uniform(*self.start_region())
-        self.place_tip(env, start)
+    def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
+        self.start(ctx, options)
+        start = ctx.rng.uniform(*self.start_region())
+        self.place_tip(ctx, start)
         self._goal = self.pixel_to_plane(start + self.step_px)
         self._target = None
 

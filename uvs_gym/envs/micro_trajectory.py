@@ -16,6 +16,7 @@ from uvs_gym.envs.schedule import (
     TrajectorySchedule,
     trajectory_schedule,
 )
+from uvs_gym.envs.task import TaskContext
 from uvs_gym.sim.scene import MICRO_CAMERA_FPS
 
 FloatArray = NDArray[np.float64]
@@ -31,10 +32,10 @@ class MicroTrajectoryTask(FollowsSchedule, MicroTask):
         super().__init__(zoom, zoom_schedule)
         self.schedule = schedule
 
-    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
-        self.start(env, options)
-        offset = env.np_random.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
-        self.place_tip(env, self.schedule.target(0.0) + offset)
+    def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
+        self.start(ctx, options)
+        offset = ctx.rng.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
+        self.place_tip(ctx, self.schedule.target(0.0) + offset)
 
     def info(self, time_s: float) -> dict[str, Any]:
         return {**FollowsSchedule.info(self, time_s), **MicroTask.info(self, time_s)}

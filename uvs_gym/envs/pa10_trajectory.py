@@ -10,7 +10,7 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
+from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.point import TrackedPoint
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
@@ -18,6 +18,7 @@ from uvs_gym.envs.schedule import (
     TrajectorySchedule,
     trajectory_schedule,
 )
+from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, WHITE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import disc_shape, square_shape
@@ -63,20 +64,21 @@ class PointTrajectoryTask(FollowsSchedule, Task):
     def calibration(self) -> Calibration:
         return self.scene.calibration(self.robot)
 
-    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+    def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         if options:
             raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
         start_q = XZ_START_Q[list(XZ_JOINTS)]
-        self.robot.reset(env.data, start_q)
-        mujoco.mj_kinematics(env.model, env.data)
-        offset = env.np_random.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
-        goal = self._point_at_pixel(env.data, self.schedule.target(0.0) + offset)
+        self.robot.reset(ctx.data, start_q)
+        ctx.kinematics()
+        offset = ctx.rng.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
+        goal = self._point_at_pixel(ctx.data, self.schedule.target(0.0) + offset)
         body = self.scene.plate_body
         pose = self.robot.planar_pose(start_q, body)
-        pose[:2] += goal[[0, 2]] - self.point.world(env.data)[[0, 2]]
-        self.robot.reset(env.data, self.robot.planar_ik(pose, body, start_q))
-        if env.features == "pixels":
-            self.point.start_tracking(env)
+        pose[:2] += goal[[0, 2]] - self.point.world(ctx.data)[[0, 2]]
+        self.robot.reset(ctx.data, self.robot.planar_ik(pose, body, start_q))
+
+    def start_tracking(self, ctx: TaskContext) -> None:
+        self.point.start_tracking(ctx.image(), ctx.data)
 
     def _point_at_pixel(self, data: mujoco.MjData, pixel: FloatArray) -> FloatArray:
         """The world point at the marker's depth that projects onto ``pixel``."""

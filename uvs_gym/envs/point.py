@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -10,9 +10,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.sim.axes import ServoAxes
 from uvs_gym.vision import WindowTracker
-
-if TYPE_CHECKING:
-    from uvs_gym.envs.base import ServoEnv
 
 FloatArray = NDArray[np.float64]
 WINDOW_PX = 50  # the thesis's tracking window (5.1.2, 5.2)
@@ -50,21 +47,19 @@ class TrackedPoint:
         pixel = self.camera.project(self.world(data)[None])
         return pixel.ravel() if self.camera.in_image(pixel, WINDOW_PX / 2) else None
 
-    def start_tracking(self, env: ServoEnv, at: FloatArray | None = None) -> None:
-        """Take the tracker's template from the current image, around ``at`` (default: the
-        true point, as an operator selecting the feature would)."""
-        mujoco.mj_kinematics(env.model, env.data)
-        centre = self.true(env.data) if at is None else at
+    def start_tracking(self, image: NDArray[np.uint8], data: mujoco.MjData) -> None:
+        """Take the tracker's template from ``image`` around the true point (as an operator
+        selecting the feature would); ``data``'s kinematics must be those of the image."""
+        centre = self.true(data)
         if centre is None:
             raise RuntimeError("the tracked point is not in view at the start")
-        self.tracker.init(env.camera_image(), centre)
+        self.tracker.init(image, centre)
 
-    def rescale_tracking(self, env: ServoEnv, at: FloatArray, ratio: float) -> None:
-        """After a zoom change by ``ratio``: find the point near ``at`` with the template
-        scaled by the ratio and track it from there (``WindowTracker.rescale``; if it is not
-        found the next measurement reports it lost)."""
-        mujoco.mj_kinematics(env.model, env.data)
-        self.tracker.rescale(env.camera_image(), at, ratio)
+    def rescale_tracking(self, image: NDArray[np.uint8], at: FloatArray, ratio: float) -> None:
+        """After a zoom change by ``ratio``: find the point near ``at`` in ``image`` with the
+        template scaled by the ratio and track it from there (``WindowTracker.rescale``; if it
+        is not found the next measurement reports it lost)."""
+        self.tracker.rescale(image, at, ratio)
 
     def measure(self, image: NDArray[np.uint8]) -> FloatArray | None:
         return self.tracker.update(image)

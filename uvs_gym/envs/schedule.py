@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uvs_gym.envs.base import check_number
+from uvs_gym.envs.checks import check_number
 from uvs_gym.envs.point import WINDOW_PX
 from uvs_gym.trajectories import REFERENCES, MidwayTargets, ReferencePath, reference_path
 

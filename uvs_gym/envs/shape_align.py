@@ -11,7 +11,8 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.base import ServoEnv, Task, check_kwargs
+from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
@@ -137,47 +138,42 @@ class ShapeAlignTask(Task):
         target = self.robot.planar_pose(start, body) + motion[:3] * motion[3]
         return self.robot.planar_ik(target, body, start)
 
-    def reset(self, env: ServoEnv, options: dict[str, Any]) -> None:
+    def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         unknown = set(options) - {"teach_motion"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; valid: ['teach_motion']")
         given = options.get("teach_motion")
         for _ in range(100):
             if given is None:
-                v = env.np_random.uniform(-TEACH_V_MAX, TEACH_V_MAX)
-                motion = np.append(v, env.np_random.uniform(*TEACH_DURATION_S))
+                v = ctx.rng.uniform(-TEACH_V_MAX, TEACH_V_MAX)
+                motion = np.append(v, ctx.rng.uniform(*TEACH_DURATION_S))
             else:
                 motion = np.asarray(given, dtype=float)
                 if motion.shape != (4,) or not np.all(np.isfinite(motion)) or motion[3] <= 0:
                     raise ValueError("teach_motion must be finite (V_x, V_z, Omega_y, seconds > 0)")
-            if self._teach(env, motion):
+            if self._teach(ctx, motion):
                 break
             if given is not None:
                 raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
         else:
             raise RuntimeError("no taught pose keeps the shape in view")
-        self.robot.reset(env.data, START_Q[list(ACTUATED)])
+        self.robot.reset(ctx.data, START_Q[list(ACTUATED)])
 
-    def _teach(self, env: ServoEnv, motion: FloatArray) -> bool:
+    def _teach(self, ctx: TaskContext, motion: FloatArray) -> bool:
         """Move to the taught pose, record s* there (the mean of ``TEACH_FRAMES`` noisy
         measurements, 1 s of camera frames); False if it is not a valid pose."""
         q = self.taught_pose(motion)
         if np.any(np.abs(q) > self.robot.limits):
             return False
-        self.robot.reset(env.data, q)
-        mujoco.mj_kinematics(env.model, env.data)
-        pixels = self.camera.project(self._to_world(env.data, self._hull))
+        self.robot.reset(ctx.data, q)
+        ctx.kinematics()
+        pixels = self.camera.project(self._to_world(ctx.data, self._hull))
         if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
             return False
-        frames = TEACH_FRAMES if env.features == "model" and env.noise_px > 0 else 1
-        measured, true = [], None
-        for _ in range(frames):  # rendering is deterministic: one frame in pixel mode
-            one, true = env.measure()
-            if one is None or true is None:
-                return False
-            measured.append(one)
-        assert true is not None
-        self._desired, self._true_desired = np.mean(measured, axis=0), true.copy()
+        measured, true = ctx.read(TEACH_FRAMES)
+        if measured is None or true is None:
+            return False
+        self._desired, self._true_desired = measured, true.copy()
         return True
 
 
