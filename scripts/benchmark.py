@@ -95,7 +95,8 @@ def pixel_costs(env_id: str, n: int) -> dict[str, float]:
     env = gym.make(env_id, features="pixels", render_mode="rgb_array")
     env.reset(seed=0)
     u = env.unwrapped
-    render = per_call(u.camera_image, n, repeats=3)
+    # the renderer itself: the env renders a frame once and keeps it for the same state
+    render = per_call(lambda: u._renderer.rgb(u.data), n, repeats=3)
     image = u.camera_image().copy()
     vision = per_call(lambda: u.task.image_features(image), n * 5, repeats=3)
     step = per_call(lambda: env.step(np.zeros(env.action_space.shape)), n, repeats=3)
