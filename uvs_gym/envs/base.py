@@ -320,7 +320,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}")
-        clipped = a.clip(self._low, self._high)
+        clipped = np.minimum(np.maximum(a, self._low), self._high)  # finite: the same as clip
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         self._moved()

@@ -90,6 +90,8 @@ class ServoAxes:
         self.dof_adr = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
         self.act_ids = np.array([model.actuator(n).id for n in names])
         self._cols = list(self.actuated)
+        self._qpos_actuated = self.qpos_adr[self._cols]  # the indices the hot path uses
+        self._ctrl_actuated = self.act_ids[self._cols]
         self.axis_names = tuple(names[i] for i in self.actuated)
         self.max_speed = np.asarray(max_speed, dtype=float)[self._cols]
         self.limits = np.asarray(limits, dtype=float)[self._cols]
@@ -106,12 +108,12 @@ class ServoAxes:
         return q
 
     def encoders(self, data: mujoco.MjData) -> FloatArray:
-        """Actuated axis positions."""
-        return data.qpos[self.qpos_adr[self._cols]].copy()
+        """Actuated axis positions (a copy: fancy indexing)."""
+        return data.qpos[self._qpos_actuated]
 
     def command(self, data: mujoco.MjData, qdot: FloatArray) -> None:
         """Send velocity commands to the actuated axes."""
-        data.ctrl[self.act_ids[self._cols]] = qdot
+        data.ctrl[self._ctrl_actuated] = qdot
 
     def reset(self, data: mujoco.MjData, q_actuated: FloatArray) -> None:
         """Put the axes at rest at ``q_actuated`` (held axes at theirs), servos settled."""
