@@ -272,10 +272,10 @@ class ModelFreeAgent(Agent):
         state = ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
         state.jump_px = self.jump_px
         if self.J0 is not None:
-            self._set_min_step(state, self.J0)
+            self._set_thresholds(state, self.J0)
         return state
 
-    def _set_min_step(self, state: ServoState, J0: FloatArray, noise_px: float = 0.0) -> None:
+    def _set_thresholds(self, state: ServoState, J0: FloatArray, noise_px: float = 0.0) -> None:
         """Thresholds from the image: ``min_step`` = the joint step moving the features
         ``max(min_step_px, EXCITATION_SNR x sigma sqrt(2 m))`` along J0's most sensitive axis
         (its largest column norm), so an update's secant stands above the noise of a feature
@@ -313,7 +313,7 @@ class ModelFreeAgent(Agent):
             moved = bool(np.isfinite(P0).all())  # False: the probe did not move the axes
             state.estimator.match_noise(state.probe.noise_px)
             state.estimator.start(J0, P0 if moved else None)
-            self._set_min_step(state, J0, state.probe.noise_px)
+            self._set_thresholds(state, J0, state.probe.noise_px)
             state.probe = None
             state.prev_e = None
         de_dt = None

@@ -55,6 +55,7 @@ the PA10, thesis 5.1.2).
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -79,7 +80,8 @@ from uvs_gym.profile import ServoingProfile, servoing_profile
 _BUILT = frozenset({"self", "estimator", "calibration", "action_space", "dt"})
 
 
-def _signature(cls: type) -> set[str]:
+@functools.cache
+def _signature(cls: type) -> frozenset[str]:
     """The keyword parameters of ``cls(...)``, following ``**kwargs`` up the base classes."""
     names: set[str] = set()
     for klass in cls.__mro__:
@@ -90,7 +92,7 @@ def _signature(cls: type) -> set[str]:
         names |= {p.name for p in params if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
         if not any(p.kind is p.VAR_KEYWORD for p in params):
             break
-    return names - _BUILT
+    return frozenset(names - _BUILT)
 
 
 @dataclass(frozen=True)
@@ -107,8 +109,12 @@ class Recipe:
     fixed: Mapping[str, Any] = field(default_factory=dict)
     thesis: bool = False  # the thesis's gains everywhere (no tracking schedule)
 
+    @property
+    def _estimator_params(self) -> frozenset[str]:
+        return _signature(self.estimator) if self.estimator is not None else frozenset()
+
     def __post_init__(self) -> None:
-        est = _signature(self.estimator) if self.estimator is not None else set()
+        est = self._estimator_params
         both = est & _signature(self.controller)
         if both:
             raise ValueError(f"{self} has parameters in both constructors: {sorted(both)}")
@@ -119,12 +125,12 @@ class Recipe:
     @property
     def parameters(self) -> tuple[str, ...]:
         """The parameters a user may pass for this name."""
-        est = _signature(self.estimator) if self.estimator is not None else set()
-        return tuple(sorted((est | _signature(self.controller)) - set(self.fixed)))
+        every = self._estimator_params | _signature(self.controller)
+        return tuple(sorted(every - set(self.fixed)))
 
     def split(self, params: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
         """(estimator kwargs, controller kwargs) of ``params``."""
-        est = _signature(self.estimator) if self.estimator is not None else set()
+        est = self._estimator_params
         return (
             {k: v for k, v in params.items() if k in est},
             {k: v for k, v in params.items() if k not in est},

@@ -59,6 +59,7 @@ class Probe:
     delay: int = 0  # camera latency in frames
     still_frames: int = STILL_FRAMES
     noise_px: float = 0.0  # the estimated pixel noise per coordinate (after the still phase)
+    noise_floor_px: float = 0.0  # PROBE_SNR x the noise of a feature difference
     axis: int = 0
     still: list[FloatArray | None] = field(default_factory=list)
     phase: int = 0  # frame within the current block
@@ -105,17 +106,14 @@ class Probe:
             self.noise_px = float(
                 np.sqrt(np.mean([np.sum((b - a) ** 2) for a, b in pairs]) / (2 * m))
             )
+            self.noise_floor_px = PROBE_SNR * difference_noise(self.noise_px, m)
 
     @property
     def needed_px(self) -> float | None:
         """How far a probe move must shift the features (None: any move)."""
-        floor = 0.0
-        if self.still and self.noise_px > 0:
-            m = len(next(s for s in self.still if s is not None))
-            floor = PROBE_SNR * difference_noise(self.noise_px, m)
-        if self.target_px is None and floor == 0.0:
+        if self.target_px is None and self.noise_floor_px == 0.0:
             return None
-        return max(self.target_px or 0.0, floor)
+        return max(self.target_px or 0.0, self.noise_floor_px)
 
     def _read(self, dq: FloatArray, ds: FloatArray) -> None:
         """Keep the block's change as the axis's column, or repeat the axis faster."""
