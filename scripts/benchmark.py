@@ -1,7 +1,8 @@
 """Speed of the envs, as ratios measured in one run (not a test).
 
-- step-cost ratio: ``env.step`` time in model mode / (frame_skip x ``mj_step`` time) on the same
-  model (target <= 1.25); Gymnasium's Reacher-v5 measured the same way for reference;
+- step-cost ratio: ``env.step`` time in model mode / the time of its physics alone, one
+  ``mj_step(model, data, nstep=frame_skip)`` call on the same model (target <= 1.25);
+  Gymnasium's Reacher-v5 measured the same way for reference;
 - pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
   (vision target <= 1 ms at 320x240);
 - agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
@@ -49,17 +50,19 @@ def per_call(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
 
 
 def mj_step_time(env: gym.Env, n: int) -> float:
-    """Seconds per single ``mj_step`` on the env's own model, from a copy of its state."""
+    """Seconds per ``mj_step(model, data, nstep=frame_skip)`` (one C call: the physics of a
+    step) on the env's own model, from a copy of its state."""
     u = env.unwrapped
     data = mujoco.MjData(u.model)
     mujoco.mj_copyData(data, u.model, u.data)
-    return per_call(lambda: mujoco.mj_step(u.model, data), n, repeats=1)
+    return per_call(lambda: mujoco.mj_step(u.model, data, nstep=u.frame_skip), n, repeats=1)
 
 
 def step_ratio(
     env: gym.Env, n: int, action: Callable[[], np.ndarray], rounds: int = 7
 ) -> dict[str, float]:
-    """env.step seconds / (frame_skip x mj_step seconds), resetting whenever an episode ends.
+    """env.step seconds / mj_step(nstep=frame_skip) seconds, resetting whenever an episode
+    ends.
 
     Both are timed back to back in each of ``rounds`` rounds and the median ratio is kept, so
     a slow spell of the machine affects numerator and denominator alike."""
@@ -77,8 +80,8 @@ def step_ratio(
     steps, mjs = [], []
     for _ in range(rounds):
         steps.append(per_call(one_step, n, repeats=1))
-        mjs.append(mj_step_time(env, n * frame_skip // 4))
-    ratios = np.array(steps) / (frame_skip * np.array(mjs))
+        mjs.append(mj_step_time(env, n))
+    ratios = np.array(steps) / np.array(mjs)
     return {
         "step_us": float(np.median(steps)) * 1e6,
         "mj_step_us": float(np.median(mjs)) * 1e6,
@@ -236,7 +239,7 @@ def main() -> None:
         results["reference_reacher_v5"] = {"error": repr(exc)}
 
     print(
-        f"{'env':32s} {'step us':>9s} {'mj_step us':>10s} {'skip':>5s} {'ratio':>6s} "
+        f"{'env':32s} {'step us':>9s} {'physics us':>10s} {'skip':>5s} {'ratio':>6s} "
         f"{'ratio(make)':>11s} {'render ms':>9s} {'vision ms':>9s}"
     )
     for env_id, r in results["envs"].items():

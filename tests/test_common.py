@@ -64,3 +64,25 @@ def test_dropout_and_latency_arguments_are_checked() -> None:
     for value in (-0.1, 1.0, float("nan"), "often"):
         with pytest.raises(ValueError, match="dropout_prob"):
             gym.make(uvs_gym.ENV_IDS[0], dropout_prob=value)
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_step_reward_is_compute_reward_to_the_bit(env_id: str) -> None:
+    env = gym.make(env_id, terminate_on_success=False, noise_px=0.5)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        obs, reward, *_, info = env.step(rng.uniform(-0.2, 0.2, env.action_space.shape))
+        again = env.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        assert reward == again == -info["error_px"]
+    env.close()
+
+
+def test_the_feature_distance_matches_numpy_for_every_length() -> None:
+    from uvs_gym.envs.base import _distance
+
+    rng = np.random.default_rng(0)
+    for n in range(1, 17):
+        for _ in range(200):
+            a, b = rng.normal(0, 300, (2, n))
+            assert _distance(a, b) == np.sqrt(((a - b) * (a - b)).sum())

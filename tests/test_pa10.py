@@ -85,3 +85,49 @@ def test_screw_jacobian_matches_finite_differences(arm: tuple[mujoco.MjModel, PA
         omega = np.array([omega_hat[2, 1], omega_hat[0, 2], omega_hat[1, 0]])
         v_origin = (p1 - p0) / h - np.cross(omega, p0)  # velocity of the point at the origin
         np.testing.assert_allclose(jac[:, i], np.concatenate([v_origin, omega]), atol=1e-5)
+
+
+def test_the_drawn_plate_is_its_outline_thinned_within_tolerance() -> None:
+    shape = three_concavity_shape()
+    tol = 1e-5
+    _, full_faces = shape.mesh()
+    verts, faces = shape.mesh(tol)
+    assert len(faces) * 3 < len(full_faces)  # far fewer triangles to draw
+    ring = verts[: (len(verts) - 2) // 2, :2]  # the front ring, in outline order
+    index = [int(np.flatnonzero((shape.outline == p).all(axis=1))[0]) for p in ring]
+    assert index == sorted(index)  # a subset of the outline's own points, in order
+    a, b = ring, np.roll(ring, -1, axis=0)  # every outline point within tol of a chord
+    ab = b - a
+    t = np.clip(((shape.outline[:, None] - a) * ab).sum(2) / (ab * ab).sum(1), 0.0, 1.0)
+    gap = np.linalg.norm(shape.outline[:, None] - (a + t[..., None] * ab), axis=2).min(axis=1)
+    assert gap.max() <= tol * 1.001
+
+
+def test_the_plate_is_simulated_from_its_full_outline_and_drawn_from_the_thin_one() -> None:
+    from uvs_gym.sim.scene import HIDDEN_GROUP
+
+    scene = build_pa10_scene((Plate(three_concavity_shape(), DARK),), ACTUATED, HOLD)
+    m = scene.model
+    full, drawn = m.geom("three_concavity"), m.geom("three_concavity_drawn")
+    assert full.group[0] == HIDDEN_GROUP and drawn.group[0] < 3  # mjvOption shows 0-2
+    assert drawn.bodyid[0] == full.bodyid[0] == scene.plate_body
+    assert m.body_mass[scene.plate_body] == 0.4  # the drawn copy adds no mass
+    assert m.mesh_facenum[drawn.dataid[0]] * 3 < m.mesh_facenum[full.dataid[0]]
+
+
+@pytest.mark.parametrize("actuated", [(1, 3, 5), (0, 1, 2), (4,), (0, 2, 3)])
+def test_encoders_and_commands_address_the_actuated_joints(actuated: tuple[int, ...]) -> None:
+    scene = build_pa10_scene((Plate(three_concavity_shape(), DARK),), actuated, HOLD)
+    robot = PA10(scene.model, actuated, HOLD)
+    data = mujoco.MjData(scene.model)
+    data.qpos[:] = np.arange(scene.model.nq) * 0.1
+    np.testing.assert_array_equal(robot.encoders(data), data.qpos[robot.qpos_adr[list(actuated)]])
+    reading = robot.encoders(data)
+    reading += 1.0  # a copy, not a view of the state
+    assert data.qpos[robot.qpos_adr[actuated[0]]] == actuated[0] * 0.1
+    robot.command(data, [0.5 + i for i in range(len(actuated))])
+    np.testing.assert_array_equal(
+        data.ctrl[robot.act_ids[list(actuated)]], 0.5 + np.arange(len(actuated))
+    )
+    others = np.setdiff1d(np.arange(7), actuated)
+    assert not np.isin(data.ctrl[robot.act_ids[others]], 0.5 + np.arange(len(actuated))).any()

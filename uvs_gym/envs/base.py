@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -44,7 +45,7 @@ class Robot(Protocol):
 
     def encoders(self, data: mujoco.MjData) -> FloatArray: ...
 
-    def command(self, data: mujoco.MjData, qdot: FloatArray) -> None: ...
+    def command(self, data: mujoco.MjData, qdot: Sequence[float]) -> None: ...
 
 
 class SensorCamera(Protocol):
@@ -95,9 +96,19 @@ def steps_per_frame(camera_fps: float, timestep: float) -> int:
     return round(steps)
 
 
-def _norm(v: FloatArray) -> float:
-    """Euclidean norm of a vector (a cheaper np.linalg.norm for the step's hot path)."""
-    return math.sqrt(float((v * v).sum()))  # the same sum as compute_reward's
+def _distance(a: FloatArray, b: FloatArray) -> float:
+    """||a - b||, to the bit the distance ``compute_reward`` computes with numpy.
+
+    Below 8 values numpy's sum is a left-to-right loop, which Python floats repeat for less
+    than the cost of one ufunc call (this is the step's hot path); longer vectors use numpy.
+    """
+    if len(a) >= 8:
+        d = a - b
+        return math.sqrt(float((d * d).sum()))
+    total = 0.0
+    for x, y in zip(a.tolist(), b.tolist(), strict=True):
+        total += (x - y) * (x - y)
+    return math.sqrt(total)
 
 
 def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
@@ -187,7 +198,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         )
         speed = robot.max_speed.astype(np.float32)
         self.action_space = spaces.Box(-speed, speed, dtype=np.float32)
-        self._low, self._high = self.action_space.low, self.action_space.high
+        self._low, self._high = self.action_space.low.tolist(), self.action_space.high.tolist()
         self._action_shape = (n,)
 
     # -- properties of the contract ---------------------------------------------------------
@@ -318,9 +329,11 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {a.shape}")
-        if not np.isfinite(a).all():
+        values = a.tolist()  # a few Python floats: cheaper than ufuncs on the hot path
+        if not all(map(math.isfinite, values)):
             raise ValueError(f"action must be finite, got {a}")
-        clipped = np.minimum(np.maximum(a, self._low), self._high)  # finite: the same as clip
+        bounds = zip(values, self._low, self._high, strict=True)
+        clipped = [min(max(v, lo), hi) for v, lo, hi in bounds]
         self.robot.command(self.data, clipped)
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         self._moved()
@@ -332,7 +345,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         if not lost and self.dropout_prob and self.np_random.random() < self.dropout_prob:
             measured = None  # a dropped frame: invalid, not lost
         features, valid = self._observe(measured)
-        obs, info = self._result(features, true, valid, lost, bool((clipped != a).any()))
+        obs, info = self._result(features, true, valid, lost, clipped != values)
         reward = float(self._reward(info["error_px"]))
         terminated = lost or (self.terminate_on_success and info["is_success"])
         truncated = not terminated and self.task.truncated(info["time_s"])
@@ -343,8 +356,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         time_s = float(self.data.time)
         desired, true_desired = self.task.desired(time_s)
-        error_px = _norm(features - desired)
-        true_error = np.inf if true is None else _norm(true - true_desired)
+        error_px = _distance(features, desired)
+        true_error = np.inf if true is None else _distance(true, true_desired)
         obs = {
             "observation": self.robot.encoders(self.data),
             "achieved_goal": features.copy(),

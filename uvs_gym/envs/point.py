@@ -39,13 +39,17 @@ class TrackedPoint:
         self.local = np.asarray(local, dtype=float).reshape(1, 3)
         self.tracker = WindowTracker(window=WINDOW_PX, search=search)
 
+    def _world(self, data: mujoco.MjData) -> FloatArray:
+        """The point in the world frame, (1, 3)."""
+        return data.xpos[self.body] + self.local @ data.xmat[self.body].reshape(3, 3).T
+
     def world(self, data: mujoco.MjData) -> FloatArray:
         """The point in the world frame, (3,)."""
-        return (data.xpos[self.body] + self.local @ data.xmat[self.body].reshape(3, 3).T)[0]
+        return self._world(data)[0]
 
     def true(self, data: mujoco.MjData) -> FloatArray | None:
-        pixel = self.camera.project(self.world(data)[None])
-        return pixel.ravel() if self.camera.in_image(pixel, WINDOW_PX / 2) else None
+        pixel = self.camera.project(self._world(data))
+        return pixel[0] if self.camera.in_image(pixel, WINDOW_PX / 2) else None
 
     def start_tracking(self, image: NDArray[np.uint8], data: mujoco.MjData) -> None:
         """Take the tracker's template from ``image`` around the true point (as an operator

@@ -64,6 +64,16 @@ def tune_servos(
             model.actuator_biasprm[i, :3] = [0.0, -kp, -2.0 * np.sqrt(kp * m_ii)]
 
 
+def _as_slice(indices: NDArray[np.int_]) -> slice | NDArray[np.int_]:
+    """``indices`` as the equivalent slice when they are an increasing arithmetic
+    progression (a view, no fancy indexing), else unchanged."""
+    steps = np.diff(indices)
+    if len(indices) and (steps > 0).all() and (steps == steps[:1]).all():
+        step = int(steps[0]) if len(steps) else 1
+        return slice(int(indices[0]), int(indices[-1]) + 1, step)
+    return indices
+
+
 class ServoAxes:
     """Compiled servo axes in a model: indices, encoders, commands and Jacobians.
 
@@ -90,8 +100,9 @@ class ServoAxes:
         self.dof_adr = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
         self.act_ids = np.array([model.actuator(n).id for n in names])
         self._cols = list(self.actuated)
-        self._qpos_actuated = self.qpos_adr[self._cols]  # the indices the hot path uses
-        self._ctrl_actuated = self.act_ids[self._cols]
+        # the hot path's indices, as slices where they can be (fancy indexing costs ~1 us)
+        self._qpos_actuated = _as_slice(self.qpos_adr[self._cols])
+        self._ctrl_actuated = _as_slice(self.act_ids[self._cols])
         self.axis_names = tuple(names[i] for i in self.actuated)
         self.max_speed = np.asarray(max_speed, dtype=float)[self._cols]
         self.limits = np.asarray(limits, dtype=float)[self._cols]
@@ -108,10 +119,10 @@ class ServoAxes:
         return q
 
     def encoders(self, data: mujoco.MjData) -> FloatArray:
-        """Actuated axis positions (a copy: fancy indexing)."""
-        return data.qpos[self._qpos_actuated]
+        """Actuated axis positions (a copy)."""
+        return data.qpos[self._qpos_actuated].copy()
 
-    def command(self, data: mujoco.MjData, qdot: FloatArray) -> None:
+    def command(self, data: mujoco.MjData, qdot: Sequence[float] | FloatArray) -> None:
         """Send velocity commands to the actuated axes."""
         data.ctrl[self._ctrl_actuated] = qdot
 

@@ -32,12 +32,19 @@ PLATE_AXES = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]).T
 PLATE_OFFSET = np.array([0.0, 0.12, 0.0])  # flange -> plate centre, m (in front of the wrist)
 PA10_CAMERA_FPS = 30.0  # camera rate (thesis 5.1)
 MICRO_CAMERA_FPS = 33.0  # camera rate (thesis 5.2)
+# A plate is drawn from its outline thinned to within 10 um (about 0.005 px at the PA10's
+# 1.9 m): 4x fewer triangles for the software rasteriser.
+DRAWN_TOLERANCE_M = 1e-5
+HIDDEN_GROUP = 3  # geoms in it are simulated but not drawn (mjvOption shows groups 0-2)
 TIMESTEP = 1.0 / 1200.0  # s; 40 physics steps per 30 Hz camera frame
 
 
 def _light_scene(spec: mujoco.MjSpec) -> None:
     """Bright, shadow-free lighting and a light background wall behind the robot."""
     spec.visual.quality.shadowsize = 0
+    # the arm's capsules in 16 x 8 facets rather than 28 x 16: on the software rasteriser
+    # this is 40 % of a frame, and no feature lies on the arm
+    spec.visual.quality.numslices, spec.visual.quality.numstacks = 16, 8
     spec.visual.headlight.ambient = [0.7, 0.7, 0.7]
     spec.visual.headlight.diffuse = [0.3, 0.3, 0.3]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
@@ -132,9 +139,14 @@ def build_pa10_scene(
     )
     tool = flange.add_body(name="plate", pos=PLATE_OFFSET, quat=quat, gravcomp=1.0)
     for plate in plates:
-        verts, faces = plate.shape.mesh()
         name = plate.shape.name
-        spec.add_mesh(name=name, uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
+        for mesh, tolerance in ((name, 0.0), (f"{name}_drawn", DRAWN_TOLERANCE_M)):
+            verts, faces = plate.shape.mesh(tolerance)
+            spec.add_mesh(
+                name=mesh, uservert=verts.ravel().tolist(), userface=faces.ravel().tolist()
+            )
+        # the full outline gives the plate its inertia and is not drawn (group 3); the camera
+        # sees the thinned copy, massless
         tool.add_geom(
             name=name,
             type=mujoco.mjtGeom.mjGEOM_MESH,
@@ -142,6 +154,17 @@ def build_pa10_scene(
             pos=[0, 0, plate.lift],
             rgba=list(plate.rgba),
             mass=0.4,
+            contype=0,
+            conaffinity=0,
+            group=HIDDEN_GROUP,
+        )
+        tool.add_geom(
+            name=f"{name}_drawn",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"{name}_drawn",
+            pos=[0, 0, plate.lift],
+            rgba=list(plate.rgba),
+            mass=0.0,
             contype=0,
             conaffinity=0,
         )

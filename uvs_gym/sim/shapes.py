@@ -8,7 +8,9 @@ tangent points sit on small-radius rims, so they are well localised (thesis 4.2)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -63,6 +65,12 @@ def polar_vertices(spec: list[tuple[float, float, float]]) -> tuple[FloatArray, 
     return np.column_stack([rad * np.cos(a), rad * np.sin(a)]), np.array([s[2] for s in spec])
 
 
+def _indices_of(points: FloatArray, subset: NDArray[Any]) -> NDArray[np.intp]:
+    """Indices, in order, of the rows of ``points`` that ``subset`` (float32 copies) holds."""
+    nearest = np.linalg.norm(points[None] - subset[:, None], axis=2).argmin(axis=1)
+    return np.sort(nearest)
+
+
 @dataclass(frozen=True)
 class PlanarShape:
     """A planar plate: outline in its own (u, v) frame, in metres, counter-clockwise.
@@ -75,13 +83,19 @@ class PlanarShape:
     outline: FloatArray  # (N, 2) metres
     thickness: float
 
-    def mesh(self) -> tuple[FloatArray, NDArray[np.int32]]:
+    def mesh(self, tolerance: float = 0.0) -> tuple[FloatArray, NDArray[np.int32]]:
         """Vertices (3-D, metres) and triangles of the extruded plate.
 
-        The outline is star-shaped about its centroid (checked), so a fan triangulation of each
-        face is valid; the front face is at +thickness/2 along the normal.
+        With ``tolerance`` > 0 (metres) the outline is first thinned by Douglas-Peucker
+        (``cv2.approxPolyDP``) to the fewest of its points that stay within that distance of
+        it: a mesh for drawing, with far fewer triangles. The outline is star-shaped about its
+        centroid (checked), so a fan triangulation of each face is valid; the front face is at
+        +thickness/2 along the normal.
         """
         pts = self.outline
+        if tolerance > 0.0:
+            kept = cv2.approxPolyDP(pts.astype(np.float32)[:, None], tolerance, closed=True)
+            pts = pts[_indices_of(pts, kept[:, 0])]
         centre = pts.mean(axis=0)
         ang = np.unwrap(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
         if np.any(np.diff(ang) <= 0.0):
