@@ -246,3 +246,21 @@ def test_step_size_argument() -> None:
     env = gym.make(POSITION, step_px=(-40.0, 10.0))
     obs, _ = env.reset(seed=0)
     np.testing.assert_allclose(obs["desired_goal"] - obs["achieved_goal"], [-40, 10], atol=1.5)
+
+
+def test_the_microscope_image_is_blurred_by_its_point_spread_function() -> None:
+    import cv2
+
+    from uvs_gym.sim.camera import MICROSCOPE_PSF_PX, CameraRenderer
+
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels")
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.model.vis.quality.offsamples == 0  # the blur replaces multisampling
+    raw = CameraRenderer(u.model, u.camera.name, u.camera.width, u.camera.height)
+    sharp = raw.rgb(u.data).copy()
+    blurred = cv2.GaussianBlur(sharp, (0, 0), MICROSCOPE_PSF_PX)
+    np.testing.assert_array_equal(u.camera_image(), blurred)
+    assert np.abs(u.camera_image().astype(int) - sharp).max() > 20  # the edges are softened
+    raw.close()
+    env.close()

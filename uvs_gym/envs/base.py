@@ -60,6 +60,9 @@ class SensorCamera(Protocol):
     @property
     def height(self) -> int: ...
 
+    @property
+    def psf_px(self) -> float: ...
+
 
 COMMON_KWARGS = (
     "features",
@@ -174,7 +177,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.calibration_error = float(calibration_error)
         self.dropout_prob = float(dropout_prob)
         self.metadata = {**self.metadata, "render_fps": float(camera_fps)}
-        self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
+        self._renderer = CameraRenderer(
+            model, camera.name, camera.width, camera.height, camera.psf_px
+        )
         self._frame: NDArray[np.uint8] | None = None  # the image of the current state, if any
         self._kinematics_current = False  # xpos, xmat... match qpos (one pass per frame)
         self._ctx = self._context()

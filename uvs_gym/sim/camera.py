@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +35,7 @@ class PinholeCamera:
     width: int
     height: int
     name: str = "sensor"
+    psf_px: float = 0.0  # no optical blur: the renderer's 4x multisampling smooths the edges
 
     def __post_init__(self) -> None:
         project_points(np.array([[0.0, 0.0, 1.0]]), self.K)  # validates K
@@ -99,6 +101,7 @@ def inside_image(pixels: FloatArray, width: int, height: int, margin: float = 0.
     )
 
 
+MICROSCOPE_PSF_PX = 0.8  # sigma of the microscope's point-spread function, px
 PIXEL_SIZE_1X = 6.18e-6  # m per pixel at zoom 1X (thesis 5.2: 4 x 3 mm field at 640x480)
 ZOOM_RANGE = (0.75, 11.25)  # Nikon SMZ1500
 
@@ -111,7 +114,13 @@ class MicroscopeCamera:
     frame into the camera frame (OpenCV axes: x right, y down, z along the optical axis) by
     ``angle`` about the optical axis. ``zoom`` and ``angle`` may change between frames;
     :meth:`apply` writes them into the model for rendering.
+
+    The optics blur the image with a Gaussian point-spread function of ``psf_px`` (sigma,
+    pixels; 0.8 px is 5 um on the object at 1X): the scene is drawn without multisampling and
+    the blur gives the edges the grey levels the window tracker refines to sub-pixel.
     """
+
+    psf_px = MICROSCOPE_PSF_PX
 
     def __init__(
         self, width: int = 640, height: int = 480, name: str = "microscope", height_m: float = 0.005
@@ -186,12 +195,18 @@ class MicroscopeCamera:
 
 
 class CameraRenderer:
-    """Renders one named camera of a model (RGB or depth), created lazily and closable."""
+    """Renders one named camera of a model (RGB or depth), created lazily and closable.
 
-    def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int) -> None:
+    ``psf_px`` > 0 blurs the RGB image with a Gaussian of that sigma (the camera optics'
+    point-spread function)."""
+
+    def __init__(
+        self, model: mujoco.MjModel, camera: str, width: int, height: int, psf_px: float = 0.0
+    ) -> None:
         self._model = model
         self._camera = camera
         self._size = (height, width)
+        self._psf_px = psf_px
         self._renderer: mujoco.Renderer | None = None
         self._depth: mujoco.Renderer | None = None
 
@@ -201,7 +216,10 @@ class CameraRenderer:
             self._renderer = new_renderer(self._model, *self._size)
         mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
         self._renderer.update_scene(data, self._camera)
-        return self._renderer.render()
+        image = self._renderer.render()
+        if self._psf_px > 0.0:
+            cv2.GaussianBlur(image, (0, 0), self._psf_px, dst=image)
+        return image
 
     def depth(self, data: mujoco.MjData) -> NDArray[np.float32]:
         """Depth along the optical axis in metres, (H, W) float32."""

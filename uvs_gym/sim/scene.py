@@ -204,6 +204,9 @@ def build_micro_scene(actuated: tuple[int, ...], hold: FloatArray) -> MicroScene
     spec.stat.extent = 0.01  # the clipping planes scale with it: a 1 cm world
     spec.visual.map.znear = 0.01
     spec.visual.quality.shadowsize = 0
+    # no multisampling: the microscope's point-spread function smooths the image instead
+    # (MicroscopeCamera.psf_px), at less than half the cost of 4x MSAA at 640 x 480
+    spec.visual.quality.offsamples = 0
     spec.visual.headlight.ambient = [0.8, 0.8, 0.8]
     spec.visual.headlight.diffuse = [0.2, 0.2, 0.2]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
