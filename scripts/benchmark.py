@@ -104,7 +104,31 @@ def pixel_costs(env_id: str, n: int) -> dict[str, float]:
     vision = per_call(lambda: u.task.image_features(image), n * 5, repeats=3)
     step = per_call(lambda: env.step(np.zeros(env.action_space.shape)), n, repeats=3)
     env.close()
-    return {"render_ms": render * 1e3, "vision_ms": vision * 1e3, "pixel_step_ms": step * 1e3}
+    return {
+        "render_ms": render * 1e3,
+        "vision_ms": vision * 1e3,
+        "pixel_step_ms": step * 1e3,
+        "agreement_rms_px": pixel_agreement(env_id),
+    }
+
+
+def pixel_agreement(env_id: str, seeds: int = 8, steps: int = 60) -> float:
+    """RMS px of pixel-mode features minus the true (model) features on the same frames,
+    under random actions of up to 30 % of the speed limit, ``seeds`` episodes."""
+    env = gym.make(env_id, features="pixels", terminate_on_success=False)
+    u, rng = env.unwrapped, np.random.default_rng(1)
+    errors = []
+    for seed in range(seeds):
+        env.reset(seed=seed)
+        for _ in range(steps):
+            action = rng.uniform(-0.3, 0.3, env.action_space.shape) * env.action_space.high
+            _, _, terminated, truncated, _ = env.step(action)
+            measured, true = u.task.image_features(u.camera_image()), u.task.true_features(u.data)
+            if measured is None or true is None or terminated or truncated:
+                break
+            errors.append(measured - true)
+    env.close()
+    return float(np.sqrt(np.mean(np.square(errors))))
 
 
 def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, float]:
@@ -240,13 +264,15 @@ def main() -> None:
 
     print(
         f"{'env':32s} {'step us':>9s} {'physics us':>10s} {'skip':>5s} {'ratio':>6s} "
-        f"{'ratio(make)':>11s} {'render ms':>9s} {'vision ms':>9s}"
+        f"{'ratio(make)':>11s} {'render ms':>9s} {'vision ms':>9s} {'pixel step ms':>13s} "
+        f"{'px rms':>6s}"
     )
     for env_id, r in results["envs"].items():
         m, w, p = r["model_mode"], r["model_mode_gym_make"], r["pixels"]
         print(
             f"{env_id:32s} {m['step_us']:9.1f} {m['mj_step_us']:10.2f} {m['frame_skip']:5d} "
-            f"{m['ratio']:6.3f} {w['ratio']:11.3f} {p['render_ms']:9.2f} {p['vision_ms']:9.3f}"
+            f"{m['ratio']:6.3f} {w['ratio']:11.3f} {p['render_ms']:9.2f} {p['vision_ms']:9.3f} "
+            f"{p['pixel_step_ms']:13.2f} {p['agreement_rms_px']:6.3f}"
         )
     ref = results["reference_reacher_v5"]
     if "ratio" in ref:
