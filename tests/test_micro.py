@@ -78,9 +78,11 @@ def test_stage_angles_differ_between_episodes() -> None:
     assert len(angles) == 5 and max(abs(a) for a in angles) <= np.deg2rad(20.0)
 
 
-@pytest.mark.parametrize("zoom", [1.0, 4.0])
-def test_model_and_pixel_feature_agree(zoom: float) -> None:
-    env = gym.make(POSITION, zoom=zoom, features="pixels", latency_frames=0)
+@pytest.mark.parametrize(
+    ("zoom", "size"), [(1.0, (640, 480)), (4.0, (640, 480)), (4.0, (960, 720))]
+)
+def test_model_and_pixel_feature_agree(zoom: float, size: tuple[int, int]) -> None:
+    env = gym.make(POSITION, zoom=zoom, features="pixels", latency_frames=0, image_size=size)
     obs, _ = env.reset(seed=1)
     u = env.unwrapped
     worst = 0.0
@@ -263,4 +265,16 @@ def test_the_microscope_image_is_blurred_by_its_point_spread_function() -> None:
     np.testing.assert_array_equal(u.camera_image(), blurred)
     assert np.abs(u.camera_image().astype(int) - sharp).max() > 20  # the edges are softened
     raw.close()
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", [POSITION, "uvs_gym/MicroTrajectory-v0"])
+def test_image_size_keeps_the_field_and_scales_the_pixels(env_id: str) -> None:
+    env = gym.make(env_id, image_size=(320, 240), zoom=2.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.camera_image().shape == (240, 320, 3)
+    assert u.observation_space["desired_goal"].high[:2].tolist() == [480.0, 360.0]
+    assert u.task.camera.pixel_size == pytest.approx(2 * 6.18e-6 / 2.0)  # 4 mm over 320 px
+    assert u.calibration.K[0, 0] == pytest.approx(1.0 / u.task.camera.pixel_size)
     env.close()

@@ -88,10 +88,21 @@ def test_seeded_determinism_and_pickle() -> None:
     assert rollout(clone) == rollout(a)
 
 
-@pytest.mark.parametrize("trajectory", ["square", "circle", "sine"])
-def test_model_and_pixel_point_agree(trajectory: str) -> None:
-    """The window tracker on the rendering follows the projected marker within 0.5 px."""
-    env = gym.make(ENV_ID, trajectory=trajectory, features="pixels", latency_frames=0, n_p=3.0)
+@pytest.mark.parametrize(
+    ("trajectory", "size"),
+    [("square", (320, 240)), ("circle", (320, 240)), ("sine", (320, 240)), ("circle", (480, 400))],
+)
+def test_model_and_pixel_point_agree(trajectory: str, size: tuple[int, int]) -> None:
+    """The window tracker on the rendering follows the projected marker within 0.5 px (the
+    thesis's camera, and a larger one with K scaled)."""
+    env = gym.make(
+        ENV_ID,
+        trajectory=trajectory,
+        features="pixels",
+        latency_frames=0,
+        n_p=3.0,
+        image_size=size,
+    )
     obs, _ = env.reset(seed=2)
     u = env.unwrapped
     previous = obs["desired_goal"]

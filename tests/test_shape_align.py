@@ -72,10 +72,17 @@ def test_calibration_error_perturbs_what_ibvs_reads() -> None:
     env.close()
 
 
-def test_projection_matches_rendering() -> None:
+CUSTOM_K = [[900.0, 0.0, 150.0], [0.0, 1100.0, 130.0], [0.0, 0.0, 1.0]]
+
+
+@pytest.mark.parametrize(
+    "camera", [{}, {"image_size": (480, 360)}, {"image_size": (256, 200)}, {"K": CUSTOM_K}]
+)
+def test_projection_matches_rendering(camera: dict) -> None:
     """The plate's outline projected with the Calibration numbers covers the pixels the
-    renderer shows dark: their centroids agree within 0.5 px (thesis 5.1.1 camera)."""
-    env = gym.make(ENV_ID, render_mode="rgb_array")
+    renderer shows dark: their centroids agree within 0.5 px (the thesis 5.1.1 camera, at
+    other sizes, and with another K)."""
+    env = gym.make(ENV_ID, render_mode="rgb_array", **camera)
     env.reset(seed=1)
     u = env.unwrapped
     for action in ([0.0, 0.0, 0.0], [0.05, -0.1, 0.3]):
@@ -294,3 +301,40 @@ def test_feature_order_survives_a_rotated_taught_pose(turn: float) -> None:
     np.testing.assert_allclose(obs["desired_goal"], u.task.desired(0.0)[1], atol=1.0)
     assert info["true_error_px"] > 20.0  # the taught pose is really turned
     env.close()
+
+
+def test_image_size_and_K_set_the_camera_the_spaces_and_the_calibration() -> None:
+    env = gym.make(ENV_ID, image_size=(640, 480))
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    np.testing.assert_allclose(u.calibration.K, [[2000, 0, 320], [0, 2000, 240], [0, 0, 1]])
+    assert env.render is not None and u.camera_image().shape == (480, 640, 3)
+    assert env.observation_space["achieved_goal"].high[:2].tolist() == [960.0, 720.0]
+    small = gym.make(ENV_ID)
+    small_obs, _ = small.reset(seed=0)  # the same scene seen with twice the pixels
+    np.testing.assert_allclose(obs["achieved_goal"], 2 * small_obs["achieved_goal"], atol=1.5)
+    custom = gym.make(ENV_ID, K=np.array(CUSTOM_K)).unwrapped
+    np.testing.assert_array_equal(custom.calibration.K, CUSTOM_K)
+    env.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"image_size": 320}, TypeError, "image_size=320 must be a .width, height. pair"),
+        ({"image_size": (320.0, 240)}, TypeError, "pair of integers"),
+        ({"image_size": "320x240"}, TypeError, "image_size"),
+        ({"image_size": (32, 240)}, ValueError, "each side must be 64-4096 px"),
+        ({"image_size": (np.int64(320), np.int32(240))}, None, ""),
+        ({"K": "K"}, TypeError, "K='K' must be a 3x3 array"),
+        ({"K": np.eye(2)}, ValueError, "K is not a valid camera matrix"),
+        ({"K": [[1000, 5, 160], [0, 1000, 120], [0, 0, 1]]}, ValueError, "zero skew"),
+        ({"K": [[1000, 0, 400], [0, 1000, 120], [0, 0, 1]]}, ValueError, "outside the 320x240"),
+    ],
+)
+def test_bad_image_size_and_K_are_refused(kwargs: dict, error: type | None, match: str) -> None:
+    if error is None:
+        gym.make(ENV_ID, **kwargs).close()
+        return
+    with pytest.raises(error, match=match):
+        gym.make(ENV_ID, **kwargs)

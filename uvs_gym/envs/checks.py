@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from uvs_gym.sim.camera import PinholeCamera
+from uvs_gym.sim.scene import pa10_camera
+
 
 def check_number(
     name: str, value: object, low: float, integer: bool = False, strict: bool = False
@@ -14,3 +17,41 @@ def check_number(
         raise ValueError(f"{name}={value!r} must be a finite {'integer' if integer else 'number'}")
     if value < low or (strict and value == low):
         raise ValueError(f"{name}={value!r} must be {'>' if strict else '>='} {low}")
+
+
+IMAGE_SIDE_PX = (64, 4096)  # the smallest and largest image side ``image_size`` accepts
+
+
+def check_image_size(value: object, name: str = "image_size") -> tuple[int, int]:
+    """``value`` as a (width, height) pair of whole pixels within ``IMAGE_SIDE_PX``; TypeError
+    for anything but a pair of integers, ValueError for a side out of range."""
+    pair: tuple[object, ...] = (
+        tuple(value) if isinstance(value, (tuple, list, np.ndarray)) and np.ndim(value) == 1 else ()
+    )
+    if len(pair) != 2 or any(
+        isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in pair
+    ):
+        raise TypeError(f"{name}={value!r} must be a (width, height) pair of integers")
+    width, height = int(pair[0]), int(pair[1])  # type: ignore[call-overload]
+    low, high = IMAGE_SIDE_PX
+    if not (low <= width <= high and low <= height <= high):
+        raise ValueError(f"{name}={value!r}: each side must be {low}-{high} px")
+    return width, height
+
+
+def check_pinhole_camera(image_size: object, K: object) -> PinholeCamera:
+    """The PA10 camera (``pa10_camera``) from an env's ``image_size`` and ``K`` arguments,
+    checked (TypeError or ValueError naming the argument)."""
+    size = check_image_size(image_size)
+    if K is None:
+        return pa10_camera(size)
+    if isinstance(K, (str, bytes)):
+        raise TypeError(f"K={K!r} must be a 3x3 array of numbers")
+    try:
+        matrix = np.asarray(K, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"K={K!r} must be a 3x3 array of numbers") from None
+    try:
+        return pa10_camera(size, matrix)
+    except ValueError as exc:
+        raise ValueError(f"K is not a valid camera matrix: {exc}") from None

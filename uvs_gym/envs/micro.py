@@ -10,11 +10,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.checks import check_number
+from uvs_gym.envs.checks import check_image_size, check_number
 from uvs_gym.envs.point import TrackedPoint
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.camera import MicroscopeCamera
-from uvs_gym.sim.scene import MicroScene, build_micro_scene
+from uvs_gym.sim.scene import MICRO_IMAGE_SIZE, MicroScene, build_micro_scene
 from uvs_gym.sim.stage import Stage
 
 FloatArray = NDArray[np.float64]
@@ -58,10 +58,13 @@ class MicroTask(Task):
     n_features = 2
     platform = "micro-stage"
 
-    def __init__(self, zoom: float, zoom_schedule: object) -> None:
+    def __init__(
+        self, zoom: float, zoom_schedule: object, image_size: object = MICRO_IMAGE_SIZE
+    ) -> None:
         self.zoom0 = self.zoom = MicroscopeCamera.check_zoom(zoom)
         self.zooms = check_zoom_schedule(zoom_schedule)
-        self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3))
+        size = check_image_size(image_size)
+        self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3), size)
         self.stage = Stage(self.scene.model, XY_AXES, np.zeros(3))
         self.camera = self.scene.camera
         self.camera.zoom = self.zoom0
@@ -138,8 +141,9 @@ class MicroTask(Task):
         return {"zoom": self.camera.zoom}
 
     def _calibration(self) -> Calibration:
+        cam = self.camera
         nominal = MicroscopeCamera(
-            self.camera.width, self.camera.height, height_m=self.camera.height_m
+            cam.width, cam.height, height_m=cam.height_m, pixel_size_1x=cam.pixel_size_1x
         )
         nominal.zoom = self.zoom0  # the nominal set-up: stage axes aligned with the image
         body = self.scene.gripper_body

@@ -12,6 +12,7 @@ from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.point import WINDOW_PX
 from uvs_gym.envs.task import TaskContext
+from uvs_gym.sim.scene import MICRO_IMAGE_SIZE
 
 FloatArray = NDArray[np.float64]
 
@@ -28,8 +29,14 @@ class MicroPositionTask(MicroTask):
 
     kind = "position"
 
-    def __init__(self, zoom: float, zoom_schedule: object, step_px: FloatArray) -> None:
-        super().__init__(zoom, zoom_schedule)
+    def __init__(
+        self,
+        zoom: float,
+        zoom_schedule: object,
+        step_px: FloatArray,
+        image_size: object = MICRO_IMAGE_SIZE,
+    ) -> None:
+        super().__init__(zoom, zoom_schedule, image_size)
         self.step_px = step_px
         self._goal = np.zeros(3)
         self._target: tuple[tuple[float, float], FloatArray] | None = None  # (optics, s*)
@@ -94,7 +101,11 @@ class MicroPositionEnv(ServoEnv, EzPickle):
 
     Arguments: ``zoom`` (1.0; the thesis used 1 and 4), ``step_px`` ((50, 50); a number means
     the same step in x and y), ``zoom_schedule`` (``[(time_s, zoom), ...]``, increasing times,
-    zoom changes during the episode), and the common ones: ``features``, ``noise_px`` (0.2),
+    zoom changes during the episode),
+    ``image_size`` ((640, 480): the sensor's (W, H) in px over the same 4 mm field at 1X; below
+    640 px wide at 1X the 50 px window sees little of the tip and pixel-mode tracking is coarser:
+    0.46 px rms at 320x240 against 0.19 px at 640x480), and the common ones: ``features``,
+    ``noise_px`` (0.2),
     ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0), ``terminate_on_success``
     (True), ``render_mode``, ``calibration_error``.
     """
@@ -104,11 +115,20 @@ class MicroPositionEnv(ServoEnv, EzPickle):
         zoom: float = 1.0,
         step_px: float | tuple[float, float] = (50.0, 50.0),
         zoom_schedule: list[tuple[float, float]] | None = None,
+        image_size: tuple[int, int] = MICRO_IMAGE_SIZE,
         **kwargs: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("zoom", "step_px", "zoom_schedule"))
-        EzPickle.__init__(self, zoom=zoom, step_px=step_px, zoom_schedule=zoom_schedule, **kwargs)
-        task = MicroPositionTask(zoom, zoom_schedule, _check_step(step_px))
+        extra = ("zoom", "step_px", "zoom_schedule", "image_size")
+        check_kwargs(type(self).__name__, kwargs, extra=extra)
+        EzPickle.__init__(
+            self,
+            zoom=zoom,
+            step_px=step_px,
+            zoom_schedule=zoom_schedule,
+            image_size=image_size,
+            **kwargs,
+        )
+        task = MicroPositionTask(zoom, zoom_schedule, _check_step(step_px), image_size)
         task.start_region()  # the step must fit the view (ValueError otherwise)
         model = task.scene.model
         super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)

@@ -9,6 +9,7 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.checks import check_image_size
 from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
@@ -17,7 +18,7 @@ from uvs_gym.envs.schedule import (
     trajectory_schedule,
 )
 from uvs_gym.envs.task import TaskContext
-from uvs_gym.sim.scene import MICRO_CAMERA_FPS
+from uvs_gym.sim.scene import MICRO_CAMERA_FPS, MICRO_IMAGE_SIZE
 
 FloatArray = NDArray[np.float64]
 
@@ -28,8 +29,14 @@ class MicroTrajectoryTask(FollowsSchedule, MicroTask):
 
     kind = "trajectory"
 
-    def __init__(self, zoom: float, zoom_schedule: object, schedule: TrajectorySchedule) -> None:
-        super().__init__(zoom, zoom_schedule)
+    def __init__(
+        self,
+        zoom: float,
+        zoom_schedule: object,
+        schedule: TrajectorySchedule,
+        image_size: tuple[int, int] = MICRO_IMAGE_SIZE,
+    ) -> None:
+        super().__init__(zoom, zoom_schedule, image_size)
         self.schedule = schedule
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
@@ -64,7 +71,10 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
 
     Arguments: ``zoom`` (1.0), ``trajectory`` ("square" | "circle" | "sine", default
     "circle"), ``n_p`` (px per frame, default 1.0: 33 px/s), ``reference_size`` (px),
-    ``zoom_schedule`` (``[(time_s, zoom), ...]``), and the common ones: ``features``,
+    ``zoom_schedule`` (``[(time_s, zoom), ...]``),
+    ``image_size`` ((640, 480): the sensor's (W, H) in px over the same 4 mm field at 1X; below
+    640 px wide at 1X the 50 px window sees little of the tip and pixel-mode tracking is coarser:
+    0.46 px rms at 320x240 against 0.19 px at 640x480), and the common ones: ``features``,
     ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
     ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
     """
@@ -76,9 +86,10 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
         n_p: float = 1.0,
         reference_size: float | None = None,
         zoom_schedule: list[tuple[float, float]] | None = None,
+        image_size: tuple[int, int] = MICRO_IMAGE_SIZE,
         **kwargs: Any,
     ) -> None:
-        extra = ("zoom", "trajectory", "n_p", "reference_size", "zoom_schedule")
+        extra = ("zoom", "trajectory", "n_p", "reference_size", "zoom_schedule", "image_size")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
         kwargs.setdefault("terminate_on_success", False)
         EzPickle.__init__(
@@ -88,10 +99,12 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
             n_p=n_p,
             reference_size=reference_size,
             zoom_schedule=zoom_schedule,
+            image_size=image_size,
             **kwargs,
         )
-        schedule = trajectory_schedule(trajectory, n_p, reference_size, 640, 480, MICRO_CAMERA_FPS)
-        task = MicroTrajectoryTask(zoom, zoom_schedule, schedule)
+        size = check_image_size(image_size)
+        schedule = trajectory_schedule(trajectory, n_p, reference_size, *size, MICRO_CAMERA_FPS)
+        task = MicroTrajectoryTask(zoom, zoom_schedule, schedule, size)
         self.trajectory, self.n_p = trajectory, float(n_p)
         model = task.scene.model
         super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)

@@ -7,10 +7,11 @@ from typing import Any
 import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.checks import check_pinhole_camera
 from uvs_gym.envs.point import TrackedPoint
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
@@ -20,7 +21,14 @@ from uvs_gym.envs.schedule import (
 )
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
-from uvs_gym.sim.scene import DARK, WHITE, PA10Scene, Plate, build_pa10_scene
+from uvs_gym.sim.scene import (
+    DARK,
+    PA10_IMAGE_SIZE,
+    WHITE,
+    PA10Scene,
+    Plate,
+    build_pa10_scene,
+)
 from uvs_gym.sim.shapes import disc_shape, square_shape
 
 FloatArray = NDArray[np.float64]
@@ -120,7 +128,10 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
 
     Arguments: ``trajectory`` ("square" | "circle" | "sine", default "circle"), ``n_p`` (px per
     frame, default 1.0: 30 px/s), ``reference_size`` (px: the square's side, the circle's
-    radius or the sine's amplitude; default as above), and the common ones: ``features``,
+    radius or the sine's amplitude; default as above),
+    ``image_size`` ((320, 240): the sensor's (W, H) in px) and ``K`` (3x3 intrinsics; default
+    the thesis's K scaled to ``image_size``, ``diag(W / 320, H / 240, 1) K``: the same field of
+    view), and the common ones: ``features``,
     ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
     ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
     """
@@ -130,14 +141,24 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         trajectory: str = "circle",
         n_p: float = 1.0,
         reference_size: float | None = None,
+        image_size: tuple[int, int] = PA10_IMAGE_SIZE,
+        K: ArrayLike | None = None,
         **kwargs: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("trajectory", "n_p", "reference_size"))
+        extra = ("trajectory", "n_p", "reference_size", "image_size", "K")
+        check_kwargs(type(self).__name__, kwargs, extra=extra)
         kwargs.setdefault("terminate_on_success", False)
         EzPickle.__init__(
-            self, trajectory=trajectory, n_p=n_p, reference_size=reference_size, **kwargs
+            self,
+            trajectory=trajectory,
+            n_p=n_p,
+            reference_size=reference_size,
+            image_size=image_size,
+            K=K,
+            **kwargs,
         )
-        scene = build_pa10_scene((BACKING, MARKER), XZ_JOINTS, XZ_START_Q)
+        camera = check_pinhole_camera(image_size, K)
+        scene = build_pa10_scene((BACKING, MARKER), XZ_JOINTS, XZ_START_Q, camera)
         robot = PA10(scene.model, XZ_JOINTS, XZ_START_Q)
         cam, fps = scene.camera, scene.camera_fps
         schedule = trajectory_schedule(trajectory, n_p, reference_size, cam.width, cam.height, fps)

@@ -8,13 +8,14 @@ import cv2
 import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.checks import check_pinhole_camera
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
-from uvs_gym.sim.scene import DARK, PA10Scene, Plate, build_pa10_scene
+from uvs_gym.sim.scene import DARK, PA10_IMAGE_SIZE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import bitangents, midpoints, shape_contour
 
@@ -216,17 +217,25 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     ``p_cam = R p_robot + t`` with the thesis's R and t = (0, 1, 2) m; the plate is about
     1.88 m away, so 1 px is about 1.9 mm on it (``info["error_m"]``).
 
-    Arguments: ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
+    Arguments:
+    ``image_size`` ((320, 240): the sensor's (W, H) in px) and ``K`` (3x3 intrinsics; default
+    the thesis's K scaled to ``image_size``, ``diag(W / 320, H / 240, 1) K``: the same field of
+    view), ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
     ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),
     ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0).
     Reset option: ``teach_motion=(V_x, V_z, Omega_y, seconds)`` fixes the taught motion.
     """
 
-    def __init__(self, **kwargs: Any) -> None:
-        check_kwargs(type(self).__name__, kwargs)
-        EzPickle.__init__(self, **kwargs)
+    def __init__(
+        self,
+        image_size: tuple[int, int] = PA10_IMAGE_SIZE,
+        K: ArrayLike | None = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K"))
+        EzPickle.__init__(self, image_size=image_size, K=K, **kwargs)
         plate = Plate(three_concavity_shape(), DARK)
-        scene = build_pa10_scene((plate,), ACTUATED, START_Q)
+        scene = build_pa10_scene((plate,), ACTUATED, START_Q, check_pinhole_camera(image_size, K))
         robot = PA10(scene.model, ACTUATED, START_Q)
         task = ShapeAlignTask(scene, robot, plate)
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

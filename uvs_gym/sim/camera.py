@@ -39,6 +39,14 @@ class PinholeCamera:
 
     def __post_init__(self) -> None:
         project_points(np.array([[0.0, 0.0, 1.0]]), self.K)  # validates K
+        if self.K[0, 1] != 0.0:
+            raise ValueError(f"K must have zero skew (K[0, 1] = {self.K[0, 1]}): MuJoCo draws none")
+        cx, cy = self.K[0, 2], self.K[1, 2]
+        if not (0.0 <= cx <= self.width - 1 and 0.0 <= cy <= self.height - 1):
+            raise ValueError(
+                f"K's principal point ({cx:g}, {cy:g}) lies outside the "
+                f"{self.width}x{self.height} image"
+            )
         if not np.allclose(self.R @ self.R.T, np.eye(3)) or np.linalg.det(self.R) <= 0:
             raise ValueError("R must be a rotation matrix")
 
@@ -123,10 +131,16 @@ class MicroscopeCamera:
     psf_px = MICROSCOPE_PSF_PX
 
     def __init__(
-        self, width: int = 640, height: int = 480, name: str = "microscope", height_m: float = 0.005
+        self,
+        width: int = 640,
+        height: int = 480,
+        name: str = "microscope",
+        height_m: float = 0.005,
+        pixel_size_1x: float = PIXEL_SIZE_1X,
     ) -> None:
         self.width, self.height, self.name = width, height, name
         self.height_m = height_m  # camera above the stage origin (orthographic: only clipping)
+        self.pixel_size_1x = pixel_size_1x
         self.principal = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
         self.zoom = 1.0
         self.angle = 0.0
@@ -142,7 +156,7 @@ class MicroscopeCamera:
     @property
     def pixel_size(self) -> float:
         """Metres per pixel on the object plane at the current zoom."""
-        return PIXEL_SIZE_1X / self.zoom
+        return self.pixel_size_1x / self.zoom
 
     @property
     def R(self) -> FloatArray:

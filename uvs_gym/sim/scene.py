@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.sim.axes import tune_servos
-from uvs_gym.sim.camera import MicroscopeCamera, PinholeCamera
+from uvs_gym.sim.camera import PIXEL_SIZE_1X, MicroscopeCamera, PinholeCamera
 from uvs_gym.sim.pa10 import LIGHT_GREY, PA10, add_pa10
 from uvs_gym.sim.shapes import PlanarShape
 from uvs_gym.sim.stage import GripperPoints, add_stage
@@ -19,13 +19,30 @@ from uvs_gym.sim.stage import GripperPoints, add_stage
 FloatArray = NDArray[np.float64]
 
 # Thesis 5.1.1: p_cam = R p_robot + t, t = (0, 1000, 2000) mm; 320x240, f = 1000 px, c = (160, 120).
-PA10_CAMERA = PinholeCamera(
-    K=np.array([[1000.0, 0.0, 160.0], [0.0, 1000.0, 120.0], [0.0, 0.0, 1.0]]),
-    R=np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),
-    t=np.array([0.0, 1.0, 2.0]),
-    width=320,
-    height=240,
-)
+PA10_IMAGE_SIZE = (320, 240)
+PA10_K = np.array([[1000.0, 0.0, 160.0], [0.0, 1000.0, 120.0], [0.0, 0.0, 1.0]])
+
+
+def pa10_camera(
+    image_size: tuple[int, int] = PA10_IMAGE_SIZE, K: FloatArray | None = None
+) -> PinholeCamera:
+    """The thesis's eye-to-hand camera (5.1.1) with a ``image_size`` = (W, H) sensor. ``K``
+    defaults to the thesis's K scaled to that size, ``diag(W / 320, H / 240, 1) K``: the same
+    field of view, more or fewer pixels."""
+    w, h = image_size
+    if K is None:
+        K = np.diag([w / PA10_IMAGE_SIZE[0], h / PA10_IMAGE_SIZE[1], 1.0]) @ PA10_K
+    return PinholeCamera(
+        K=np.array(K, dtype=float),
+        R=np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),
+        t=np.array([0.0, 1.0, 2.0]),
+        width=w,
+        height=h,
+    )
+
+
+PA10_CAMERA = pa10_camera()
+
 # Plate frame in the flange frame: u = -x, v = z, normal = +y (towards the camera when the
 # flange points up), so the camera sees the plate's front face with u right and v up.
 PLATE_AXES = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]).T
@@ -168,6 +185,7 @@ def build_pa10_scene(
             contype=0,
             conaffinity=0,
         )
+    _fit_offscreen(spec, camera.width, camera.height)
     camera.add_to(spec)
     model = spec.compile()
     tune_servos(model, hold, actuated, bandwidth=100.0)
@@ -193,8 +211,22 @@ class MicroScene:
 MICRO_TIMESTEP = 1.0 / 990.0  # s; 30 physics steps per 33 Hz camera frame
 
 
-def build_micro_scene(actuated: tuple[int, ...], hold: FloatArray) -> MicroScene:
-    """Compile the workstation: x-y-z stage, gripper, bright-field backlight, microscope."""
+def _fit_offscreen(spec: mujoco.MjSpec, width: int, height: int) -> None:
+    """Grow the offscreen buffer (640 x 480 by default) to hold a ``width`` x ``height`` image."""
+    spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, width)
+    spec.visual.global_.offheight = max(spec.visual.global_.offheight, height)
+
+
+MICRO_IMAGE_SIZE = (640, 480)  # thesis 5.2: the 4 x 3 mm field at 1X
+
+
+def build_micro_scene(
+    actuated: tuple[int, ...], hold: FloatArray, image_size: tuple[int, int] = MICRO_IMAGE_SIZE
+) -> MicroScene:
+    """Compile the workstation: x-y-z stage, gripper, bright-field backlight, microscope.
+
+    The microscope's sensor has ``image_size`` = (W, H) pixels over the thesis's field width
+    (4 mm at 1X): a pixel is 6.18 um x 640 / W on the object at 1X."""
     spec = mujoco.MjSpec()
     spec.modelname = "microassembly"
     spec.compiler.degree = False
@@ -220,7 +252,9 @@ def build_micro_scene(actuated: tuple[int, ...], hold: FloatArray) -> MicroScene
         conaffinity=0,
     )
     _, points = add_stage(spec, actuated)
-    camera = MicroscopeCamera()
+    w, h = image_size
+    camera = MicroscopeCamera(w, h, pixel_size_1x=PIXEL_SIZE_1X * (MICRO_IMAGE_SIZE[0] / w))
+    _fit_offscreen(spec, w, h)
     camera.add_to(spec)
     model = spec.compile()
     tune_servos(model, hold, actuated, bandwidth=60.0)
