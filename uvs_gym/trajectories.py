@@ -18,7 +18,9 @@ Defaults (``size`` overrides the characteristic size):
 - sine: amplitude 0.125*height (30 px), one period of 0.5*width (160 px) along x; an open path
   from its left end (on the centre line) to the right, rising first: y = cy - A sin(...).
 
-Curves are polylines with vertices about 0.25 px apart.
+Curves are polylines with vertices about 0.25 px apart. :func:`polyline` makes a reference of
+one's own from waypoints in px (closed when the first and last coincide); the envs take such
+waypoints as ``trajectory=`` and follow them with the same interpolator.
 """
 
 from __future__ import annotations
@@ -152,12 +154,45 @@ def reference_path(
         u = np.linspace(0.0, 1.0, n)
         pts = c + np.column_stack([(u - 0.5) * period, -a * np.sin(2.0 * math.pi * u)])
     path = ReferencePath(name, pts, closed=name != "sine")
+    check_fits(path, width, height)
+    return path
 
-    over = path._overshoot(width, height, 0.0)
+
+CLOSE_TOL_PX = 1e-6  # first and last waypoints this close coincide: the polyline is closed
+
+
+def polyline(points: ArrayLike, *, name: str = "polyline") -> ReferencePath:
+    """A reference through ``points``, (N, 2) waypoints in px, traversed from the first.
+
+    The path is closed (it returns to its start and goes round) when the first and last
+    waypoints coincide (within 1e-6 px), open otherwise (the target stops at the last one).
+    Raises ValueError unless the waypoints are finite, of shape (N, 2) with at least 2 distinct
+    points, and consecutive ones are distinct.
+    """
+    try:
+        p = np.array(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"waypoints must be an (N, 2) array of numbers, got {points!r}") from None
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 2:
+        raise ValueError(f"waypoints must have shape (N >= 2, 2), got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("waypoints must be finite (no NaN or infinity)")
+    closed = bool(np.abs(p[0] - p[-1]).max() <= CLOSE_TOL_PX)
+    if closed and len(p) < 3:
+        raise ValueError("a closed polyline (first point = last) needs at least 3 waypoints")
+    return ReferencePath(name, p[:-1] if closed else p, closed=closed)
+
+
+def check_fits(path: ReferencePath, width: int, height: int, margin: float = 0.0) -> None:
+    """Raise ValueError, naming the sides and the overshoot, unless ``path`` stays ``margin``
+    px inside the pixel centres of a ``width`` x ``height`` image."""
+    over = path._overshoot(width, height, margin)
     if over:
         sides = ", ".join(f"{side} by {d:.3g} px" for side, d in over.items())
-        raise ValueError(f"{name} reference does not fit in the {width}x{height} image: {sides}")
-    return path
+        inside = f" (keeping {margin:g} px from its border)" if margin else ""
+        raise ValueError(
+            f"{path.name} reference does not fit in the {width}x{height} image{inside}: {sides}"
+        )
 
 
 class MidwayTargets:

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.checks import check_number
-from uvs_gym.envs.point import TrackedPoint
+from uvs_gym.envs.checks import check_number, check_options, check_vector
+from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.camera import MicroscopeCamera
 from uvs_gym.sim.scene import MicroScene, build_micro_scene
@@ -57,6 +57,7 @@ class MicroTask(Task):
 
     n_features = 2
     platform = "micro-stage"
+    reset_options: tuple[str, ...] = ()
 
     def __init__(self, zoom: float, zoom_schedule: object) -> None:
         self.zoom0 = self.zoom = MicroscopeCamera.check_zoom(zoom)
@@ -114,10 +115,30 @@ class MicroTask(Task):
         )
         return np.array([xy[0], xy[1], 0.0])
 
+    def pixel_option(self, name: str, value: object, every_zoom: bool = False) -> FloatArray:
+        """A pixel (x, y) reset option, checked to be in view: at least half a tracking window
+        (25 px) inside the image at the initial zoom and, with ``every_zoom``, at each zoom of
+        the schedule too (a zoom scales offsets from the image centre). The view lies well
+        within the stage's travel, so a pixel in view is reachable."""
+        pixel = check_vector(name, value, 2)
+        centre = self.camera.principal
+        zooms = (self.zoom0, *(z for _, z in self.zooms)) if every_zoom else (self.zoom0,)
+        for zoom in zooms:
+            seen = centre + (pixel - centre) * (zoom / self.zoom0)
+            if not self.camera.in_image(seen[None], WINDOW_PX / 2):
+                at = (
+                    f" at zoom {zoom:g}X (pixel {seen.round(1).tolist()})" if len(zooms) > 1 else ""
+                )
+                raise ValueError(
+                    f"{name}={pixel.tolist()} is out of view{at}: it must stay "
+                    f"{WINDOW_PX // 2} px inside the {self.camera.width}x{self.camera.height} image"
+                )
+        return pixel
+
     def start(self, ctx: TaskContext, options: dict[str, Any]) -> None:
-        """Draw the episode's stage angle and set the initial zoom."""
-        if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+        """Check the reset options (``reset_options``), draw the episode's stage angle and set
+        the initial zoom."""
+        check_options(options, self.reset_options)
         angle = np.deg2rad(ctx.rng.uniform(-STAGE_ANGLE_MAX_DEG, STAGE_ANGLE_MAX_DEG))
         self._set_camera(ctx.model, self.zoom0, float(angle))
 

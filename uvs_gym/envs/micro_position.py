@@ -49,12 +49,32 @@ class MicroPositionTask(MicroTask):
             )
         return low, high
 
+    reset_options = ("start_px", "goal_px")
+
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         self.start(ctx, options)
-        start = ctx.rng.uniform(*self.start_region())
+        if options:
+            start, goal = self._start_and_goal(options)
+        else:
+            start = ctx.rng.uniform(*self.start_region())
+            goal = start + self.step_px
         self.place_tip(ctx, start)
-        self._goal = self.pixel_to_plane(start + self.step_px)
+        self._goal = self.pixel_to_plane(goal)
         self._target = None
+
+    def _start_and_goal(self, options: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
+        """The ``start_px`` and ``goal_px`` options, the missing one ``step_px`` from the
+        other; the start in view at the initial zoom, the goal at every zoom of the episode."""
+        start, goal = options.get("start_px"), options.get("goal_px")
+        if goal is None:
+            start = self.pixel_option("start_px", start)
+            return start, self.pixel_option(
+                "goal_px (start_px + step_px)", start + self.step_px, True
+            )
+        goal = self.pixel_option("goal_px", goal, every_zoom=True)
+        if start is None:
+            return self.pixel_option("start_px (goal_px - step_px)", goal - self.step_px), goal
+        return self.pixel_option("start_px", start), goal
 
     def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
         optics = (self.camera.zoom, self.camera.angle)  # s* moves only when the optics change
@@ -85,7 +105,10 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     **Start and goal**: the tip starts at rest at a uniformly drawn pixel such that both it and
     the goal (start + ``step_px``) lie at least 50 px inside the image, also after the zoom
     schedule's largest zoom-in (zooming in scales offsets from the image centre, so the start
-    region shrinks towards the centre); the goal is a fixed point of the workspace.
+    region shrinks towards the centre); the goal is a fixed point of the workspace. Reset
+    options ``start_px=(x, y)`` and ``goal_px=(x, y)`` set them (one given: the other is
+    ``step_px`` away); the start must be 25 px inside the image at the initial zoom and the goal
+    at every zoom of the schedule (ValueError otherwise).
 
     **Episode end**: success (true error within ``success_px``, 1 px) when
     ``terminate_on_success``; the tip coming within 25 px of the border (``features_lost``);
@@ -96,7 +119,8 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     the same step in x and y), ``zoom_schedule`` (``[(time_s, zoom), ...]``, increasing times,
     zoom changes during the episode), and the common ones: ``features``, ``noise_px`` (0.2),
     ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0), ``terminate_on_success``
-    (True), ``render_mode``, ``calibration_error``.
+    (True), ``render_mode``, ``calibration_error``, ``dropout_prob``. Reset options:
+    ``start_px``, ``goal_px`` (above).
     """
 
     def __init__(

@@ -1,4 +1,4 @@
-"""MicroTrajectory-v0: the microgripper follows square, circle and sine references (5.2.3)."""
+"""MicroTrajectory-v0: the microgripper follows a named or own reference (thesis 5.2.3)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
     FollowsSchedule,
+    Trajectory,
     TrajectorySchedule,
     trajectory_schedule,
 )
@@ -32,10 +33,17 @@ class MicroTrajectoryTask(FollowsSchedule, MicroTask):
         super().__init__(zoom, zoom_schedule)
         self.schedule = schedule
 
+    reset_options = ("start_px",)
+
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         self.start(ctx, options)
-        offset = ctx.rng.uniform(-START_OFFSET_PX, START_OFFSET_PX, 2)
-        self.place_tip(ctx, self.schedule.target(0.0) + offset)
+        if "start_px" in options:
+            start = self.pixel_option("start_px", options["start_px"])
+        else:
+            start = self.schedule.target(0.0) + ctx.rng.uniform(
+                -START_OFFSET_PX, START_OFFSET_PX, 2
+            )
+        self.place_tip(ctx, start)
 
     def info(self, time_s: float) -> dict[str, Any]:
         return {**FollowsSchedule.info(self, time_s), **MicroTask.info(self, time_s)}
@@ -60,19 +68,27 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
 
     **References** (``uvs_gym.trajectories`` at 640x480): square of side 180 px, circle of
     radius 90 px, one 320 px period of a sine of amplitude 60 px, centred in the image (at 1X
-    a 90 px radius is 556 um; at 4X 139 um).
+    a 90 px radius is 556 um; at 4X 139 um); or one's own (N, 2) waypoints in px, a polyline
+    closed when its first and last points coincide. Any reference must stay 25 px inside the
+    image.
 
-    Arguments: ``zoom`` (1.0), ``trajectory`` ("square" | "circle" | "sine", default
-    "circle"), ``n_p`` (px per frame, default 1.0: 33 px/s), ``reference_size`` (px),
-    ``zoom_schedule`` (``[(time_s, zoom), ...]``), and the common ones: ``features``,
-    ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
-    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
+    **Start state**: the tip at rest within 3 px per axis of the reference's start (drawn from
+    the env's random generator); reset option ``start_px=(x, y)`` starts it at that pixel
+    instead, which must be 25 px inside the image at the initial zoom (ValueError otherwise).
+
+    Arguments: ``zoom`` (1.0), ``trajectory`` ("square" | "circle" | "sine", (N, 2) waypoints
+    in px, or a ``ReferencePath``; default "circle"), ``n_p`` (px per frame, default 1.0:
+    33 px/s), ``reference_size`` (px, named references only), ``zoom_schedule``
+    (``[(time_s, zoom), ...]``), and the common ones: ``features``, ``noise_px`` (0.2),
+    ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0), ``terminate_on_success``
+    (False), ``render_mode``, ``calibration_error``, ``dropout_prob``. Reset option:
+    ``start_px`` (above).
     """
 
     def __init__(
         self,
         zoom: float = 1.0,
-        trajectory: str = "circle",
+        trajectory: Trajectory = "circle",
         n_p: float = 1.0,
         reference_size: float | None = None,
         zoom_schedule: list[tuple[float, float]] | None = None,

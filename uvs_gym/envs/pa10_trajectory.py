@@ -1,4 +1,4 @@
-"""PA10Trajectory-v0: the PA10's tool point follows square, circle and sine references (5.1.2)."""
+"""PA10Trajectory-v0: the PA10's tool point follows a named or own reference (thesis 5.1.2)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
-from uvs_gym.envs.point import TrackedPoint
+from uvs_gym.envs.checks import check_joints, check_options
+from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
     FollowsSchedule,
+    Trajectory,
     TrajectorySchedule,
     trajectory_schedule,
 )
@@ -65,8 +67,10 @@ class PointTrajectoryTask(FollowsSchedule, Task):
         return self.scene.calibration(self.robot)
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
-        if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+        check_options(options, ("start_q",))
+        if "start_q" in options:
+            self._start_at(ctx, options["start_q"])
+            return
         start_q = XZ_START_Q[list(XZ_JOINTS)]
         self.robot.reset(ctx.data, start_q)
         ctx.kinematics()
@@ -76,6 +80,17 @@ class PointTrajectoryTask(FollowsSchedule, Task):
         pose = self.robot.planar_pose(start_q, body)
         pose[:2] += goal[[0, 2]] - self.point.world(ctx.data)[[0, 2]]
         self.robot.reset(ctx.data, self.robot.planar_ik(pose, body, start_q))
+
+    def _start_at(self, ctx: TaskContext, value: object) -> None:
+        """Start at rest at the actuated joint angles ``value`` (the ``start_q`` option)."""
+        q = check_joints("start_q", value, self.robot.limits, self.robot.axis_names)
+        self.robot.reset(ctx.data, q)
+        ctx.kinematics()
+        if self.true_features(ctx.data) is None:
+            raise ValueError(
+                f"start_q={q.tolist()} puts the marker out of view (it must be at least "
+                f"{WINDOW_PX // 2} px inside the image)"
+            )
 
     def start_tracking(self, ctx: TaskContext) -> None:
         self.point.start_tracking(ctx.image(), ctx.data)
@@ -106,7 +121,9 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
 
     **Start state**: the tool upright at the reference's start point (within 3 px per axis,
-    drawn from the env's random generator), at rest.
+    drawn from the env's random generator), at rest. Reset option ``start_q`` (joint 2, 4, 6
+    angles in rad) starts the arm at rest there instead; it must be within the joint limits and
+    keep the marker 25 px inside the image (ValueError otherwise).
 
     **Episode**: a 1 s lead-in at the start point, then one lap of the reference (to its end
     for the sine); then truncated. ``info["on_trajectory"]`` marks the frames of the lap (the
@@ -115,19 +132,24 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ``terminate_on_success`` (default False here).
 
     **References** (``uvs_gym.trajectories``, 320x240 defaults): square of side 90 px, circle of
-    radius 45 px, one period of a sine 160 px long with a 30 px amplitude, centred in the image.
-    ``error_m`` is the error in metres on the marker plane (about 1.9 mm per px at 1.88 m).
+    radius 45 px, one period of a sine 160 px long with a 30 px amplitude, centred in the image;
+    or one's own: (N, 2) waypoints in px, a polyline closed when its first and last points
+    coincide (``uvs_gym.trajectories.polyline``). Any reference must stay 25 px (half the
+    tracking window) inside the image. ``error_m`` is the error in metres on the marker plane
+    (about 1.9 mm per px at 1.88 m).
 
-    Arguments: ``trajectory`` ("square" | "circle" | "sine", default "circle"), ``n_p`` (px per
-    frame, default 1.0: 30 px/s), ``reference_size`` (px: the square's side, the circle's
-    radius or the sine's amplitude; default as above), and the common ones: ``features``,
-    ``noise_px`` (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
-    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``.
+    Arguments: ``trajectory`` ("square" | "circle" | "sine", (N, 2) waypoints in px, or a
+    ``ReferencePath``; default "circle"), ``n_p`` (px per frame, default 1.0: 30 px/s),
+    ``reference_size`` (px, named references only: the square's side, the circle's radius or
+    the sine's amplitude; default as above), and the common ones: ``features``, ``noise_px``
+    (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
+    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``, ``dropout_prob``.
+    Reset option: ``start_q`` (above).
     """
 
     def __init__(
         self,
-        trajectory: str = "circle",
+        trajectory: Trajectory = "circle",
         n_p: float = 1.0,
         reference_size: float | None = None,
         **kwargs: Any,

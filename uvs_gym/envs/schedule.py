@@ -5,13 +5,22 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.envs.checks import check_number
 from uvs_gym.envs.point import WINDOW_PX
-from uvs_gym.trajectories import REFERENCES, MidwayTargets, ReferencePath, reference_path
+from uvs_gym.trajectories import (
+    REFERENCES,
+    MidwayTargets,
+    ReferencePath,
+    check_fits,
+    polyline,
+    reference_path,
+)
 
 FloatArray = NDArray[np.float64]
+# a trajectory env's ``trajectory``: a reference's name, (N, 2) waypoints in px, or a path
+Trajectory = str | ArrayLike | ReferencePath
 
 
 class TrajectorySchedule:
@@ -58,22 +67,51 @@ LEAD_IN_S = 1.0  # the target waits at the start point this long before it moves
 START_OFFSET_PX = 3.0  # the tracked point starts within this many px (per axis) of the start
 
 
+def reference_of(
+    trajectory: Trajectory, reference_size: float | None, width: int, height: int
+) -> ReferencePath:
+    """The reference a trajectory env's ``trajectory`` argument names, checked: a known name
+    (sized by ``reference_size``), an (N, 2) array-like of waypoints in px
+    (:func:`uvs_gym.trajectories.polyline`) or a :class:`ReferencePath`, staying half a
+    tracking window (25 px) inside the ``width`` x ``height`` image."""
+    if isinstance(trajectory, str):
+        if trajectory not in REFERENCES:
+            raise ValueError(
+                f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES} or give "
+                "(N, 2) waypoints in px"
+            )
+        if reference_size is not None:
+            check_number("reference_size", reference_size, 0.0, strict=True)
+        path = reference_path(trajectory, width=width, height=height, size=reference_size)
+    else:
+        if reference_size is not None:
+            raise ValueError(
+                "reference_size sizes the named references only; scale the waypoints of "
+                "trajectory= instead"
+            )
+        try:
+            path = trajectory if isinstance(trajectory, ReferencePath) else polyline(trajectory)
+        except ValueError as error:
+            raise ValueError(f"trajectory: {error}") from None
+    try:  # half the tracking window: the tracker's window must stay in the image
+        check_fits(path, width, height, margin=WINDOW_PX / 2)
+    except ValueError as error:
+        raise ValueError(f"trajectory: {error}") from None
+    return path
+
+
 def trajectory_schedule(
-    trajectory: str, n_p: float, reference_size: float | None, width: int, height: int, fps: float
+    trajectory: Trajectory,
+    n_p: float,
+    reference_size: float | None,
+    width: int,
+    height: int,
+    fps: float,
 ) -> TrajectorySchedule:
-    """The schedule of a trajectory env's arguments, checked: a known reference, ``n_p`` > 0,
-    a reference that stays half a tracking window (25 px) inside the image."""
-    if trajectory not in REFERENCES:
-        raise ValueError(f"trajectory={trajectory!r} is not valid; choose one of {REFERENCES}")
+    """The schedule of a trajectory env's arguments, checked: a valid reference
+    (:func:`reference_of`) and ``n_p`` > 0."""
     check_number("n_p", n_p, 0.0, strict=True)
-    if reference_size is not None:
-        check_number("reference_size", reference_size, 0.0, strict=True)
-    path = reference_path(trajectory, width=width, height=height, size=reference_size)
-    if not path.fits(width, height, margin=WINDOW_PX / 2):
-        raise ValueError(
-            f"{trajectory} reference of bounds {np.round(path.bounds(), 1).tolist()} px comes "
-            f"closer than {WINDOW_PX // 2} px (half the tracking window) to the image border"
-        )
+    path = reference_of(trajectory, reference_size, width, height)
     return TrajectorySchedule(path, float(n_p), fps, round(LEAD_IN_S * fps))
 
 

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.checks import check_joints, check_options
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10Scene, Plate, build_pa10_scene
@@ -30,6 +31,7 @@ TEACH_MARGIN_PX = 8.0  # the taught pose keeps the whole shape this far inside t
 # of noise: the noise of 6 features seen through 3 joints), which no controller can remove.
 TEACH_FRAMES = 30
 LOST_MARGIN_PX = 1.0  # features are lost once the outline comes this close to the border
+RESET_OPTIONS = ("start_q", "goal_q", "teach_motion")
 
 
 class ShapeAlignTask(Task):
@@ -129,20 +131,42 @@ class ShapeAlignTask(Task):
         return self._desired, self._true_desired
 
     # -- reset: teach by showing ------------------------------------------------------------
-    def taught_pose(self, motion: FloatArray) -> FloatArray:
-        """Actuated joint angles after moving the plate from the start pose with the screw
-        (V_x, V_z, Omega_y) = motion[:3] in the robot frame for motion[3] seconds (thesis
-        5.1.1): the plate centre moves by V t and turns by Omega_y t about the robot y axis."""
-        start = START_Q[list(ACTUATED)]
+    def taught_pose(self, motion: FloatArray, start: FloatArray | None = None) -> FloatArray:
+        """Actuated joint angles after moving the plate from the start pose (``start``, default
+        the centred one) with the screw (V_x, V_z, Omega_y) = motion[:3] in the robot frame for
+        motion[3] seconds (thesis 5.1.1): the plate centre moves by V t and turns by Omega_y t
+        about the robot y axis."""
+        start = START_Q[list(ACTUATED)] if start is None else start
         body = self.scene.plate_body
         target = self.robot.planar_pose(start, body) + motion[:3] * motion[3]
         return self.robot.planar_ik(target, body, start)
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
-        unknown = set(options) - {"teach_motion"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: ['teach_motion']")
-        given = options.get("teach_motion")
+        check_options(options, RESET_OPTIONS)
+        if "goal_q" in options and "teach_motion" in options:
+            raise ValueError("reset options goal_q and teach_motion both set the goal: give one")
+        limits, joints = self.robot.limits, self.robot.axis_names
+        start = START_Q[list(ACTUATED)]
+        if "start_q" in options:
+            start = check_joints("start_q", options["start_q"], limits, joints)
+            self.robot.reset(ctx.data, start)
+            ctx.kinematics()
+            if self.true_features(ctx.data) is None:
+                raise ValueError(f"start_q={start.tolist()} takes the shape out of view")
+        if "goal_q" in options:
+            goal = check_joints("goal_q", options["goal_q"], limits, joints)
+            if not self._teach(ctx, goal):
+                raise ValueError(
+                    f"goal_q={goal.tolist()} does not keep the shape {TEACH_MARGIN_PX:g} px "
+                    "inside the image"
+                )
+        else:
+            self._teach_by_motion(ctx, options.get("teach_motion"), start)
+        self.robot.reset(ctx.data, start)
+
+    def _teach_by_motion(self, ctx: TaskContext, given: object, start: FloatArray) -> None:
+        """Teach s* at the pose a motion from ``start`` reaches: ``given`` (V_x, V_z, Omega_y,
+        seconds) or, if None, random ones until a pose keeps the shape in view."""
         for _ in range(100):
             if given is None:
                 v = ctx.rng.uniform(-TEACH_V_MAX, TEACH_V_MAX)
@@ -151,18 +175,15 @@ class ShapeAlignTask(Task):
                 motion = np.asarray(given, dtype=float)
                 if motion.shape != (4,) or not np.all(np.isfinite(motion)) or motion[3] <= 0:
                     raise ValueError("teach_motion must be finite (V_x, V_z, Omega_y, seconds > 0)")
-            if self._teach(ctx, motion):
-                break
+            if self._teach(ctx, self.taught_pose(motion, start)):
+                return
             if given is not None:
                 raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
-        else:
-            raise RuntimeError("no taught pose keeps the shape in view")
-        self.robot.reset(ctx.data, START_Q[list(ACTUATED)])
+        raise RuntimeError("no taught pose keeps the shape in view")
 
-    def _teach(self, ctx: TaskContext, motion: FloatArray) -> bool:
-        """Move to the taught pose, record s* there (the mean of ``TEACH_FRAMES`` noisy
+    def _teach(self, ctx: TaskContext, q: FloatArray) -> bool:
+        """Move to the taught pose ``q``, record s* there (the mean of ``TEACH_FRAMES`` noisy
         measurements, 1 s of camera frames); False if it is not a valid pose."""
-        q = self.taught_pose(motion)
         if np.any(np.abs(q) > self.robot.limits):
             return False
         self.robot.reset(ctx.data, q)
@@ -200,13 +221,18 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
 
     **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
 
-    **Start state**: joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred.
+    **Start state**: joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred; reset
+    option ``start_q`` (joint 2, 4, 6 angles in rad) starts there instead (within the joint
+    limits, the shape in view; ValueError otherwise).
 
     **Goal** (teach-by-showing, thesis 5.1.1): from the start pose the plate moves with random
     V_x in +/-0.06 m/s, V_z in +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s (poses
     that leave the shape less than 8 px inside the image are redrawn); s* is measured there by
     the env's own feature route (the camera pipeline in pixel mode; in model mode the mean of
-    30 noisy frames, 1 s of teaching) and the arm returns.
+    30 noisy frames, 1 s of teaching) and the arm returns to the start. Reset options fix the
+    taught pose: ``goal_q`` (joint 2, 4, 6 angles in rad; within the joint limits, the shape
+    8 px inside the image) or ``teach_motion=(V_x, V_z, Omega_y, seconds)`` (from the start),
+    not both.
 
     **Episode end**: terminated on success when ``terminate_on_success`` (true error below
     ``success_px``) or when the shape leaves the image (``info["features_lost"]``); truncated
@@ -218,8 +244,8 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
 
     Arguments: ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
     ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),
-    ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0).
-    Reset option: ``teach_motion=(V_x, V_z, Omega_y, seconds)`` fixes the taught motion.
+    ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0),
+    ``dropout_prob`` (0.0). Reset options: ``start_q``, ``goal_q``, ``teach_motion`` (above).
     """
 
     def __init__(self, **kwargs: Any) -> None:
