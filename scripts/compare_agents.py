@@ -13,6 +13,8 @@ calibration-error rows aside: only IBVS reads the calibration.
     python scripts/compare_agents.py --features pixels --seeds 0 1 2 --out results/pixels
     python scripts/compare_agents.py --ray                # each episode a task on local Ray
     python scripts/compare_agents.py --ray auto           # ... on the running Ray cluster
+    python scripts/compare_agents.py --tasks pa10-trajectory --reference circle \
+        "triangle=110,70;210,70;160,170;110,70"   # own references (px) on the trajectory tables
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from agents.factory import AGENT_NAMES, STUDY_AGENTS
 from agents.jsonio import dumps
 from agents.study.execute import run_all
 from agents.study.figures import all_figures
-from agents.study.plan import TASKS, build_plan
+from agents.study.plan import TASKS, build_plan, check_references, parse_reference
 from agents.study.report import markdown, tables
 from agents.study.summary import summarize
 
@@ -63,6 +65,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--features", choices=("model", "pixels"), default="model")
     parser.add_argument(
+        "--reference",
+        nargs="+",
+        metavar="REF",
+        help="the trajectory tables' references instead of square, circle, sine: a name, or "
+        "NAME=x1,y1;x2,y2;... waypoints in px (quote it; closed when the first and last "
+        "coincide), which must fit every trajectory task's image 25 px inside its border",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
         default=min(2, os.cpu_count() or 1),
@@ -78,6 +88,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.workers < 1:
         parser.error("--workers must be >= 1")
     check_ray_option(parser, args.ray)
+    if args.reference:
+        try:
+            args.reference = [parse_reference(spec) for spec in args.reference]
+            check_references(args.reference, args.tasks)
+        except ValueError as error:
+            parser.error(f"--reference: {error}")
     return args
 
 
@@ -94,7 +110,9 @@ def versions() -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4])
-    runs = build_plan(tuple(args.tasks), tuple(args.agents), args.features, quick=args.quick)
+    runs = build_plan(
+        tuple(args.tasks), tuple(args.agents), args.features, args.quick, args.reference
+    )
     start = time.perf_counter()
     with tqdm(total=len(runs) * len(seeds), desc="episodes", unit="ep") as bar:
         results = run_all(runs, seeds, args.workers, bar.update, ray_address=args.ray)

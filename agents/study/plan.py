@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
+
+import uvs_gym  # noqa: F401 (registers the ids)
 from agents.factory import AGENT_NAMES, STUDY_AGENTS, THESIS_VARIANTS
 
 TASKS = (
@@ -17,6 +21,12 @@ TASKS = (
     "speed",  # PA10 circle accuracy against the target speed n_p x fps
 )
 PATHS = ("square", "circle", "sine")
+TRAJECTORY_TABLES = {  # the trajectory tasks whose references can be chosen
+    "pa10-trajectory": "uvs_gym/PA10Trajectory-v0",
+    "micro-trajectory": "uvs_gym/MicroTrajectory-v0",
+}
+# (name, the envs' ``trajectory``): a named reference, or waypoints in px
+Reference = tuple[str, str | list[list[float]]]
 ZOOMS = (1.0, 4.0)
 ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
 ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
@@ -35,10 +45,12 @@ class Run:
     key: Any = None  # the thesis lookup key: trajectory name, zoom, (zoom, trajectory)
     max_episode_steps: int | None = None
     agent_params: dict[str, Any] = field(default_factory=dict)
+    reference: str | None = None  # the name of the reference of a trajectory-table run
 
     @property
     def label(self) -> str:
-        args = ", ".join(f"{k}={v}" for k, v in self.env_kwargs.items())
+        named = {"trajectory": self.reference} if self.reference else {}  # not the waypoints
+        args = ", ".join(f"{k}={v}" for k, v in {**self.env_kwargs, **named}.items())
         return f"{self.task} [{args}] {self.agent} ({self.condition})"
 
 
@@ -55,22 +67,68 @@ CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
+def parse_reference(spec: str) -> Reference:
+    """A reference of the command line: a named one (``"circle"``) or ``NAME=x1,y1;x2,y2;...``,
+    waypoints in px (a polyline, closed when the first and last points coincide)."""
+    if spec in PATHS:
+        return spec, spec
+    name, sep, text = spec.partition("=")
+    name = name.strip()
+    if not sep or not name or name in PATHS:
+        raise ValueError(
+            f"reference {spec!r} must be one of {', '.join(PATHS)} or NAME=x1,y1;x2,y2;... "
+            "(waypoints in px; NAME not a named reference's)"
+        )
+    try:
+        points = [[float(v) for v in point.split(",")] for point in text.split(";") if point]
+    except ValueError:
+        raise ValueError(f"reference {name!r}: waypoints {text!r} are not numbers") from None
+    if len(points) < 2 or any(len(point) != 2 for point in points):
+        raise ValueError(
+            f"reference {name!r}: give at least 2 waypoints as x,y pairs, got {text!r}"
+        )
+    return name, points
+
+
+def check_references(references: Sequence[Reference], tasks: Sequence[str]) -> None:
+    """ValueError unless the references have distinct names and each is a valid ``trajectory``
+    of every trajectory task in ``tasks`` (the env checks it fits its image)."""
+    if not any(task in TRAJECTORY_TABLES for task in tasks):
+        raise ValueError(f"references are for the tasks {list(TRAJECTORY_TABLES)}; none is chosen")
+    names = [name for name, _ in references]
+    if len(set(names)) != len(names):
+        raise ValueError(f"reference names must be distinct, got {names}")
+    for task, env_id in TRAJECTORY_TABLES.items():
+        for name, trajectory in references if task in tasks else ():
+            try:
+                gym.make(env_id, trajectory=trajectory).close()
+            except ValueError as error:
+                raise ValueError(f"reference {name!r} on {task}: {error}") from None
+
+
 def build_plan(
     tasks: tuple[str, ...] = TASKS,
     agents: tuple[str, ...] = STUDY_AGENTS,
     features: str = "model",
     quick: bool = False,
+    references: Sequence[Reference] | None = None,
 ) -> list[Run]:
     """The study's runs. ``quick``: one trajectory per family, a short step response and two
     robustness conditions (for tests and a first look). On the trajectory tables each law in
-    ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it."""
+    ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it.
+    ``references`` (from :func:`parse_reference`) replace the trajectory tables' references
+    (default: square, circle, sine; quick: circle); the speed sweep keeps the circle."""
     bad = [t for t in tasks if t not in TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; valid: {list(TASKS)}")
     bad = [a for a in agents if a not in AGENT_NAMES]
     if bad:
         raise ValueError(f"unknown agent(s) {bad}; valid: {list(AGENT_NAMES)}")
-    paths = ("circle",) if quick else PATHS
+    if references is None:
+        paths: Sequence[Reference] = [(p, p) for p in (("circle",) if quick else PATHS)]
+    else:
+        check_references(references, tasks)
+        paths = references
     fast = {"n_p": 4.0} if quick else {}
     base: dict[str, Any] = {"features": features, "terminate_on_success": False}
     runs: list[Run] = []
@@ -92,13 +150,14 @@ def build_plan(
             max_episode_steps=90 if quick else ALIGN_STEPS,
         )
     if "pa10-trajectory" in tasks:
-        for path in paths:
+        for name, path in paths:
             add(
                 "pa10-trajectory",
                 "uvs_gym/PA10Trajectory-v0",
                 {"trajectory": path, **fast},
                 "trajectory",
-                key=path,
+                key=name,
+                reference=name,
             )
     if "micro-position" in tasks:
         for zoom in ZOOMS:
@@ -112,13 +171,14 @@ def build_plan(
             )
     if "micro-trajectory" in tasks:
         for zoom in ZOOMS:
-            for path in paths:
+            for name, path in paths:
                 add(
                     "micro-trajectory",
                     "uvs_gym/MicroTrajectory-v0",
                     {"zoom": zoom, "trajectory": path, **fast},
                     "trajectory",
-                    key=(zoom, path),
+                    key=(zoom, name),
+                    reference=name,
                 )
     if "zoom-change" in tasks:
         add(

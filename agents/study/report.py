@@ -83,13 +83,18 @@ def shape_align_table(rows: list[Row]) -> str:
     )
 
 
+def _reference(r: Row) -> str:
+    """The name of a trajectory row's reference (custom ones are waypoints in ``env_kwargs``)."""
+    return str(r.get("reference") or r["env_kwargs"]["trajectory"])
+
+
 def pa10_trajectory_table(rows: list[Row]) -> str:
     lines = []
     for r in _rows(rows, "pa10-trajectory"):
         alt = (r.get("thesis") or {}).get("alt") or {}
         lines.append(
             [
-                r["env_kwargs"]["trajectory"],
+                _reference(r),
                 r["agent"],
                 _cell(r, "accuracy_px"),
                 _cell(r, "precision_px"),
@@ -159,7 +164,7 @@ def micro_trajectory_table(rows: list[Row]) -> str:
     lines = [
         [
             _f(r["env_kwargs"]["zoom"], 0) + "X",
-            r["env_kwargs"]["trajectory"],
+            _reference(r),
             r["agent"],
             _cell(r, "accuracy_m", 2, 1e6),
             _cell(r, "precision_m", 2, 1e6),

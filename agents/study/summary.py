@@ -141,6 +141,7 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         },
         "agent": run.agent,
         "condition": run.condition,
+        "reference": run.reference,  # the trajectory tables' reference, by name
         "seeds": [ep.seed for ep in episodes],
         "success_rate": float(np.mean([p["success"] for p in per])) if per else 0.0,
         "accuracy_px": _mean([p.get("accuracy_px") for p in per]),
