@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import uvs_gym
-from uvs_gym.vision import bitangents, shape_contour
+from uvs_gym.vision import bitangents, draw_features, midpoints, shape_contour
 
 gym.register_envs(uvs_gym)
 
@@ -30,22 +30,14 @@ gym.register_envs(uvs_gym)
 def annotate(
     image: NDArray[np.uint8], desired: NDArray[np.float64], title: str
 ) -> NDArray[np.uint8]:
-    """The camera image, 2x enlarged, with bitangents, midpoints and targets drawn on it."""
-    scale = 2
-    out = cv2.resize(image[:, :, ::-1], None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    """The raw camera image, 2x enlarged, with the bitangents detected on it, their midpoints
+    and the numbered targets drawn (``uvs_gym.vision.draw_features``), titled; BGR for OpenCV."""
     contour = shape_contour(image)
-    if contour is not None:
-        for a, b in bitangents(contour):
-            cv2.line(out, tuple(np.int32(a * scale)), tuple(np.int32(b * scale)), (255, 120, 0), 1)
-            mid = (a + b) / 2 * scale
-            cv2.circle(out, tuple(np.int32(mid)), 4, (0, 200, 0), -1)
-    for i, p in enumerate(desired.reshape(-1, 2) * scale):
-        cv2.drawMarker(out, tuple(np.int32(p)), (0, 0, 255), cv2.MARKER_CROSS, 14, 2)
-        cv2.putText(
-            out, str(i + 1), tuple(np.int32(p + 8)), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1
-        )
+    segments = None if contour is None else bitangents(contour)
+    features = None if segments is None else midpoints(segments)
+    out = draw_features(image, features, desired, segments, scale=2, numbered=True)
     cv2.putText(out, title, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
-    return out
+    return out[:, :, ::-1]
 
 
 def main() -> None:
@@ -60,6 +52,7 @@ def main() -> None:
         "uvs_gym/PA10ShapeAlign-v0",
         features="pixels",
         render_mode="rgb_array",
+        render_overlay=False,  # annotate draws what the vision pipeline finds on the raw image
         terminate_on_success=False,
     )
     obs, info = env.reset(seed=args.seed)

@@ -75,7 +75,7 @@ def test_calibration_error_perturbs_what_ibvs_reads() -> None:
 def test_projection_matches_rendering() -> None:
     """The plate's outline projected with the Calibration numbers covers the pixels the
     renderer shows dark: their centroids agree within 0.5 px (thesis 5.1.1 camera)."""
-    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env = gym.make(ENV_ID, render_mode="rgb_array", render_overlay=False)
     env.reset(seed=1)
     u = env.unwrapped
     for action in ([0.0, 0.0, 0.0], [0.05, -0.1, 0.3]):

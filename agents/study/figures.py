@@ -154,7 +154,7 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
         kwargs = dict(run.env_kwargs)
         if run.max_episode_steps is not None:
             kwargs["max_episode_steps"] = run.max_episode_steps
-        env = gym.make(run.env_id, render_mode="rgb_array", **kwargs)
+        env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **kwargs)
         env.reset(seed=ep.seed)
         start = env.render()
         again = run_episode(env, make(run.agent, env, **run.agent_params), ep.seed)

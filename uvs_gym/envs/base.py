@@ -21,15 +21,18 @@ from numpy.typing import NDArray
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.checks import check_number
 from uvs_gym.envs.task import Reading, Task, TaskContext
+from uvs_gym.envs.view import RENDER_CAMERAS, SCENE_VIEW_SIZE, Window, check_render_size
 from uvs_gym.profile import ServoingProfile
 from uvs_gym.sim.camera import CameraRenderer
+from uvs_gym.sim.scene import SCENE_CAMERA, VIEW_GROUP
+from uvs_gym.vision import draw_features
 
 FloatArray = NDArray[np.float64]
 
 FEATURE_MODES = ("model", "pixels")
 LIMIT_SLACK = 0.05  # fraction beyond the axis limits that the observation space allows
 REWARD_TYPES = ("dense", "sparse")
-RENDER_MODES = ("rgb_array", "depth_array")
+RENDER_MODES = ("human", "rgb_array", "depth_array")
 
 
 class Robot(Protocol):
@@ -69,6 +72,9 @@ COMMON_KWARGS = (
     "success_px",
     "terminate_on_success",
     "render_mode",
+    "render_camera",
+    "render_overlay",
+    "render_size",
     "calibration_error",
     "dropout_prob",
 )
@@ -121,9 +127,23 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     Common keyword arguments (every ID takes them): ``features`` ("model" | "pixels"), ``noise_px``,
     ``latency_frames``, ``reward_type`` ("dense" | "sparse"), ``success_px``,
-    ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array"),
+    ``terminate_on_success``, ``render_mode`` (None | "human" | "rgb_array" | "depth_array"),
+    ``render_camera``, ``render_overlay``, ``render_size`` (the view, below),
     ``calibration_error`` and ``dropout_prob`` (the chance that a frame's measurement is
     dropped: ``info["features_valid"]`` False, the last valid features held, not lost).
+
+    Views (options of ``render`` only: the features never see them; in pixel mode they come
+    from the raw ``camera_image()``):
+
+    - ``render_camera="sensor"`` (default): the camera the features come from, at its size;
+      with ``render_overlay`` (default True) the latest measured features s are drawn as green
+      dots, the goal s* as red crosses and a shape's bitangents as blue lines, on a copy.
+    - ``render_camera="scene"``: a third-person view of the robot, the camera or microscope,
+      the plate or gripper and, with ``render_overlay``, the goal as red spheres on the
+      features' plane; ``render_size=(W, H)`` sets its size (default 480x360).
+    - ``render_mode="human"`` shows the view in a window at every reset and step (a
+      RuntimeError at construction where no window can open); "depth_array" gives the chosen
+      camera's depth in metres (a depth map has no overlay).
     """
 
     # render_fps is the camera rate, set per instance from the scene (``__init__``)
@@ -144,6 +164,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         success_px: float = 1.0,
         terminate_on_success: bool = True,
         render_mode: str | None = None,
+        render_camera: str = "sensor",
+        render_overlay: bool = True,
+        render_size: tuple[int, int] = SCENE_VIEW_SIZE,
         calibration_error: float = 0.0,
         dropout_prob: float = 0.0,
     ) -> None:
@@ -151,6 +174,9 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         _check_choice("reward_type", reward_type, REWARD_TYPES)
         _check_choice("render_mode", render_mode, (None, *RENDER_MODES))
         _check_choice("terminate_on_success", terminate_on_success, (True, False))
+        _check_choice("render_camera", render_camera, RENDER_CAMERAS)
+        _check_choice("render_overlay", render_overlay, (True, False))
+        view_size = check_render_size(render_size)
         check_number("noise_px", noise_px, 0.0)
         check_number("latency_frames", latency_frames, 0, integer=True)
         check_number("success_px", success_px, 0.0, strict=True)
@@ -171,10 +197,20 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.success_px = float(success_px)
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
+        self.render_camera = render_camera
+        self.render_overlay = bool(render_overlay)
+        self.render_size = view_size
         self.calibration_error = float(calibration_error)
         self.dropout_prob = float(dropout_prob)
         self.metadata = {**self.metadata, "render_fps": float(camera_fps)}
         self._renderer = CameraRenderer(model, camera.name, camera.width, camera.height)
+        offscreen = model.vis.global_  # the framebuffer must hold the scene view
+        offscreen.offwidth = max(offscreen.offwidth, view_size[0])
+        offscreen.offheight = max(offscreen.offheight, view_size[1])
+        self._scene_renderer = CameraRenderer(
+            model, SCENE_CAMERA, *view_size, groups=(0, 1, 2, VIEW_GROUP)
+        )
+        self._window = Window(type(self).__name__) if render_mode == "human" else None
         self._frame: NDArray[np.uint8] | None = None  # the image of the current state, if any
         self._kinematics_current = False  # xpos, xmat... match qpos (one pass per frame)
         self._ctx = self._context()
@@ -319,6 +355,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         for _ in range(self.latency_frames + 1):
             self._history.append((measured, True))
         obs, info = self._result(measured, true, True, False, False)
+        self._show()
         return obs, info
 
     def step(
@@ -349,6 +386,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         reward = float(self._reward(info["error_px"]))
         terminated = lost or (self.terminate_on_success and info["is_success"])
         truncated = not terminated and self.task.truncated(info["time_s"])
+        self._show()
         return obs, reward, bool(terminated), truncated, info
 
     def _result(
@@ -391,12 +429,40 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         return -distance
 
     def render(self) -> NDArray[Any] | None:
+        """The view of ``render_camera`` (class docstring): RGB (H, W, 3) uint8 in
+        "rgb_array" mode, depth (H, W) float32 in m in "depth_array" mode; None in "human"
+        mode (the window shows it) and without a render mode."""
         if self.render_mode == "rgb_array":
-            return self.camera_image().copy()
+            return self.view(self.render_camera, self.render_overlay)
         if self.render_mode == "depth_array":
             self._kinematics()
-            return self._renderer.depth(self.data).copy()
+            renderer = self._renderer if self.render_camera == "sensor" else self._scene_renderer
+            return renderer.depth(self.data).copy()
+        if self.render_mode == "human":
+            self._show()
         return None
+
+    def view(self, camera: str = "sensor", overlay: bool = True) -> NDArray[np.uint8]:
+        """An RGB view of the current state from ``camera`` ("sensor" | "scene"), with or
+        without its ``overlay``, whatever ``render_mode`` is: a new array each call."""
+        _check_choice("camera", camera, RENDER_CAMERAS)
+        _check_choice("overlay", overlay, (True, False))
+        marked = overlay and bool(self._history)  # nothing to mark before the first reset
+        desired = self.task.desired(float(self.data.time))[0] if marked else None
+        if camera == "sensor":
+            image = self.camera_image()
+            if desired is None:
+                return image.copy()
+            segments = self.task.segments(self.data)
+            return draw_features(image, self._last_valid, desired, segments)
+        self._kinematics()
+        goal = None if desired is None else self.task.goal_points(self.data, desired)
+        return self._scene_renderer.rgb(self.data, goal)
+
+    def _show(self) -> None:
+        """Show the view in the window of ``render_mode="human"``."""
+        if self._window is not None:
+            self._window.show(self.view(self.render_camera, self.render_overlay))
 
     def true_jacobian(self) -> FloatArray:
         """The true composite Jacobian ds/dq at the current state (an oracle, eq. 3.4)."""
@@ -408,4 +474,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         """Release the renderers. Closing twice is harmless; ``reset`` makes the env usable
         again (renderers are re-created when needed)."""
         self._renderer.close()
+        self._scene_renderer.close()
+        if self._window is not None:
+            self._window.close()
         self._closed = True

@@ -134,6 +134,9 @@ class MicroTask(Task):
     def metres_per_pixel(self, data: mujoco.MjData) -> float:
         return self.camera.pixel_size
 
+    def goal_points(self, data: mujoco.MjData, desired: FloatArray) -> FloatArray:
+        return self.point.on_plane(data, desired)
+
     def info(self, time_s: float) -> dict[str, Any]:
         return {"zoom": self.camera.zoom}
 

@@ -82,9 +82,10 @@ class PointTrajectoryTask(FollowsSchedule, Task):
 
     def _point_at_pixel(self, data: mujoco.MjData, pixel: FloatArray) -> FloatArray:
         """The world point at the marker's depth that projects onto ``pixel``."""
-        depth = self.camera.R[2] @ self.point.world(data) + self.camera.t[2]
-        ray = np.linalg.solve(self.camera.K, [*pixel, 1.0]) * depth
-        return self.camera.R.T @ (ray - self.camera.t)
+        return self.point.on_plane(data, pixel)[0]
+
+    def goal_points(self, data: mujoco.MjData, desired: FloatArray) -> FloatArray:
+        return self.point.on_plane(data, desired)
 
 
 class PA10TrajectoryEnv(ServoEnv, EzPickle):

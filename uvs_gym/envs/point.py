@@ -24,6 +24,8 @@ class Projector(Protocol):
 
     def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool: ...
 
+    def backproject(self, pixels: FloatArray, through: FloatArray) -> FloatArray: ...
+
 
 class TrackedPoint:
     """One image point: the projection of ``local`` (a point of ``body``) through the true
@@ -46,6 +48,11 @@ class TrackedPoint:
     def world(self, data: mujoco.MjData) -> FloatArray:
         """The point in the world frame, (3,)."""
         return self._world(data)[0]
+
+    def on_plane(self, data: mujoco.MjData, pixels: FloatArray) -> FloatArray:
+        """The world points (N, 3) imaged at ``pixels`` (flat or (N, 2)) at the point's
+        depth."""
+        return self.camera.backproject(np.reshape(pixels, (-1, 2)), self.world(data))
 
     def true(self, data: mujoco.MjData) -> FloatArray | None:
         pixel = self.camera.project(self._world(data))

@@ -118,6 +118,14 @@ class ShapeAlignTask(Task):
         tangent_jac = np.array(rows)  # (2k, 2, n)
         return (0.5 * (tangent_jac[0::2] + tangent_jac[1::2])).reshape(self.n_features, -1)
 
+    def segments(self, data: mujoco.MjData) -> FloatArray:
+        """The bitangents of the plate's true pose: its tangent points projected, paired."""
+        return self.camera.project(self._to_world(data, self._tangents)).reshape(-1, 2, 2)
+
+    def goal_points(self, data: mujoco.MjData, desired: FloatArray) -> FloatArray:
+        front = self._to_world(data, self._tangents[:1])[0]  # a point of the plate's face
+        return self.camera.backproject(desired.reshape(-1, 2), front)
+
     def metres_per_pixel(self, data: mujoco.MjData) -> float:
         depth = self.camera.R[2] @ data.xpos[self.scene.plate_body] + self.camera.t[2]
         return float(depth / self.camera.K[0, 0])

@@ -111,6 +111,16 @@ class Task(ABC):
     def rescale_tracking(self, ctx: TaskContext, ratio: float) -> None:  # noqa: B027
         """Pixel mode, after the optics scaled the view by ``ratio``: follow the feature."""
 
+    def goal_points(self, data: mujoco.MjData, desired: FloatArray) -> FloatArray | None:
+        """World points (N, 3) imaged at the goal ``desired`` (px), on the features' plane
+        (the scene view marks them); None when there is nothing to mark."""
+        return None
+
+    def segments(self, data: mujoco.MjData) -> FloatArray | None:
+        """Line segments (K, 2, 2) in px that the sensor view draws with the features (a
+        shape's bitangents); None when the features have none."""
+        return None
+
     def truncated(self, time_s: float) -> bool:
         """True once the task's time is up (a trajectory's lap); the registered step limit
         truncates the others."""

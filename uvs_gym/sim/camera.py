@@ -24,6 +24,13 @@ FloatArray = NDArray[np.float64]
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 
 
+def _mujoco_camera_quat(R: FloatArray) -> FloatArray:
+    """The quaternion of a MuJoCo camera whose OpenCV axes are ``R`` (world -> camera)."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, (R.T @ _CV_FROM_MJ).ravel())
+    return quat
+
+
 @dataclass(frozen=True)
 class PinholeCamera:
     """A fixed pinhole camera: ``p_cam = R p_world + t`` (OpenCV camera axes), intrinsics K."""
@@ -64,11 +71,21 @@ class PinholeCamera:
         d_cam = np.array([[fx / Z, 0.0, -fx * X / Z**2], [0.0, fy / Z, -fy * Y / Z**2]])
         return d_cam @ self.R
 
+    @property
+    def quat(self) -> FloatArray:
+        """The MuJoCo camera frame's orientation in the world frame (a quaternion)."""
+        return _mujoco_camera_quat(self.R)
+
+    def backproject(self, pixels: FloatArray, through: FloatArray) -> FloatArray:
+        """The world points (N, 3) imaged at ``pixels`` (N, 2) at the depth of the world point
+        ``through``."""
+        depth = self.R[2] @ through + self.t[2]
+        rays = [np.linalg.solve(self.K, [*pixel, 1.0]) * depth for pixel in pixels]
+        return np.array([self.R.T @ (ray - self.t) for ray in rays]).reshape(-1, 3)
+
     def add_to(self, spec: mujoco.MjSpec) -> None:
         """Add this camera to a model spec, with sensor size, focal and principal in pixels."""
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, (self.R.T @ _CV_FROM_MJ).ravel())  # MuJoCo camera -> world
-        cam = spec.worldbody.add_camera(name=self.name, pos=self.position, quat=quat)
+        cam = spec.worldbody.add_camera(name=self.name, pos=self.position, quat=self.quat)
         cam.resolution = [self.width, self.height]
         cam.sensor_size = [
             self.width * 1e-3,
@@ -165,9 +182,14 @@ class MicroscopeCamera:
         return inside_image(pixels, self.width, self.height, margin)
 
     def _quat(self) -> FloatArray:
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, (self.R.T @ _CV_FROM_MJ).ravel())  # MuJoCo camera -> world
-        return quat
+        return _mujoco_camera_quat(self.R)
+
+    def backproject(self, pixels: FloatArray, through: FloatArray) -> FloatArray:
+        """The world points (N, 3) imaged at ``pixels`` (N, 2) on the plane through the world
+        point ``through`` square to the optical axis (orthographic: depth only clips)."""
+        xy = (pixels - self.principal) * self.pixel_size
+        depth = self.R[2] @ through
+        return np.column_stack([xy, np.full(len(xy), depth)]) @ self.R
 
     def add_to(self, spec: mujoco.MjSpec) -> None:
         """Add the camera (orthographic; fovy is then the view height in metres)."""
@@ -185,31 +207,74 @@ class MicroscopeCamera:
         model.cam_quat[cam] = self._quat()
 
 
-class CameraRenderer:
-    """Renders one named camera of a model (RGB or depth), created lazily and closable."""
+MARKER_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
+MARKER_VIEW_FRACTION = 0.012  # a marker's radius, as a fraction of the view height at its depth
 
-    def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int) -> None:
+
+class CameraRenderer:
+    """Renders one named camera of a model (RGB or depth), created lazily and closable.
+
+    ``groups``: the geom groups drawn (MuJoCo's default, 0-2, when None); ``rgb`` can add
+    marker spheres (drawn, not simulated) at world points.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        camera: str,
+        width: int,
+        height: int,
+        groups: tuple[int, ...] | None = None,
+    ) -> None:
         self._model = model
         self._camera = camera
         self._size = (height, width)
         self._renderer: mujoco.Renderer | None = None
         self._depth: mujoco.Renderer | None = None
+        self._option = mujoco.MjvOption()
+        if groups is not None:
+            shown = [int(g in groups) for g in range(len(self._option.geomgroup))]
+            self._option.geomgroup[:] = shown
 
-    def rgb(self, data: mujoco.MjData) -> NDArray[np.uint8]:
-        """The camera image, (H, W, 3) uint8, of ``data`` whose kinematics are current."""
+    def _update(self, renderer: mujoco.Renderer, data: mujoco.MjData) -> None:
+        mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
+        renderer.update_scene(data, self._camera, scene_option=self._option)
+
+    def rgb(self, data: mujoco.MjData, markers: FloatArray | None = None) -> NDArray[np.uint8]:
+        """The camera image, (H, W, 3) uint8, of ``data`` whose kinematics are current, with
+        a red sphere at each of the world points ``markers`` (N, 3)."""
         if self._renderer is None:
             self._renderer = new_renderer(self._model, *self._size)
-        mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
-        self._renderer.update_scene(data, self._camera)
+        self._update(self._renderer, data)
+        if markers is not None:
+            self._add_markers(self._renderer.scene, data, markers)
         return self._renderer.render()
+
+    def _add_markers(self, scene: mujoco.MjvScene, data: mujoco.MjData, points: FloatArray) -> None:
+        """Spheres the same size in the image wherever they are (perspective cameras)."""
+        cam = self._model.camera(self._camera)
+        eye = data.cam_xpos[cam.id]
+        half_height = np.tan(np.deg2rad(cam.fovy[0]) / 2.0)
+        for p in np.asarray(points, dtype=np.float64).reshape(-1, 3):
+            if scene.ngeom >= scene.maxgeom:
+                break
+            radius = MARKER_VIEW_FRACTION * half_height * float(np.linalg.norm(p - eye))
+            mujoco.mjv_initGeom(
+                scene.geoms[scene.ngeom],
+                mujoco.mjtGeom.mjGEOM_SPHERE,
+                np.array([radius, 0.0, 0.0]),
+                p,
+                np.eye(3).ravel(),
+                MARKER_RGBA,
+            )
+            scene.ngeom += 1
 
     def depth(self, data: mujoco.MjData) -> NDArray[np.float32]:
         """Depth along the optical axis in metres, (H, W) float32."""
         if self._depth is None:
             self._depth = new_renderer(self._model, *self._size)
             self._depth.enable_depth_rendering()
-        mujoco.mj_camlight(self._model, data)
-        self._depth.update_scene(data, self._camera)
+        self._update(self._depth, data)
         return self._depth.render()
 
     def close(self) -> None:

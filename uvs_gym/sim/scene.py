@@ -36,6 +36,9 @@ MICRO_CAMERA_FPS = 33.0  # camera rate (thesis 5.2)
 # 1.9 m): 4x fewer triangles for the software rasteriser.
 DRAWN_TOLERANCE_M = 1e-5
 HIDDEN_GROUP = 3  # geoms in it are simulated but not drawn (mjvOption shows groups 0-2)
+VIEW_GROUP = 4  # geoms only the scene view draws (the sensor camera's housing, the microscope)
+SCENE_CAMERA = "scene"  # the third-person camera of ``render_camera="scene"``
+CAMERA_BLACK = [0.15, 0.15, 0.17, 1.0]
 TIMESTEP = 1.0 / 1200.0  # s; 40 physics steps per 30 Hz camera frame
 
 
@@ -49,11 +52,16 @@ def _light_scene(spec: mujoco.MjSpec) -> None:
     spec.visual.headlight.diffuse = [0.3, 0.3, 0.3]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.visual.rgba.haze = [0.92, 0.92, 0.92, 1.0]
+    # the clipping planes scale with the model's extent: pinned to the wall's, which sets it,
+    # so that the geoms only the scene view draws leave the sensor's image as it was
+    wall_centre, wall_size = [0.0, -1.2, 1.0], [3.0, 0.01, 2.0]
+    spec.stat.center = wall_centre
+    spec.stat.extent = 2.0 * float(np.linalg.norm(wall_size))
     spec.worldbody.add_geom(
         name="wall",
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        pos=[0, -1.2, 1.0],
-        size=[3, 0.01, 2],
+        pos=wall_centre,
+        size=wall_size,
         rgba=[0.93, 0.93, 0.93, 1],
         contype=0,
         conaffinity=0,
@@ -65,6 +73,69 @@ def _light_scene(spec: mujoco.MjSpec) -> None:
         rgba=[0.9, 0.9, 0.88, 1],
         contype=0,
         conaffinity=0,
+    )
+
+
+def add_view_camera(
+    spec: mujoco.MjSpec, eye: FloatArray, target: FloatArray, fovy_deg: float
+) -> None:
+    """Add the scene view: a camera at ``eye`` looking at ``target``, world z up. A camera is
+    not simulated, so it leaves the dynamics as they were."""
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)  # MuJoCo cameras look along -z with y up
+    spec.worldbody.add_camera(
+        name=SCENE_CAMERA, pos=eye.tolist(), xyaxes=[*right, *up], fovy=fovy_deg
+    )
+    _add_sky(spec)
+
+
+def _add_sky(spec: mujoco.MjSpec) -> None:
+    """A pale sky behind the scene view (the sensor cameras see only the scene)."""
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.95, 0.96, 0.98],
+        rgb2=[0.75, 0.78, 0.82],
+        width=64,
+        height=64,
+    )
+
+
+def _add_view_geom(spec: mujoco.MjSpec, **geom: object) -> None:
+    """A static geom only the scene view draws: massless, never in contact."""
+    spec.worldbody.add_geom(contype=0, conaffinity=0, group=VIEW_GROUP, **geom)
+
+
+def _add_camera_housing(spec: mujoco.MjSpec, camera: PinholeCamera) -> None:
+    """The eye-to-hand camera as the scene view shows it: a body behind the optical centre,
+    a lens in front of it and a post down to the floor."""
+    centre = camera.position
+    axis = camera.R[2]  # the optical axis in the world frame
+    body = centre - 0.09 * axis
+    _add_view_geom(
+        spec,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=body.tolist(),
+        quat=camera.quat.tolist(),
+        size=[0.06, 0.05, 0.08],
+        rgba=CAMERA_BLACK,
+    )
+    _add_view_geom(
+        spec,
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        fromto=[*(centre - 0.02 * axis), *(centre + 0.03 * axis)],
+        size=[0.035, 0, 0],
+        rgba=[0.05, 0.05, 0.06, 1.0],
+    )
+    _add_view_geom(
+        spec,
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[*(body - [0, 0, 0.05]), body[0], body[1], 0.0],
+        size=[0.015, 0, 0],
+        rgba=[0.55, 0.55, 0.55, 1.0],
     )
 
 
@@ -169,6 +240,8 @@ def build_pa10_scene(
             conaffinity=0,
         )
     camera.add_to(spec)
+    _add_camera_housing(spec, camera)
+    add_view_camera(spec, np.array([2.3, 2.5, 1.6]), np.array([0.0, 0.95, 0.72]), 45.0)
     model = spec.compile()
     tune_servos(model, hold, actuated, bandwidth=100.0)
     return PA10Scene(
@@ -177,6 +250,22 @@ def build_pa10_scene(
         plate_body=model.body("plate").id,
         flange_body=model.body("flange").id,
     )
+
+
+def _add_objective(spec: mujoco.MjSpec, camera: MicroscopeCamera) -> None:
+    """The microscope's objective above the gripper, as the scene view shows it."""
+    bottom = camera.height_m
+    for radius, low, high, rgba in (
+        (1.5e-3, bottom - 2.5e-3, bottom + 1e-3, CAMERA_BLACK),
+        (2.5e-3, bottom + 1e-3, bottom + 12e-3, [0.85, 0.85, 0.87, 1.0]),
+    ):
+        _add_view_geom(
+            spec,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[0.0, 0.0, low, 0.0, 0.0, high],
+            size=[radius, 0, 0],
+            rgba=rgba,
+        )
 
 
 @dataclass(frozen=True)
@@ -219,6 +308,8 @@ def build_micro_scene(actuated: tuple[int, ...], hold: FloatArray) -> MicroScene
     _, points = add_stage(spec, actuated)
     camera = MicroscopeCamera()
     camera.add_to(spec)
+    _add_objective(spec, camera)
+    add_view_camera(spec, np.array([4e-3, -4.5e-3, 4.5e-3]), np.array([0.5e-3, 0.0, 1e-3]), 40.0)
     model = spec.compile()
     tune_servos(model, hold, actuated, bandwidth=60.0)
     return MicroScene(model, camera, model.body("gripper").id, points)

@@ -15,6 +15,7 @@ from uvs_gym.vision.camera import (
     velocity_transform,
 )
 from uvs_gym.vision.invariants import canonical_homography, cross_ratio
+from uvs_gym.vision.overlay import draw_features
 from uvs_gym.vision.tracking import WindowTracker
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "bitangents",
     "canonical_homography",
     "cross_ratio",
+    "draw_features",
     "midpoints",
     "point_interaction_matrix",
     "project_points",
