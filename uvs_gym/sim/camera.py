@@ -208,7 +208,7 @@ class MicroscopeCamera:
 
 
 MARKER_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
-MARKER_VIEW_FRACTION = 0.012  # a marker's radius, as a fraction of the view height at its depth
+MARKER_VIEW_FRACTION = 0.03  # a marker's radius over half the view's height at its depth
 
 
 class CameraRenderer:

@@ -1,0 +1,211 @@
+"""The views: sensor (with or without the overlay) and scene cameras, sizes, the human mode's
+error without a display, the argument checks, and scripts/record.py's videos."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import uvs_gym
+from uvs_gym.sim.camera import MARKER_RGBA
+from uvs_gym.sim.scene import SCENE_CAMERA, VIEW_GROUP
+from uvs_gym.vision import draw_features
+
+ROOT = Path(__file__).resolve().parents[1]
+SHAPE = "uvs_gym/PA10ShapeAlign-v0"
+MICRO = "uvs_gym/MicroPosition-v0"
+
+
+def test_draw_features_marks_a_copy() -> None:
+    image = np.full((60, 80, 3), 255, np.uint8)
+    out = draw_features(image, [20.0, 30.0, np.nan, 5.0], [60.0, 30.0], [[[10, 10], [70, 10]]])
+    assert (image == 255).all()  # the input is untouched
+    assert tuple(out[30, 20]) == (0, 190, 0)  # s: a green dot
+    assert tuple(out[30, 60]) == (230, 0, 0)  # s*: a red cross
+    assert out[10, 40, 2] > out[10, 40, 0]  # the segment: blue
+    assert out.shape == image.shape
+    assert draw_features(image, [20.0, 30.0], None, scale=2).shape == (120, 160, 3)
+
+
+@pytest.mark.parametrize("env_id", [SHAPE, MICRO])
+def test_the_overlay_changes_pixels_and_the_raw_view_is_the_camera_image(env_id: str) -> None:
+    marked = gym.make(env_id, render_mode="rgb_array")
+    raw = gym.make(env_id, render_mode="rgb_array", render_overlay=False)
+    for env in (marked, raw):
+        env.reset(seed=2)
+        env.step(env.action_space.high * 0.2)
+    camera = raw.unwrapped.camera_image().copy()
+    plain = raw.render()
+    assert np.array_equal(plain, camera)
+    drawn = marked.render()
+    assert drawn.shape == camera.shape and (drawn != camera).any(axis=2).sum() > 20
+    assert np.array_equal(marked.unwrapped.camera_image(), camera)  # drawn on a copy
+    for env in (marked, raw):
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", [SHAPE, "uvs_gym/PA10Trajectory-v0"])
+def test_views_never_change_the_pixel_features(env_id: str) -> None:
+    """Rendering every view after every step, with or without the overlay, leaves the
+    features measured on the images exactly as without rendering."""
+    runs = []
+    for kwargs in ({}, {"render_mode": "rgb_array"}, {"render_overlay": False}):
+        env = gym.make(env_id, features="pixels", **kwargs)
+        obs, _ = env.reset(seed=1)
+        features = [obs["achieved_goal"]]
+        for _ in range(3):
+            if env.render_mode:
+                env.render()
+                env.unwrapped.view("scene")
+            features.append(env.unwrapped.measure()[0])  # the same state, measured again
+            obs, *_ = env.step(env.action_space.high * 0.1)
+            features.append(obs["achieved_goal"])
+        runs.append(np.array(features))
+        env.close()
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+
+
+def _segmentation(model: mujoco.MjModel, data: mujoco.MjData) -> set[int]:
+    """The geom ids the scene camera shows (MuJoCo's segmentation render)."""
+    renderer = mujoco.Renderer(model, 120, 160)
+    renderer.enable_segmentation_rendering()
+    option = mujoco.MjvOption()
+    option.geomgroup[VIEW_GROUP] = 1
+    renderer.update_scene(data, SCENE_CAMERA, scene_option=option)
+    seg = renderer.render()
+    renderer.close()
+    return {int(g) for g in np.unique(seg[..., 0][seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM])}
+
+
+@pytest.mark.parametrize(
+    ("env_id", "bodies"),
+    [
+        (SHAPE, {"link1", "link2", "link4", "plate"}),
+        ("uvs_gym/PA10Trajectory-v0", {"link2", "link4", "plate"}),
+        (MICRO, {"gripper"}),
+    ],
+)
+def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
+    env_id: str, bodies: set[str]
+) -> None:
+    env = gym.make(env_id, render_mode="rgb_array", render_camera="scene", render_size=(320, 240))
+    env.reset(seed=0)
+    u = env.unwrapped
+    seen = _segmentation(u.model, u.data)
+    shown_bodies = {u.model.body(int(u.model.geom_bodyid[g])).name for g in seen}
+    assert bodies <= shown_bodies, shown_bodies
+    view_geoms = {g for g in range(u.model.ngeom) if u.model.geom_group[g] == VIEW_GROUP}
+    assert view_geoms & seen  # the camera housing or the microscope
+    image = env.render()
+    assert image.shape == (240, 320, 3)
+    red = np.all(np.abs(image.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
+    plain = u.view("scene", overlay=False)
+    plain_red = np.all(np.abs(plain.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
+    assert red.sum() > plain_red.sum() + 10  # the goal's markers
+    env.close()
+
+
+@pytest.mark.parametrize(("size", "camera"), [((800, 600), "scene"), ((64, 48), "scene")])
+def test_render_size_sets_the_scene_view(size: tuple[int, int], camera: str) -> None:
+    env = gym.make(MICRO, render_mode="rgb_array", render_camera=camera, render_size=size)
+    env.reset(seed=0)
+    assert env.render().shape == (size[1], size[0], 3)
+    depth = gym.make(MICRO, render_mode="depth_array", render_camera="scene", render_size=size)
+    depth.reset(seed=0)
+    assert depth.render().shape == (size[1], size[0])
+    sensor = gym.make(MICRO, render_mode="rgb_array", render_size=size)
+    sensor.reset(seed=0)
+    assert sensor.render().shape == (480, 640, 3)  # the sensor keeps its own size
+    for e in (env, depth, sensor):
+        e.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"render_camera": "top"}, "render_camera"),
+        ({"render_camera": 1}, "render_camera"),
+        ({"render_overlay": "yes"}, "render_overlay"),
+        ({"render_size": (0, 100)}, "render_size"),
+        ({"render_size": (640.0, 480)}, "render_size"),
+        ({"render_size": "640x480"}, "render_size"),
+        ({"render_size": (640, 480, 3)}, "render_size"),
+        ({"render_size": (True, 480)}, "render_size"),
+    ],
+)
+def test_bad_view_arguments_raise_naming_them(kwargs: dict[str, object], name: str) -> None:
+    with pytest.raises((TypeError, ValueError), match=name):
+        gym.make(SHAPE, **kwargs)
+
+
+def test_view_arguments_are_common_and_numpy_sizes_pass() -> None:
+    from uvs_gym.envs.base import COMMON_KWARGS
+
+    assert {"render_camera", "render_overlay", "render_size"} <= set(COMMON_KWARGS)
+    for env_id in uvs_gym.ENV_IDS:
+        env = gym.make(env_id, render_camera="scene", render_size=np.array([96, 72]))
+        assert "human" in env.metadata["render_modes"]
+        env.close()
+
+
+def test_human_mode_without_a_display_raises_a_clear_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is the Linux one")
+    with pytest.raises(RuntimeError, match=r"render_mode='human'.*display"):
+        gym.make(SHAPE, render_mode="human")
+
+
+def _record(tmp_path: Path, out: str, *extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "record.py"), "--out", str(tmp_path / out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def test_record_writes_a_playable_video(tmp_path: Path) -> None:
+    """30 steps of an agent: 31 frames (the reset's and one per step), the views side by side
+    over the error strip, read back with the same library."""
+    args = ["--env", "uvs_gym/PA10Trajectory-v0", "--agent", "rls-gauss-newton"]
+    done = _record(tmp_path, "run.mp4", *args, "--max-steps", "30", "--height", "120")
+    assert done.returncode == 0, done.stderr
+    video = cv2.VideoCapture(str(tmp_path / "run.mp4"))
+    frames = []
+    while True:
+        ok, frame = video.read()
+        if not ok:
+            break
+        frames.append(frame)
+    video.release()
+    assert len(frames) == 31
+    assert frames[0].shape == (120 + 90, 160 + 160, 3)  # 4:3 sensor and scene views + strip
+    assert np.abs(frames[-1].astype(int) - frames[0]).max() > 50  # the views move
+
+
+def test_record_writes_gifs_and_refuses_bad_arguments(tmp_path: Path) -> None:
+    from PIL import Image
+
+    args = ["--env", MICRO, "--agent", "rls-gauss-newton", "--height", "96"]
+    done = _record(tmp_path, "run.gif", *args, "--max-steps", "12", "--stride", "4")
+    assert done.returncode == 0, done.stderr
+    with Image.open(tmp_path / "run.gif") as gif:
+        assert gif.n_frames == 4  # frames 0, 4, 8, 12
+        assert gif.size == (128 + 128, 96 + 90)
+    bad = _record(tmp_path, "run.avi", *args)
+    assert bad.returncode == 2 and "--out" in bad.stderr
+    bad = _record(tmp_path, "x.mp4", "--env", MICRO, "--agent", "nope")
+    assert bad.returncode == 2 and "nope" in bad.stderr
