@@ -73,16 +73,20 @@ def test_views_never_change_the_pixel_features(env_id: str) -> None:
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
 
-def _segmentation(model: mujoco.MjModel, data: mujoco.MjData) -> set[int]:
-    """The geom ids the scene camera shows (MuJoCo's segmentation render)."""
-    renderer = mujoco.Renderer(model, 120, 160)
-    renderer.enable_segmentation_rendering()
+def _scene_camera(model: mujoco.MjModel, data: mujoco.MjData, segmentation: bool) -> np.ndarray:
+    """The scene camera rendered here at 320x240, with the view-only geoms: RGB, or the geom
+    ids it shows (MuJoCo's segmentation render)."""
+    renderer = mujoco.Renderer(model, 240, 320)
+    if segmentation:
+        renderer.enable_segmentation_rendering()
     option = mujoco.MjvOption()
     option.geomgroup[VIEW_GROUP] = 1
     renderer.update_scene(data, SCENE_CAMERA, scene_option=option)
-    seg = renderer.render()
+    image = renderer.render()
     renderer.close()
-    return {int(g) for g in np.unique(seg[..., 0][seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM])}
+    if not segmentation:
+        return image
+    return np.unique(image[..., 0][image[..., 1] == mujoco.mjtObj.mjOBJ_GEOM])
 
 
 @pytest.mark.parametrize(
@@ -99,7 +103,7 @@ def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
     env = gym.make(env_id, render_mode="rgb_array", render_camera="scene", render_size=(320, 240))
     env.reset(seed=0)
     u = env.unwrapped
-    seen = _segmentation(u.model, u.data)
+    seen = {int(g) for g in _scene_camera(u.model, u.data, segmentation=True)}
     shown_bodies = {u.model.body(int(u.model.geom_bodyid[g])).name for g in seen}
     assert bodies <= shown_bodies, shown_bodies
     view_geoms = {g for g in range(u.model.ngeom) if u.model.geom_group[g] == VIEW_GROUP}
@@ -108,6 +112,7 @@ def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
     assert image.shape == (240, 320, 3)
     red = np.all(np.abs(image.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
     plain = u.view("scene", overlay=False)
+    assert np.array_equal(plain, _scene_camera(u.model, u.data, segmentation=False))
     plain_red = np.all(np.abs(plain.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
     assert red.sum() > plain_red.sum() + 10  # the goal's markers
     env.close()
