@@ -82,7 +82,7 @@ def test_projection_matches_rendering(camera: dict) -> None:
     """The plate's outline projected with the Calibration numbers covers the pixels the
     renderer shows dark: their centroids agree within 0.5 px (the thesis 5.1.1 camera, at
     other sizes, and with another K)."""
-    env = gym.make(ENV_ID, render_mode="rgb_array", **camera)
+    env = gym.make(ENV_ID, render_mode="rgb_array", render_overlay=False, **camera)
     env.reset(seed=1)
     u = env.unwrapped
     for action in ([0.0, 0.0, 0.0], [0.05, -0.1, 0.3]):
