@@ -18,10 +18,12 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
+NEXT_STEP = AutoresetMode.NEXT_STEP
 
 
 def as_bounds(
@@ -46,7 +48,15 @@ class Agent(ABC):
         action_space: the env's action ``Box``; actions are clipped into its bounds (the bounds
             the agent was built with) and returned with its dtype. ``None``: no bounds (actions
             are still always finite).
+
+    ``autoreset_mode`` tells ``predict`` what the observation at an ``episode_start`` is:
+    ``SAME_STEP`` (SB3's vector envs, and Gymnasium's in that mode) the new episode's first;
+    ``NEXT_STEP`` (Gymnasium's default) the old episode's last, whose action the vector env
+    ignores while it resets: ``predict`` returns zeros there and starts the env's new state on
+    the next observation. ``agents.make`` on a vector env sets it from the env's metadata.
     """
+
+    autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP
 
     def __init__(self, action_space: spaces.Box | None = None) -> None:
         self._bounds = as_bounds(action_space)
@@ -93,7 +103,8 @@ class Agent(ABC):
 
         ``state`` is the tuple this method returned last time (one per-episode state per env
         index); an env's state is made afresh where ``episode_start`` is true and on first
-        sight. Agents are deterministic, so ``deterministic`` is ignored.
+        sight (in ``NEXT_STEP`` autoreset mode on the observation after an episode start:
+        see the class docstring). Agents are deterministic, so ``deterministic`` is ignored.
         """
         if not isinstance(observation, Mapping):
             raise ValueError(f"observation must be a dict with keys {OBS_KEYS}")
@@ -112,6 +123,10 @@ class Agent(ABC):
         for i in range(n_env):
             one = {k: (v[i] if batched else v) for k, v in batch.items()}
             o = self.check_observation(one)
+            if starts[i] and states[i] is not None and self.autoreset_mode == NEXT_STEP:
+                states[i] = None  # o ended the last episode; the env resets on this step
+                actions.append(self._finish(np.zeros(o["observation"].size)))
+                continue
             if states[i] is None or starts[i]:
                 states[i] = self._new_state(o, None)
             actions.append(self._finish(self._act(states[i], o, None)))

@@ -63,6 +63,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
 
 from agents.base import Agent
 from agents.controllers import GaussNewtonAgent, ModelFreeAgent, OptimalAgent
@@ -226,11 +227,33 @@ def task_defaults(
     }
 
 
+class _SubEnvView:
+    """A vector env seen as one of its sub-envs (which must share one servoing profile): the
+    spaces, profile, spec and calibration ``make`` reads."""
+
+    def __init__(self, venv: Any) -> None:  # Sync or AsyncVectorEnv: both have get_attr
+        profiles = venv.get_attr("servoing_profile")
+        if any(p != profiles[0] for p in profiles):
+            raise ValueError(f"the sub-envs of {venv} have different servoing profiles")
+        self.servoing_profile = profiles[0]
+        self.action_space = venv.single_action_space
+        self.observation_space = venv.single_observation_space
+        self.spec = venv.spec
+        self.calibration = venv.get_attr("calibration")[0]  # IBVS: the first sub-env's
+        self.unwrapped = self
+
+
 def make(name: str, env: Any, **params: Any) -> Agent:
     """An agent ``name`` (one of ``AGENT_NAMES``) for ``env``, defaults from its profile.
 
-    ``params`` override the defaults; valid ones per name are in ``PARAMS``.
+    ``params`` override the defaults; valid ones per name are in ``PARAMS``. ``env`` may be a
+    Gymnasium vector env: the agent is made for its sub-envs, its ``predict`` drives the batch
+    and follows the vector env's autoreset mode (``Agent.autoreset_mode``).
     """
+    if isinstance(env, VectorEnv):
+        agent = make(name, _SubEnvView(env), **params)
+        agent.autoreset_mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        return agent
     if name == "sb3":  # SB3 and torch load only when a learned baseline is asked for
         from agents.sb3 import make_sb3
 
