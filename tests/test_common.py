@@ -61,9 +61,86 @@ def test_dropouts_hold_the_features_without_ending_the_episode(env_id: str) -> N
 
 
 def test_dropout_and_latency_arguments_are_checked() -> None:
-    for value in (-0.1, 1.0, float("nan"), "often"):
+    for value in (-0.1, 1.0, float("nan")):
         with pytest.raises(ValueError, match="dropout_prob"):
             gym.make(uvs_gym.ENV_IDS[0], dropout_prob=value)
+    with pytest.raises(TypeError, match="dropout_prob='often' must be a number"):
+        gym.make(uvs_gym.ENV_IDS[0], dropout_prob="often")
+
+
+NUMPY_KWARGS = {  # numpy scalars and arrays where Python numbers, bools and pairs are taken
+    "uvs_gym/PA10ShapeAlign-v0": {"latency_frames": np.int64(2), "noise_px": np.float32(0.5)},
+    "uvs_gym/PA10Trajectory-v0": {"n_p": np.float32(2.0), "reference_size": np.int32(60)},
+    "uvs_gym/MicroPosition-v0": {
+        "zoom": np.float32(4),
+        "step_px": np.array([30, -20]),
+        "zoom_schedule": np.array([[0.5, 2.0]]),
+        "terminate_on_success": np.bool_(False),
+    },
+    "uvs_gym/MicroTrajectory-v0": {"zoom": np.int64(2), "success_px": np.float16(2.0)},
+}
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_numpy_scalars_are_taken_as_the_python_numbers_they_hold(env_id: str) -> None:
+    numpy_kwargs = NUMPY_KWARGS[env_id]
+    python_kwargs = {k: np.asarray(v).tolist() for k, v in numpy_kwargs.items()}
+    runs = []
+    for kwargs in (numpy_kwargs, python_kwargs):
+        env = gym.make(env_id, **kwargs)
+        obs, _ = env.reset(seed=4)
+        for _ in range(5):
+            obs, *_ = env.step(np.full(env.action_space.shape, 1e-4))
+        runs.append(obs["achieved_goal"])
+        assert env.unwrapped.servoing_profile.latency_frames == kwargs.get("latency_frames", 1)
+        env.close()
+    np.testing.assert_array_equal(*runs)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "name", "value"),
+    [
+        ("uvs_gym/MicroPosition-v0", "zoom", "4"),
+        ("uvs_gym/MicroTrajectory-v0", "zoom", np.array(4.0)),
+        ("uvs_gym/MicroPosition-v0", "step_px", "50"),
+        ("uvs_gym/PA10Trajectory-v0", "n_p", "1"),
+        ("uvs_gym/PA10ShapeAlign-v0", "latency_frames", np.array([1])),
+        ("uvs_gym/PA10ShapeAlign-v0", "features", np.array(["model", "pixels"])),
+        ("uvs_gym/PA10ShapeAlign-v0", "terminate_on_success", "False"),
+    ],
+)
+def test_a_string_or_array_for_a_number_or_choice_is_a_type_error(
+    env_id: str, name: str, value: object
+) -> None:
+    with pytest.raises(TypeError, match=f"^{name}="):
+        gym.make(env_id, **{name: value})
+
+
+def test_render_mode_is_a_checked_choice() -> None:
+    from uvs_gym.envs.shape_align import PA10ShapeAlignEnv
+
+    with pytest.raises(TypeError, match="render_mode=array"):
+        PA10ShapeAlignEnv(render_mode=np.array(["rgb_array"]))
+    with pytest.raises(ValueError, match="render_mode='human' is not valid"):
+        PA10ShapeAlignEnv(render_mode="human")
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+@pytest.mark.parametrize("noise_px", [50.0, 1e4])
+def test_observations_stay_in_the_space_under_any_noise(env_id: str, noise_px: float) -> None:
+    env = gym.make(env_id, noise_px=noise_px, latency_frames=0, terminate_on_success=False)
+    width, height = env.unwrapped.camera.width, env.unwrapped.camera.height
+    obs, _ = env.reset(seed=0)
+    seen = [obs["achieved_goal"]]
+    for _ in range(10):
+        assert env.observation_space.contains(obs)
+        obs, *_ = env.step(np.zeros(env.action_space.shape))
+        seen.append(obs["achieved_goal"])
+    pixels = np.reshape(seen, (-1, 2))
+    assert (pixels >= -0.5).all() and (pixels <= [width - 0.5, height - 0.5]).all()  # the sensor
+    if noise_px > width:  # the noise did reach past the sensor's edges: it was clipped
+        assert (pixels == -0.5).any() and (pixels == [width - 0.5, height - 0.5]).any()
+    env.close()
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)

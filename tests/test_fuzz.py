@@ -80,42 +80,36 @@ EXTRA = {
         "n_p": st.floats(0.2, 6.0),
     },
 }
-INVALID = {
-    "noise_px": st.sampled_from([-1.0, np.nan, np.inf, "loud"]),
-    "latency_frames": st.sampled_from([-1, 1.5, "one"]),
+INVALID = {  # the right type, out of range or not a choice: ValueError
+    "noise_px": st.sampled_from([-1.0, np.nan, np.inf]),
+    "latency_frames": st.sampled_from([-1, np.int64(-2)]),
     "calibration_error": st.sampled_from([-0.1, np.nan]),
-    "dropout_prob": st.sampled_from([-0.5, 1.0, 2.0]),
+    "dropout_prob": st.sampled_from([-0.5, 1.0, 2.0, np.float32(1.0)]),
     "success_px": st.sampled_from([0.0, -1.0, np.inf]),
     "reward_type": st.sampled_from(["shaped", ""]),
-    "features": st.sampled_from(["rgb", None]),
-    "terminate_on_success": st.sampled_from(["yes", 2]),
+    "features": st.sampled_from(["rgb", np.str_("ccd")]),
 }
+WRONG_TYPE = {  # a string, an array, None or a float where another type is expected: TypeError
+    "noise_px": st.sampled_from(["loud", "0.2", None, np.array([0.2]), True]),
+    "latency_frames": st.sampled_from([1.5, 2.0, "one", np.array(1)]),
+    "calibration_error": st.sampled_from(["0.1", np.array([0.1])]),
+    "dropout_prob": st.sampled_from(["often", None]),
+    "success_px": st.sampled_from(["1", np.ones(2)]),
+    "reward_type": st.sampled_from([None, 1, np.array(["dense"])]),
+    "features": st.sampled_from([None, np.array(["model", "pixels"])]),
+    "terminate_on_success": st.sampled_from(["yes", 2, 1, None, np.array([True])]),
+}  # render_mode is left out: gym.make reads it first (test_common checks it on the class)
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
-def test_random_valid_arguments_construct_and_step(env_id: str) -> None:
-    strategy = st.fixed_dictionaries({}, optional={**VALID, **EXTRA.get(env_id, {})})
-
-    @given(kwargs=strategy, seed=st.integers(0, 1000))
-    def check(kwargs: dict, seed: int) -> None:
-        env = gym.make(env_id, **kwargs)
-        env.reset(seed=seed)
-        for _ in range(3):
-            *_, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
-            assert INFO_KEYS <= set(info)
-            if terminated or truncated:
-                break
-        env.close()
-
-    check()
-
-
-@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
-def test_random_invalid_arguments_raise_value_error(env_id: str) -> None:
-    @given(name=st.sampled_from(sorted(INVALID)), data=st.data())
+@pytest.mark.parametrize(("error", "table"), [(ValueError, INVALID), (TypeError, WRONG_TYPE)])
+def test_random_invalid_arguments_raise_naming_them(
+    env_id: str, error: type[Exception], table: dict[str, st.SearchStrategy[object]]
+) -> None:
+    @given(name=st.sampled_from(sorted(table)), data=st.data())
     def check(name: str, data: st.DataObject) -> None:
-        value = data.draw(INVALID[name])
-        with pytest.raises(ValueError, match=name):
+        value = data.draw(table[name])
+        with pytest.raises(error, match=f"^{name}="):
             gym.make(env_id, **{name: value})
 
     check()

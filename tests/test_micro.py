@@ -203,19 +203,28 @@ def test_bad_input() -> None:
         for kwargs, pattern in [
             ({"zoom": 0.5}, "0.75-11.25"),
             ({"zoom": 12.0}, "0.75-11.25"),
-            ({"zoom": "4X"}, "zoom"),
             ({"zoom_schedule": [(2.0, 4.0), (1.0, 1.0)]}, "increase"),
             ({"zoom_schedule": [(1.0, 20.0)]}, "0.75-11.25"),
             ({"zoom_schedule": [(-1.0, 2.0)]}, "time"),
             ({"zoom_schedule": [(1.0,)]}, "pairs"),
-            ({"zoom_schedule": "4X at 1 s"}, "list"),
             ({"features": "ccd"}, "features"),
             ({"trajectory_size": 3}, "unknown argument"),
         ]:
             with pytest.raises(ValueError, match=pattern):
                 gym.make(env_id, **kwargs)
-    for step in ((600.0, 0.0), (np.nan, 1.0), "big", (1.0, 2.0, 3.0)):
+        for kwargs, pattern in [
+            ({"zoom": "4X"}, "zoom='4X' must be a number"),
+            ({"zoom_schedule": "4X at 1 s"}, "list"),
+            ({"zoom_schedule": [(1.0, "4X")]}, "zoom_schedule zoom='4X' must be a number"),
+            ({"zoom_schedule": [3.0]}, "pairs"),
+        ]:
+            with pytest.raises(TypeError, match=pattern):
+                gym.make(env_id, **kwargs)
+    for step in ((600.0, 0.0), (np.nan, 1.0), (1.0, 2.0, 3.0), [(1.0, 2.0), (3.0,)]):
         with pytest.raises(ValueError, match="step_px"):
+            gym.make(POSITION, step_px=step)
+    for step in ("big", "50", ("50", "50"), None, True):
+        with pytest.raises(TypeError, match="step_px"):
             gym.make(POSITION, step_px=step)
     with pytest.raises(ValueError, match="trajectory"):
         gym.make(TRAJECTORY, trajectory="zigzag")

@@ -131,13 +131,18 @@ def test_bad_input() -> None:
         ({"n_p": 0.0}, "n_p"),
         ({"n_p": -1.0}, "n_p"),
         ({"n_p": float("inf")}, "n_p"),
-        ({"n_p": "fast"}, "n_p='fast' must be a finite number"),
         ({"reference_size": -5.0}, "reference_size"),
         ({"reference_size": 200.0}, "does not fit|border"),
         ({"reference_size": 100.0, "trajectory": "circle"}, "border"),
         ({"zoom": 4.0}, "unknown argument"),
     ]:
         with pytest.raises(ValueError, match=pattern):
+            gym.make(ENV_ID, **kwargs)
+    for kwargs, pattern in [
+        ({"n_p": "fast"}, "n_p='fast' must be a number"),
+        ({"reference_size": "big"}, "reference_size='big' must be a number"),
+    ]:
+        with pytest.raises(TypeError, match=pattern):
             gym.make(ENV_ID, **kwargs)
     env = gym.make(ENV_ID)
     env.reset(seed=0)

@@ -19,7 +19,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
-from uvs_gym.envs.checks import check_number
+from uvs_gym.envs.checks import check_choice, check_number
 from uvs_gym.envs.task import Reading, Task, TaskContext
 from uvs_gym.profile import ServoingProfile
 from uvs_gym.sim.camera import CameraRenderer
@@ -111,11 +111,6 @@ def _distance(a: FloatArray, b: FloatArray) -> float:
     return math.sqrt(total)
 
 
-def _check_choice(name: str, value: object, valid: tuple[object, ...]) -> None:
-    if value not in valid:
-        raise ValueError(f"{name}={value!r} is not valid; choose one of {valid}")
-
-
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
 
@@ -124,6 +119,12 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     ``terminate_on_success``, ``render_mode`` (None | "rgb_array" | "depth_array"),
     ``calibration_error`` and ``dropout_prob`` (the chance that a frame's measurement is
     dropped: ``info["features_valid"]`` False, the last valid features held, not lost).
+
+    ``noise_px`` is any finite std >= 0: the noisy model features are clipped to the sensor
+    (-0.5 to width - 0.5 px, likewise in y), as a camera reports only what falls on it, so
+    ``achieved_goal`` stays in ``observation_space`` under any noise. An argument of the wrong
+    type raises TypeError, one out of range ValueError, both naming it; numpy scalars count
+    as the Python numbers they hold.
     """
 
     # render_fps is the camera rate, set per instance from the scene (``__init__``)
@@ -147,10 +148,12 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         calibration_error: float = 0.0,
         dropout_prob: float = 0.0,
     ) -> None:
-        _check_choice("features", features, FEATURE_MODES)
-        _check_choice("reward_type", reward_type, REWARD_TYPES)
-        _check_choice("render_mode", render_mode, (None, *RENDER_MODES))
-        _check_choice("terminate_on_success", terminate_on_success, (True, False))
+        features = check_choice("features", features, FEATURE_MODES)
+        reward_type = check_choice("reward_type", reward_type, REWARD_TYPES)
+        render_mode = check_choice("render_mode", render_mode, (None, *RENDER_MODES))
+        terminate_on_success = check_choice(
+            "terminate_on_success", terminate_on_success, (True, False)
+        )
         check_number("noise_px", noise_px, 0.0)
         check_number("latency_frames", latency_frames, 0, integer=True)
         check_number("success_px", success_px, 0.0, strict=True)
@@ -187,6 +190,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         n, m = robot.n_actuated, task.n_features
         reach = robot.limits * (1.0 + LIMIT_SLACK)
         img = np.tile([camera.width, camera.height], m // 2).astype(float)
+        self._sensor_low, self._sensor_high = np.full(m, -0.5), img - 0.5  # pixel-centre units
         feature_box = spaces.Box(-0.5 * img, 1.5 * img, dtype=np.float64)
         self.observation_space = spaces.Dict(
             {
@@ -264,15 +268,20 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     def measure(self) -> Reading:
         """(measured, true) features of the current state; measured is what the camera gives
-        (noisy model projection, or the vision pipeline on the rendered image)."""
+        (model projection plus noise, clipped to the sensor; or the vision pipeline on the
+        rendered image)."""
         self._kinematics()
         true = self.task.true_features(self.data)
         if self.features == "pixels":
             return self.task.image_features(self.camera_image()), true
         if true is None:
             return None, None
-        noise = self.np_random.normal(0.0, self.noise_px, true.shape) if self.noise_px else 0.0
-        return true + noise, true
+        if not self.noise_px:
+            return true.copy(), true
+        measured = true + self.np_random.normal(0.0, self.noise_px, true.shape)
+        np.maximum(measured, self._sensor_low, out=measured)  # a camera reports features on
+        np.minimum(measured, self._sensor_high, out=measured)  # its sensor, whatever the noise
+        return measured, true
 
     def _read(self, frames: int) -> Reading:
         """The mean of ``frames`` measurements where they differ (noisy model features), one

@@ -24,19 +24,31 @@ STAGE_ANGLE_MAX_DEG = 20.0  # the stage axes are turned by U(-20, 20) deg agains
 TRACKER_SEARCH_PX = 30  # +-30 px per frame: the stage's 1.5 mm/s is 32 px/frame at 4X
 
 
+def check_zoom(zoom: object, name: str = "zoom") -> float:
+    """``zoom`` as a float: TypeError unless a number, ValueError unless in the microscope's
+    range."""
+    check_number(name, zoom, 0.0, strict=True)  # a real number from here on
+    return MicroscopeCamera.check_zoom(float(zoom), name)  # type: ignore[arg-type]
+
+
 def check_zoom_schedule(schedule: object) -> tuple[tuple[float, float], ...]:
-    """``[(time_s, zoom), ...]`` with increasing times > 0 and zooms in range, or ValueError."""
+    """``[(time_s, zoom), ...]`` (or a (k, 2) array) with increasing times > 0 and zooms in
+    range: TypeError for what is not a list of pairs of numbers, ValueError otherwise."""
     if schedule is None:
         return ()
+    if isinstance(schedule, np.ndarray):
+        schedule = schedule.tolist()
     if not isinstance(schedule, Sequence) or isinstance(schedule, str):
-        raise ValueError(f"zoom_schedule must be a list of (time_s, zoom) pairs, got {schedule!r}")
+        raise TypeError(f"zoom_schedule must be a list of (time_s, zoom) pairs, got {schedule!r}")
     out: list[tuple[float, float]] = []
     for entry in schedule:
-        if not isinstance(entry, Sequence) or len(entry) != 2:
+        if not isinstance(entry, Sequence) or isinstance(entry, str):
+            raise TypeError(f"zoom_schedule entries must be (time_s, zoom) pairs, got {entry!r}")
+        if len(entry) != 2:
             raise ValueError(f"zoom_schedule entries must be (time_s, zoom) pairs, got {entry!r}")
         time_s, zoom = entry
         check_number("zoom_schedule time", time_s, 0.0, strict=True)
-        zoom = MicroscopeCamera.check_zoom(zoom, "zoom_schedule zoom")
+        zoom = check_zoom(zoom, "zoom_schedule zoom")
         if out and time_s <= out[-1][0]:
             raise ValueError(f"zoom_schedule times must increase, got {time_s} after {out[-1][0]}")
         out.append((float(time_s), zoom))
@@ -59,7 +71,7 @@ class MicroTask(Task):
     platform = "micro-stage"
 
     def __init__(self, zoom: float, zoom_schedule: object) -> None:
-        self.zoom0 = self.zoom = MicroscopeCamera.check_zoom(zoom)
+        self.zoom0 = self.zoom = check_zoom(zoom)
         self.zooms = check_zoom_schedule(zoom_schedule)
         self.scene: MicroScene = build_micro_scene(XY_AXES, np.zeros(3))
         self.stage = Stage(self.scene.model, XY_AXES, np.zeros(3))

@@ -115,11 +115,16 @@ class MicroPositionEnv(ServoEnv, EzPickle):
 
 
 def _check_step(step_px: object) -> FloatArray:
-    """One or two finite steps in px (a number: the same in x and y)."""
+    """One or two finite steps in px (a number: the same in x and y); TypeError unless numbers,
+    ValueError unless one or two finite ones."""
+    message = f"step_px={step_px!r} must be a number or an (x, y) pair of numbers"
     try:
-        step = np.broadcast_to(np.asarray(step_px, dtype=float), (2,)).copy()
-    except (TypeError, ValueError):
-        raise ValueError(f"step_px={step_px!r} must be a number or an (x, y) pair") from None
+        raw = np.asarray(step_px)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError(message)
+        step = np.broadcast_to(raw.astype(float), (2,)).copy()
+    except ValueError:  # ragged, or not one or two values
+        raise ValueError(message) from None
     if not np.isfinite(step).all():
         raise ValueError(f"step_px={step_px!r} must be finite")
     return step

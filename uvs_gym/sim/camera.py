@@ -125,8 +125,10 @@ class MicroscopeCamera:
 
     @staticmethod
     def check_zoom(zoom: float, name: str = "zoom") -> float:
+        """``zoom`` as a float, ValueError unless it is in the microscope's range (the envs
+        check first that it is a number)."""
         low, high = ZOOM_RANGE
-        if isinstance(zoom, bool) or not isinstance(zoom, (int, float)) or not low <= zoom <= high:
+        if not low <= zoom <= high:
             raise ValueError(f"{name}={zoom!r} is outside the microscope's range {low}-{high}X")
         return float(zoom)
 
