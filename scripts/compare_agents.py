@@ -22,6 +22,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
+import inspect
 import platform
 import sys
 import time
@@ -33,14 +34,18 @@ from tqdm import tqdm
 from agents.distributed import add_ray_option, check_ray_option
 from agents.factory import AGENT_NAMES, STUDY_AGENTS
 from agents.jsonio import dumps
-from agents.study.execute import run_all
+from agents.study.execute import cannot_run, run_all
 from agents.study.figures import all_figures
 from agents.study.plan import TASKS, build_plan
 from agents.study.report import markdown, tables
 from agents.study.summary import summarize
+from uvs_gym.envs.base import ServoEnv
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The checked arguments, with ``seeds`` filled in and ``runs`` the plan they give; exit 2
+    with a message, before any episode runs, for an unknown name, a negative or repeated seed,
+    a task none of the agents runs, or a run whose env or agent cannot be built."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -78,7 +83,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.workers < 1:
         parser.error("--workers must be >= 1")
     check_ray_option(parser, args.ray)
+    args.seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4])
+    negative = [s for s in args.seeds if s < 0]
+    if negative:
+        parser.error(f"--seeds must be >= 0 (Gymnasium's seeds are), got {negative}")
+    if len(set(args.seeds)) < len(args.seeds):
+        parser.error(f"--seeds must be distinct, got {args.seeds}")
+    try:
+        args.runs = build_plan(
+            tuple(args.tasks), tuple(args.agents), args.features, quick=args.quick
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+    problems = cannot_run(args.runs)
+    if problems:
+        parser.error("these runs cannot start:\n  " + "\n  ".join(problems))
     return args
+
+
+ENV_DEFAULTS = inspect.signature(ServoEnv.__init__).parameters  # the study's noise and latency
 
 
 def versions() -> dict[str, str]:
@@ -93,8 +116,7 @@ def versions() -> dict[str, str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4])
-    runs = build_plan(tuple(args.tasks), tuple(args.agents), args.features, quick=args.quick)
+    seeds, runs = args.seeds, args.runs
     start = time.perf_counter()
     with tqdm(total=len(runs) * len(seeds), desc="episodes", unit="ep") as bar:
         results = run_all(runs, seeds, args.workers, bar.update, ray_address=args.ray)
@@ -104,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         "versions": versions(),
         "seeds": seeds,
         "features": args.features,
-        "noise_px": 0.2,
-        "latency_frames": 1,
+        "noise_px": ENV_DEFAULTS["noise_px"].default if args.features == "model" else None,
+        "latency_frames": ENV_DEFAULTS["latency_frames"].default,
         "quick": args.quick,
         "workers": args.workers,
         "backend": "process pool"

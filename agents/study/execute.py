@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,14 +20,37 @@ gym.register_envs(uvs_gym)
 Job = tuple[int, Run, int]  # (run index, run, seed)
 
 
-def run_job(job: Job) -> tuple[int, Episode]:
-    """One episode of one run; a failure to build the env or agent is an episode failure."""
-    index, run, seed = job
+def _env(run: Run) -> gym.Env[Any, Any]:
     kwargs = dict(run.env_kwargs)
     if run.max_episode_steps is not None:
         kwargs["max_episode_steps"] = run.max_episode_steps
+    return gym.make(run.env_id, **kwargs)
+
+
+def cannot_run(runs: list[Run]) -> list[str]:
+    """Why runs cannot start, one line each (their env or agent cannot be built, so every
+    episode would fail at once); empty when all can. Built here, before anything runs."""
+    problems = []
+    for run in runs:
+        try:
+            env = _env(run)
+        except Exception as exc:
+            problems.append(f"{run.label}: {type(exc).__name__}: {exc}")
+            continue
+        try:
+            make(run.agent, env, **run.agent_params)
+        except Exception as exc:
+            problems.append(f"{run.label}: {type(exc).__name__}: {exc}")
+        finally:
+            env.close()
+    return problems
+
+
+def run_job(job: Job) -> tuple[int, Episode]:
+    """One episode of one run; a failure to build the env or agent is an episode failure."""
+    index, run, seed = job
     try:
-        env = gym.make(run.env_id, **kwargs)
+        env = _env(run)
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     try:

@@ -1,8 +1,12 @@
-"""The study's figures (PNG), after the thesis's Figs. 5.4-5.23, from each run's first seed."""
+"""The study's figures (PNG), after the thesis's Figs. 5.4-5.23, from each run's first seed.
+
+Every panel labels its axes with units and has a legend for what it overlays; every caption
+names the agents and seeds drawn.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import matplotlib
@@ -48,19 +52,47 @@ def _legend(ax: plt.Axes) -> None:
         ax.legend(fontsize=7)
 
 
-def _save(fig: plt.Figure, out: Path, name: str, caption: str, figures: list[Figure]) -> None:
+def _save(
+    fig: plt.Figure,
+    out: Path,
+    name: str,
+    caption: str,
+    figures: list[Figure],
+    shown: Iterable[tuple[str, int]],
+) -> None:
+    """Write ``fig``; its caption ends with the agents and seeds of the (agent, seed) pairs
+    ``shown``."""
+    pairs = list(shown)
+    agents = list(dict.fromkeys(agent for agent, _ in pairs))
+    seeds = sorted({seed for _, seed in pairs})
+    plural = "s" if len(agents) > 1 else ""
+    caption += f"; agent{plural} {', '.join(agents)}; seed{'s' if len(seeds) > 1 else ''} "
     fig.tight_layout()
     fig.savefig(out / name, dpi=90)
     plt.close(fig)
-    figures.append((caption, name))
+    figures.append((caption + ", ".join(map(str, seeds)), name))
 
 
 def _image_plane(ax: plt.Axes, ep: Episode, width: int, height: int, title: str) -> None:
-    for k in range(ep.s.shape[1] // 2):
-        line = ax.plot(ep.s[:, 2 * k], ep.s[:, 2 * k + 1], lw=1)[0]
-        ax.plot(ep.s_star[:, 2 * k], ep.s_star[:, 2 * k + 1], ":", color=line.get_color(), lw=1)
-        ax.plot(*ep.s[0, 2 * k : 2 * k + 2], "o", color=line.get_color(), ms=4)
-        ax.plot(*ep.s_star[-1, 2 * k : 2 * k + 2], "x", color="k", ms=6)
+    """Each feature's path s (solid, o at the start) and its goal's s* (dotted, x at the end);
+    the legend names the features, and the styles once."""
+    n = ep.s.shape[1] // 2
+    for k in range(n):
+        x, y = ep.s[:, 2 * k], ep.s[:, 2 * k + 1]
+        color = ax.plot(x, y, lw=1, label=f"feature {k + 1}: s")[0].get_color()
+        ax.plot(
+            ep.s_star[:, 2 * k],
+            ep.s_star[:, 2 * k + 1],
+            ":",
+            color=color,
+            lw=1,
+            label=None if k else "s*",
+        )
+        ax.plot(x[0], y[0], "o", color=color, ms=4, label=None if k else "start")
+        ax.plot(
+            *ep.s_star[-1, 2 * k : 2 * k + 2], "x", color="k", ms=6, label=None if k else "final s*"
+        )
+    ax.legend(fontsize=6, ncol=2 if n > 2 else 1)
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.set_aspect("equal")
@@ -82,26 +114,31 @@ def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
         return
     fig, axes = plt.subplots(3, len(runs), figsize=(5 * len(runs), 10), squeeze=False)
     for col, (run, ep) in enumerate(runs):
-        title = f"{run.agent}, seed {ep.seed}: midpoints s (o start) to s* (x)"
-        _image_plane(axes[0, col], ep, 320, 240, title)
+        who = f"{run.agent}, seed {ep.seed}"
+        _image_plane(axes[0, col], ep, 320, 240, f"{who}: bitangent midpoints s to s*")
         error = ep.s - ep.s_star
         for k in range(error.shape[1] // 2):
             for axis, style in ((0, "-"), (1, "--")):
                 label = f"feature {k + 1} {'xy'[axis]}"
                 axes[1, col].plot(ep.time_s, error[:, 2 * k + axis], style, lw=1, label=label)
+        axes[1, col].set_xlabel("t (s)")
         axes[1, col].set_ylabel("s - s* (px)")
-        axes[1, col].set_title("alignment errors per feature", fontsize=9)
+        axes[1, col].set_title(f"{who}: alignment errors per feature", fontsize=9)
         axes[1, col].legend(fontsize=6, ncol=3)
-        axes[2, col].semilogy(ep.time_s, np.maximum(ep.true_error_px, 1e-3))
-        axes[2, col].axhline(1.0, color="k", ls=":", lw=0.8)
+        error_norm = np.maximum(ep.true_error_px, 1e-3)
+        axes[2, col].semilogy(ep.time_s, error_norm, label="true ||s - s*||")
+        axes[2, col].axhline(1.0, color="k", ls=":", lw=0.8, label="1 px (success)")
+        axes[2, col].set_title(f"{who}: error norm", fontsize=9)
         axes[2, col].set_xlabel("t (s)")
         axes[2, col].set_ylabel("true error norm (px)")
+        axes[2, col].legend(fontsize=7)
     _save(
         fig,
         out,
         "shape_align.png",
         "Shape alignment: features, errors per feature and error norm (Figs. 5.4-5.5, 5.8-5.9)",
         figures,
+        [(run.agent, ep.seed) for run, ep in runs],
     )
 
 
@@ -124,14 +161,16 @@ def shape_align_controls(results: Results, out: Path, figures: list[Figure]) -> 
         ax.plot(ep.time_s[1:], screw[:, 0], lw=1, label="V_x (m/s)")
         ax.plot(ep.time_s[1:], screw[:, 2], lw=1, label="V_z (m/s)")
         ax.plot(ep.time_s[1:], screw[:, 4], lw=1, label="Omega_y (rad/s)")
-        ax.set_title(f"{run.agent}: screw V_R of eq. 3.22 (V at the robot origin)", fontsize=9)
+        who = f"{run.agent}, seed {ep.seed}"
+        ax.set_title(f"{who}: screw V_R of eq. 3.22 (V at the robot origin)", fontsize=9)
+        ax.set_xlabel("t (s)")
         ax.set_ylabel("V (m/s), Omega (rad/s)")
         ax.legend(fontsize=7)
         for j, name in enumerate(("joint 2", "joint 4", "joint 6")):
             axes[1, col].plot(ep.time_s[1:], ep.actions[:, j], label=name, lw=1)
-        axes[1, col].set_title(f"{run.agent}: joint velocity commands", fontsize=9)
+        axes[1, col].set_title(f"{who}: joint velocity commands", fontsize=9)
         axes[1, col].set_xlabel("t (s)")
-        axes[1, col].set_ylabel("rad/s")
+        axes[1, col].set_ylabel("joint velocity (rad/s)")
         axes[1, col].legend(fontsize=7)
     _save(
         fig,
@@ -139,6 +178,7 @@ def shape_align_controls(results: Results, out: Path, figures: list[Figure]) -> 
         "shape_align_controls.png",
         "Shape alignment: control signals V_x, V_z, Omega_y and per joint (Figs. 5.6, 5.10)",
         figures,
+        [(run.agent, ep.seed) for run, ep in runs],
     )
 
 
@@ -167,7 +207,8 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
             ax.plot(again.s_star[k, 0::2], again.s_star[k, 1::2], "x", color="tab:cyan", label="s*")
             error = again.true_error_px[k]
             ax.set_title(f"{run.agent}, seed {ep.seed}: {label} image ({error:.2f} px)", fontsize=9)
-            ax.axis("off")
+            ax.set_xlabel("x (px)")
+            ax.set_ylabel("y (px)")
             ax.legend(fontsize=7, loc="lower right")
     _save(
         fig,
@@ -175,6 +216,7 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
         "camera_images.png",
         "Shape alignment: initial and final camera images, features s and goal s* (Figs. 5.3, 5.7)",
         figures,
+        [(run.agent, ep.seed) for run, ep in runs],
     )
 
 
@@ -198,14 +240,17 @@ def _trajectories(
         return
     fig, axes = plt.subplots(2, len(picked), figsize=(4.2 * len(picked), 6.5), squeeze=False)
     for col, (run, ep) in enumerate(picked):
-        _image_plane(
-            axes[0, col], ep, *size, f"{run.env_kwargs['trajectory']}: feature and midway targets"
-        )
+        who = f"{run.agent}, seed {ep.seed}, {run.env_kwargs['trajectory']}"
+        _image_plane(axes[0, col], ep, *size, f"{who}: feature s, midway targets s*")
         frames = ep.on_trajectory if ep.on_trajectory is not None else slice(None)
-        axes[1, col].plot(ep.time_s[frames], ep.true_error_px[frames], lw=1)
+        axes[1, col].plot(
+            ep.time_s[frames], ep.true_error_px[frames], lw=1, label="true ||s - s*||"
+        )
+        axes[1, col].set_title(f"{who}: on the path", fontsize=9)
         axes[1, col].set_xlabel("t (s)")
         axes[1, col].set_ylabel("tracking error (px)")
-    _save(fig, out, name, caption, figures)
+        axes[1, col].legend(fontsize=7)
+    _save(fig, out, name, caption, figures, [(run.agent, ep.seed) for run, ep in picked])
 
 
 def micro_steps(results: Results, out: Path, figures: list[Figure]) -> None:
@@ -223,24 +268,29 @@ def micro_steps(results: Results, out: Path, figures: list[Figure]) -> None:
         for z, (run, ep) in panels:
             if z != zoom:
                 continue
-            axes[0, col].plot(ep.time_s, ep.true_error_px, label=run.agent, lw=1)
-            axes[1, col].plot(ep.time_s[1:], ep.actions[:, 0] * 1e3, label=f"{run.agent} v_x", lw=1)
-        axes[0, col].set_title(f"{zoom:.0f}X: distance to the goal", fontsize=9)
-        axes[0, col].set_ylabel("px")
+            who = f"{run.agent}, seed {ep.seed}"
+            axes[0, col].plot(ep.time_s, ep.true_error_px, label=who, lw=1)
+            axes[1, col].plot(ep.time_s[1:], ep.actions[:, 0] * 1e3, label=f"{who}: v_x", lw=1)
+        axes[0, col].set_title(f"{zoom:.0f}X: the tip's distance to the goal", fontsize=9)
+        axes[0, col].set_ylabel("true error ||s - s*|| (px)")
+        axes[1, col].set_title(f"{zoom:.0f}X: x stage command", fontsize=9)
         axes[1, col].set_ylabel("x stage command (mm/s)")
-        axes[1, col].set_xlabel("t (s)")
-        axes[0, col].legend(fontsize=7)
+        for ax in axes[:, col]:
+            ax.set_xlabel("t (s)")
+            _legend(ax)
     _save(
         fig,
         out,
         "micro_steps.png",
         "Micropositioning step responses and control signals (Figs. 5.17-5.18)",
         figures,
+        [(run.agent, ep.seed) for _, (run, ep) in panels],
     )
 
 
 def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
-    """Figs. 5.22-5.23: accuracy (centre) and precision (half axis) per task and controller."""
+    """Figs. 5.22-5.23: accuracy (centre) and precision (half height) per task and controller,
+    over every seed's episode."""
     tasks = (
         ("position", "micro-position", None),
         ("square", "micro-trajectory", "square"),
@@ -248,7 +298,7 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
         ("sine", "micro-trajectory", "sine"),
     )
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    drawn = False
+    shown: list[tuple[str, int]] = []
     for col, zoom in enumerate((1.0, 4.0)):
         ax = axes[col]
         for agent, style in (("rls-gauss-newton", ":"), ("rls-optimal", "-")):
@@ -265,16 +315,16 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
                         for k, v in match.items()
                     )
                 ]
+                episodes = [ep for _, eps in picked for ep in eps if not ep.failed]
                 errors = [
                     ep.error_m[ep.on_trajectory]
                     if ep.on_trajectory is not None
                     else ep.error_m[-33:]
-                    for _, eps in picked
-                    for ep in eps
-                    if not ep.failed
+                    for ep in episodes
                 ]
                 if not errors:
                     continue
+                shown += [(agent, ep.seed) for ep in episodes]
                 e = np.concatenate(errors) * 1e6
                 ax.add_patch(
                     Ellipse(
@@ -283,26 +333,30 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
                         2 * e.std(),
                         fill=False,
                         ls=style,
-                        label=agent if x == 0 else None,
+                        label=f"{agent}: height 2 x precision (std)" if x == 0 else None,
                     )
                 )
-                ax.plot(x, e.mean(), "k.", ms=3)
-                drawn = True
+                centre = "centre: accuracy (mean)" if x == 0 and agent == "rls-optimal" else None
+                ax.plot(x, e.mean(), "k.", ms=3, label=centre)
         ax.set_xticks(range(len(tasks)), [t[0] for t in tasks])
         ax.set_xlim(-0.6, len(tasks) - 0.4)
         ax.autoscale(axis="y")
         ax.set_ylim(bottom=0)
-        ax.set_ylabel("error (um)")
+        ax.set_xlabel("task (positioning: last second; trajectories: the lap)")
+        ax.set_ylabel("true error on the object (um)")
         ax.set_title(f"{zoom:.0f}X", fontsize=9)
         _legend(ax)
-    if drawn:
+    if shown:
         _save(
             fig,
             out,
             "ellipses.png",
-            "Accuracy and precision ellipses, Gauss-Newton (dotted) "
-            "and optimal (solid) (Figs. 5.22-5.23)",
+            "Accuracy and precision ellipses, Gauss-Newton (dotted) and optimal (solid) "
+            "(Figs. 5.22-5.23): centre at the accuracy (mean true error), height twice the "
+            "precision (its standard deviation, one either side), width arbitrary; "
+            "all seeds pooled",
             figures,
+            shown,
         )
     else:
         plt.close(fig)
@@ -311,52 +365,61 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
 def jacobian_error(results: Results, out: Path, figures: list[Figure]) -> None:
     """How fast the online estimates approach the true composite Jacobian."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    drawn = False
+    shown: list[tuple[str, int]] = []
     for ax, (task, match) in zip(
         axes, (("shape-align", {}), ("micro-position", {"zoom": 1.0})), strict=True
     ):
         for run, ep in _first(results, task=task, **match):
             if ep.jacobian_error is not None and np.isfinite(ep.jacobian_error).any():
-                ax.semilogy(ep.time_s, ep.jacobian_error, label=run.agent, lw=1)
-                drawn = True
-        ax.set_title(f"{task}: ||J_est - J|| / ||J||", fontsize=9)
+                ax.semilogy(
+                    ep.time_s, ep.jacobian_error, label=f"{run.agent}, seed {ep.seed}", lw=1
+                )
+                shown.append((run.agent, ep.seed))
+        ax.set_title(f"{task}: ||J_est - J|| / ||J|| (Frobenius)", fontsize=9)
         ax.set_xlabel("t (s)")
+        ax.set_ylabel("relative Jacobian error (unitless)")
         _legend(ax)
-    if drawn:
-        _save(fig, out, "jacobian_error.png", "Jacobian estimate error against time", figures)
+    if shown:
+        _save(
+            fig,
+            out,
+            "jacobian_error.png",
+            "Jacobian estimate error against time (relative to the true composite Jacobian)",
+            figures,
+            shown,
+        )
     else:
         plt.close(fig)
 
 
 def speed(results: Results, out: Path, figures: list[Figure]) -> None:
+    speed_runs = [
+        (run, [ep for ep in eps if not ep.failed and ep.on_trajectory is not None])
+        for run, eps in results
+        if run.task == "speed"
+    ]
     points = sorted(
         (
             run.agent,
             30 * run.env_kwargs["n_p"],
-            float(
-                np.mean(
-                    [
-                        ep.true_error_px[ep.on_trajectory].mean()
-                        for ep in eps
-                        if not ep.failed and ep.on_trajectory is not None
-                    ]
-                )
-            ),
+            float(np.mean([ep.true_error_px[ep.on_trajectory].mean() for ep in eps])),
         )
-        for run, eps in results
-        if run.task == "speed" and any(not e.failed for e in eps)
+        for run, eps in speed_runs
+        if eps
     )
     if not points:
         return
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for agent in dict.fromkeys(p[0] for p in points):
         mine = [p[1:] for p in points if p[0] == agent]
-        ax.plot(*zip(*mine, strict=True), "o-", label=agent)
+        ax.plot(*zip(*mine, strict=True), "o-", label=f"{agent} (mean over seeds)")
     ax.axhline(7.65, color="k", ls=":", lw=0.8, label="thesis circle, 7.65 px (Table 5.1)")
+    ax.set_title("PA10 circle", fontsize=9)
     ax.set_xlabel("target speed v_mid (px/s)")
-    ax.set_ylabel("accuracy (px)")
+    ax.set_ylabel("accuracy: mean true error on the lap (px)")
     ax.legend(fontsize=7)
-    _save(fig, out, "speed.png", "PA10 circle: accuracy against target speed", figures)
+    shown = [(run.agent, ep.seed) for run, eps in speed_runs for ep in eps]
+    _save(fig, out, "speed.png", "PA10 circle: accuracy against target speed", figures, shown)
 
 
 def all_figures(results: Results, out: Path) -> list[Figure]:

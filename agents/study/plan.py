@@ -20,6 +20,7 @@ PATHS = ("square", "circle", "sine")
 ZOOMS = (1.0, 4.0)
 ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
 ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
+SPEED_AGENTS = ("rls-gauss-newton", "sb3")  # the speed sweep's agents (of those asked for)
 
 
 @dataclass
@@ -63,7 +64,10 @@ def build_plan(
 ) -> list[Run]:
     """The study's runs. ``quick``: one trajectory per family, a short step response and two
     robustness conditions (for tests and a first look). On the trajectory tables each law in
-    ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it."""
+    ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it.
+    ValueError for an unknown name, or a task that none of ``agents`` runs (an empty plan)."""
+    if not tasks or not agents:
+        raise ValueError(f"the plan needs a task and an agent, got tasks={tasks}, agents={agents}")
     bad = [t for t in tasks if t not in TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; valid: {list(TASKS)}")
@@ -152,7 +156,7 @@ def build_plan(
                             max_episode_steps=90 if quick else steps[kind],
                         )
                     )
-    speed_agents = [a for a in ("rls-gauss-newton", "sb3") if a in agents]
+    speed_agents = [a for a in SPEED_AGENTS if a in agents]
     if "speed" in tasks:
         for n_p in (1.0, 4.0) if quick else (0.5, 1.0, 2.0, 3.0, 4.0, 6.0):
             for agent in speed_agents:
@@ -167,4 +171,11 @@ def build_plan(
                         key="circle",
                     )
                 )
+    idle = [t for t in tasks if not any(r.task == t for r in runs)]
+    if idle:
+        takes = {t: sorted({r.agent for r in build_plan((t,), AGENT_NAMES)}) for t in idle}
+        raise ValueError(
+            f"no agent of {list(agents)} runs task(s) {idle}; "
+            + "; ".join(f"{t} runs {', '.join(a)}" for t, a in takes.items())
+        )
     return runs

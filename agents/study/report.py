@@ -333,17 +333,45 @@ def tables(rows: list[Row]) -> list[tuple[str, str]]:
     return [(title, make(rows)) for task, title, make in SECTIONS if task in present]
 
 
+def realism(meta: dict[str, Any]) -> str:
+    """The header's realism profile, as the run's ``meta`` says it ran."""
+    if meta["features"] == "model":
+        features = (
+            "model features (the simulated points projected through the true camera, plus "
+            f"Gaussian pixel noise of std {meta['noise_px']:g} px, clipped to the sensor)"
+        )
+    else:
+        features = (
+            "pixel features (the rendered sensor image through the vision pipeline: bitangents "
+            "of the shape, window tracking of points; no noise is added, the error is the "
+            "vision's, so the robustness table's noise rows repeat the noise-free one)"
+        )
+    return (
+        f"Simulation, not the thesis's hardware. Realism profile: {features}, latency "
+        f"{meta['latency_frames']} frame(s), joint/stage velocity servos with lag and "
+        "saturation, camera 30 Hz (PA10) and 33 Hz (micro); the robustness table varies noise, "
+        f"dropouts, latency and calibration error row by row. Seeds: {meta['seeds']}. Thesis "
+        "values come from the thesis's tables (source column in summary.json); '-' where the "
+        "thesis reports none."
+    )
+
+
+def quick_note(meta: dict[str, Any]) -> str:
+    """What a ``--quick`` run leaves out."""
+    return (
+        f"**Quick run** (`--quick`, seeds {meta['seeds']}): shorter episodes, the circle "
+        "reference only with a faster target, two robustness conditions. It checks that "
+        "everything runs; its numbers are not the study's."
+    )
+
+
 def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str]]) -> str:
     """The whole report: the realism profile, every table, the findings and the figures."""
     lines = [
-        "# uvs_gym agent comparison",
+        "# uvs_gym agent comparison" + (" (quick run)" if meta["quick"] else ""),
         "",
-        "Simulation, not the thesis's hardware. Realism profile: "
-        f"features = {meta['features']}, pixel noise {meta['noise_px']} px (model mode), "
-        f"latency {meta['latency_frames']} frame(s), joint/stage velocity servos with lag and "
-        "saturation, camera 30 Hz (PA10) and 33 Hz (micro). "
-        f"Seeds: {meta['seeds']}. Thesis values come from the thesis's tables (source column "
-        "in summary.json); '-' where the thesis reports none.",
+        *([quick_note(meta), ""] if meta["quick"] else []),
+        realism(meta),
         "",
         "Accuracy and precision are the mean and standard deviation of the true error norm "
         "(thesis 5.1.2): over the lap for trajectories, after settling (3 % band) for "
