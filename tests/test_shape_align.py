@@ -196,7 +196,7 @@ def test_bad_input() -> None:
         ({"reward_type": "shaped"}, "reward_type"),
         ({"render_mode": "rgb"}, "render_mode"),
         ({"noise_px": -1.0}, "noise_px"),
-        ({"latency_frames": 1.5}, "latency_frames"),
+        ({"latency_frames": -1}, "latency_frames"),
         ({"success_px": 0.0}, "success_px"),
         ({"calibration_error": float("nan")}, "calibration_error"),
         ({"zoom": 2.0}, "unknown argument.*zoom"),
@@ -204,6 +204,8 @@ def test_bad_input() -> None:
         with warnings.catch_warnings(), pytest.raises(ValueError, match=pattern):
             warnings.filterwarnings("ignore", ".*initialised with render_mode")
             gym.make(ENV_ID, **kwargs)  # gymnasium warns on the bad render_mode, then we raise
+    with pytest.raises(TypeError, match=r"latency_frames=1\.5 must be an integer"):
+        gym.make(ENV_ID, latency_frames=1.5)
     env.close()
 
 
