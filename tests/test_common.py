@@ -2,13 +2,28 @@
 
 from __future__ import annotations
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import uvs_gym
 from tests.conftest import INFO_KEYS
-from uvs_gym.envs.base import steps_per_frame
+from uvs_gym.envs.base import COMMON_KWARGS, steps_per_frame
+
+DOC_SECTIONS = (
+    "## Description",
+    "## Action Space",
+    "## Observation Space",
+    "## Rewards",
+    "## Starting State",
+    "## Reset Options",
+    "## Episode End",
+    "## Arguments",
+    "## Info Keys",
+    "## Version History",
+)
 
 
 def test_every_id_is_registered_and_documented() -> None:
@@ -18,7 +33,13 @@ def test_every_id_is_registered_and_documented() -> None:
         obs, info = env.reset(seed=0)
         assert INFO_KEYS <= set(info)
         assert env.observation_space.contains(obs)
-        assert "**Action space**" in type(env.unwrapped).__doc__
+        cls = type(env.unwrapped)
+        doc = cls.__doc__ or ""
+        assert [s for s in DOC_SECTIONS if s not in doc] == [], env_id
+        own = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "kwargs")]
+        arguments = doc[doc.index("## Arguments") : doc.index("## Info Keys")]
+        assert [a for a in (*own, *COMMON_KWARGS) if f"| `{a}`" not in arguments] == [], env_id
+        assert [k for k in info if f"| `{k}`" not in doc] == [], env_id
         env.close()
 
 

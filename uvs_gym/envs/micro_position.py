@@ -92,46 +92,188 @@ class MicroPositionTask(MicroTask):
 
 
 class MicroPositionEnv(ServoEnv, EzPickle):
-    """Micropositioning: step the microgripper 50 px in x and in y (70.8 px) in the image.
+    """Micropositioning: step the microgripper 50 px in x and in y (70.7 px) in the image.
 
-    The workstation of thesis 5.2: a Zyvex-style two-finger microgripper on PI M-111.1 x-y-z
-    stages under a Nikon SMZ1500 microscope, 640x480 camera at 33 Hz, orthographic (weak
-    perspective) with 6.18 um/px at 1X and 1.55 um/px at 4X (pixel size 6.18 um / zoom over
-    0.75-11.25X). The feature is the tip of the gripper's left finger (window-tracked in pixel
-    mode). The stage axes are turned against the image axes by an angle drawn per episode in
-    +-20 deg, which the nominal ``calibration`` does not know.
+    ## Description
+    The microassembly workstation of thesis 5.2: a Zyvex-style two-finger microgripper on
+    PI M-111.1 x-y-z stages (15 mm travel, 1.5 mm/s, 50 nm encoders) under a Nikon SMZ1500
+    microscope. The camera is 640x480 at 33 Hz, orthographic (weak perspective), with 6.18 um/px
+    at 1X and 1.55 um/px at 4X (pixel size 6.18 um / zoom over 0.75-11.25X). The feature is the
+    tip of the gripper's left finger; the task (thesis 5.2.2) is to move it by ``step_px`` in
+    the image to a fixed point of the workspace. The stage axes are turned against the image
+    axes by an angle drawn per episode in +-20 deg, which the nominal ``calibration`` does not
+    know. One step is one camera frame (``dt`` = 1/33 s).
 
-    **Action space**: ``Box(-1.5e-3, 1.5e-3, (2,), float32)``: x and y stage velocities in m/s
-    (z is held).
+    ``zoom_schedule`` changes the zoom during the episode, while ``calibration`` stays that of
+    the initial zoom, as a calibrated system's would. The goal is a point of the workspace, so
+    a zoom change moves (and scales) its image ``desired_goal`` about the image centre just as
+    it moves the tip.
 
-    **Observation space**: ``Dict`` of ``observation`` (2,) x, y encoder readings in m (50 nm
-    steps); ``achieved_goal`` (2,) the tip in px; ``desired_goal`` (2,) the goal in px.
+    ```python
+    import gymnasium as gym
+    import uvs_gym
 
-    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+    env = gym.make("uvs_gym/MicroPosition-v0", zoom=4.0, features="pixels")
+    obs, info = env.reset(seed=0, options={"start_px": (300, 200)})
+    ```
 
-    **Start and goal**: the tip starts at rest at a uniformly drawn pixel such that both it and
-    the goal (start + ``step_px``) lie at least 50 px inside the image, also after the zoom
-    schedule's largest zoom-in (zooming in scales offsets from the image centre, so the start
-    region shrinks towards the centre); the goal is a fixed point of the workspace. Reset
-    options ``start_px=(x, y)`` and ``goal_px=(x, y)`` set them (one given: the other is
-    ``step_px`` away); the start must be 25 px inside the image at the initial zoom and the goal
-    at every zoom of the schedule (ValueError otherwise).
+    ## Action Space
+    ``Box(-1.5e-3, 1.5e-3, (2,), float32)``: velocity commands of the x and y stages (z is
+    held). Each axis is a velocity servo (a lag, saturation at its speed and force limits). An
+    action out of bounds is clipped and flagged (``info["action_clipped"]``); a non-finite one,
+    or one of the wrong shape, raises ValueError.
 
-    **Episode end**: success (true error within ``success_px``, 1 px) when
-    ``terminate_on_success``; the tip coming within 25 px of the border (``features_lost``);
-    truncated after 200 steps (6 s). ``info["error_m"]`` is the true error in metres on the
-    object plane (px x pixel size; the thesis tables report um); ``info["zoom"]`` the zoom.
+    | Num | Action                 | Min     | Max    | Axis | Unit |
+    |-----|------------------------|---------|--------|------|------|
+    | 0   | velocity of the x axis | -1.5e-3 | 1.5e-3 | X    | m/s  |
+    | 1   | velocity of the y axis | -1.5e-3 | 1.5e-3 | Y    | m/s  |
 
-    Arguments: ``zoom`` (1.0; the thesis used 1 and 4), ``step_px`` ((50, 50); a number means
-    the same step in x and y), ``zoom_schedule`` (``[(time_s, zoom), ...]``, increasing times,
-    zoom changes during the episode),
-    ``image_size`` ((640, 480): the sensor's (W, H) in px over the same 4 mm field at 1X; below
-    640 px wide at 1X the 50 px window sees little of the tip and pixel-mode tracking is coarser:
-    0.46 px rms at 320x240 against 0.19 px at 640x480), and the common ones: ``features``,
-    ``noise_px`` (0.2),
-    ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0), ``terminate_on_success``
-    (True), ``render_mode``, ``calibration_error``, ``dropout_prob``. Reset options:
-    ``start_px``, ``goal_px`` (above).
+    ## Observation Space
+    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
+    ``desired_goal`` (``compute_reward`` takes the last two).
+
+    ``observation``: ``Box((2,), float64)``, the encoder readings in 50 nm steps, bounded by the
+    +-7.5 mm travel plus 5%.
+
+    | Num | Observation             | Min       | Max      | Axis | Unit |
+    |-----|-------------------------|-----------|----------|------|------|
+    | 0   | position of the x stage | -7.875e-3 | 7.875e-3 | X    | m    |
+    | 1   | position of the y stage | -7.875e-3 | 7.875e-3 | Y    | m    |
+
+    ``achieved_goal``: ``Box((2,), float64)``, the measured tip (noisy in model mode,
+    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-320 to 960 in x and
+    -240 to 720 in y at 640x480). Pixels are OpenCV's: x right, y down, centres at integers.
+
+    | Num | Observation       | Unit |
+    |-----|-------------------|------|
+    | 0   | x of the tip      | px   |
+    | 1   | y of the tip      | px   |
+
+    ``desired_goal``: ``Box((2,), float64)``, the goal's image, same bounds; it moves only when
+    the zoom changes.
+
+    | Num | Observation       | Unit |
+    |-----|-------------------|------|
+    | 0   | x of the goal     | px   |
+    | 1   | y of the goal     | px   |
+
+    ## Rewards
+    With e = norm(achieved_goal - desired_goal) in px, the observed error
+    (``info["error_px"]``):
+
+    - ``reward_type="dense"`` (default): -e;
+    - ``reward_type="sparse"``: -1 while e > ``success_px``, 0 otherwise.
+
+    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
+    batches (for hindsight relabelling).
+
+    ## Starting State
+    Each reset draws the stage angle and sets the initial ``zoom``. The tip starts at rest at a
+    uniformly drawn pixel such that both it and the goal (start + ``step_px``) lie at least
+    50 px inside the image, also after the zoom schedule's largest zoom-in (zooming in scales
+    offsets from the image centre, so the start region shrinks towards the centre). The goal is
+    the point of the workspace imaged there at the initial zoom. The draws use the env's random
+    generator (``reset(seed=...)``).
+
+    ## Reset Options
+    ``env.reset(options={...})`` takes:
+
+    | Option     | Type   | Default | Description                                        |
+    |------------|--------|---------|----------------------------------------------------|
+    | `start_px` | (x, y) | random  | start the tip at rest at this pixel                |
+    | `goal_px`  | (x, y) | random  | put the goal at this pixel (at the initial zoom)   |
+
+    Given one, the other is ``step_px`` away. The start must be 25 px inside the image at the
+    initial zoom and the goal at every zoom of the schedule; otherwise, or for an unknown
+    option, ValueError.
+
+    ## Episode End
+    ### Termination
+    - The features are lost (``info["features_lost"]``): the tip comes within 25 px of the
+      image border or, in pixel mode, the tracker loses it.
+    - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
+
+    ### Truncation
+    After 200 steps (about 6 s), by the registered time limit.
+
+    ## Arguments
+    ``gym.make("uvs_gym/MicroPosition-v0", **kwargs)`` takes:
+
+    | Parameter              | Type         | Default        | Description                         |
+    |------------------------|--------------|----------------|-------------------------------------|
+    | `zoom`                 | float        | `1.0`          | initial zoom, 0.75-11.25X           |
+    | `step_px`              | float, pair  | `(50.0, 50.0)` | goal offset from the start, px      |
+    | `zoom_schedule`        | list or None | `None`         | zoom changes, [(time_s, zoom), ...] |
+    | `image_size`           | (int, int)   | `(640, 480)`   | sensor (W, H) in px, each 64-4096   |
+    | `features`             | str          | `"model"`      | "model" or "pixels" (notes)         |
+    | `noise_px`             | float        | `0.2`          | std of model features' noise, px    |
+    | `latency_frames`       | int          | `1`            | frames the features arrive late     |
+    | `reward_type`          | str          | `"dense"`      | "dense" or "sparse" (Rewards)       |
+    | `success_px`           | float        | `1.0`          | success bound on the true error, px |
+    | `terminate_on_success` | bool         | `True`         | end the episode on success          |
+    | `render_mode`          | str or None  | `None`         | "human", "rgb_array", "depth_array" |
+    | `render_camera`        | str          | `"sensor"`     | view: "sensor" or "scene" (notes)   |
+    | `render_overlay`       | bool         | `True`         | draw s, s* and the goal on the view |
+    | `render_size`          | (int, int)   | `(480, 360)`   | (W, H) of the scene view, px        |
+    | `calibration_error`    | float        | `0.0`          | relative error of `calibration`     |
+    | `dropout_prob`         | float        | `0.0`          | chance a frame's measurement drops  |
+
+    - ``zoom``: the thesis used 1 and 4.
+    - ``step_px``: a number means the same step in x and y; the step must fit the view with the
+      zoom schedule (ValueError otherwise).
+    - ``zoom_schedule``: ``[(time_s, zoom), ...]`` (or a (k, 2) array) with increasing times
+      > 0 s and zooms in range; each zoom holds from its time on.
+    - ``image_size``: the sensor's (W, H) in px over the same 4 mm wide field at 1X (a pixel is
+      6.18 um x 640 / W at 1X). Below 640 px wide at 1X the 50 px window sees little of the tip
+      and pixel-mode tracking is coarser: 0.46 px rms at 320x240 against 0.19 px at 640x480.
+    - ``features="model"`` projects the tip through the true camera and adds Gaussian noise of
+      std ``noise_px`` (any finite value >= 0), clipped to the sensor (-0.5 to W - 0.5 px,
+      likewise in y), so ``achieved_goal`` stays in the observation space. ``"pixels"`` tracks
+      the tip on the rendered image with a 50x50 window (searching +-30 px per frame) started on
+      it at reset; a zoom change rescales the tracker's template by the zoom ratio. ``noise_px``
+      has no effect there.
+    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
+      frames ago.
+    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
+      valid features are held and ``info["features_valid"]`` is False, but the features are not
+      lost and the episode goes on.
+    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
+      calibration handed to model-based agents) has fx, fy, the depth, |t|, the pixel size and
+      the robot Jacobian's translational rows scaled by 1 +/- the error (random signs).
+    - Views are options of ``render`` only (the features never see them).
+      ``render_camera="sensor"`` is the microscope image the features come from, at
+      ``image_size``; with ``render_overlay`` the measured tip is drawn as a green dot and the
+      goal as a red cross. ``"scene"`` is a third-person view of the stage, the microscope and
+      the gripper and, with ``render_overlay``, the goal as a red sphere on the tip's plane, at
+      ``render_size``. ``render_mode="human"`` shows the view in a window at every reset and
+      step (RuntimeError at construction where no window can open); ``"depth_array"`` gives the
+      chosen camera's depth in m (no overlay).
+    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
+      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
+      ValueError listing the valid ones.
+
+    ## Info Keys
+    ``reset`` and ``step`` return:
+
+    | Key              | Type  | Meaning                                                          |
+    |------------------|-------|------------------------------------------------------------------|
+    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
+    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
+    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
+    | `error_m`        | float | `true_error_px` x pixel size, m on the object plane              |
+    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
+    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
+    | `time_s`         | float | simulated time, s                                                |
+    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
+    | `zoom`           | float | the microscope's current zoom, X                                 |
+
+    The thesis's tables report ``error_m`` in um.
+
+    ## Version History
+    * v0: initial release: model and pixel features, noise, latency, dropouts, calibration
+      error, dense and sparse rewards, ``zoom``, ``zoom_schedule`` and ``step_px``, own sensor
+      sizes (``image_size``), the reset options ``start_px`` and ``goal_px``, and the sensor
+      and scene views.
     """
 
     def __init__(

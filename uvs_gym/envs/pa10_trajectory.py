@@ -113,49 +113,197 @@ class PointTrajectoryTask(FollowsSchedule, Task):
 class PA10TrajectoryEnv(ServoEnv, EzPickle):
     """The PA10's tool point follows a reference in the image (thesis 5.1.2, Table 5.1).
 
-    The arm, camera and joints are those of ``PA10ShapeAlign-v0``; the tool carries a white
-    plate with a dark 12 mm marker at its centre, the one feature (tracked with a 50x50 window
-    in pixel mode). A linear interpolator moves the desired feature (the midway target)
-    ``n_p`` px per frame along the reference (v_mid = n_p * fps, eq. 5.1); the tracking error of
-    a frame is the distance from the feature to the current midway target.
+    ## Description
+    The arm, camera and joints are those of ``PA10ShapeAlign-v0`` (a Mitsubishi PA10-7C with
+    joints 2, 4 and 6 actuated, seen by a fixed 320x240 camera at 30 Hz); the tool carries a
+    white plate with a dark 12 mm marker at its centre, the one feature (the marker stays
+    fronto-parallel: its image is a disc centred on its projected centre); with one point and
+    three joints the image Jacobian is a redundant 2x3. A linear interpolator moves the
+    desired feature (the midway target) ``n_p`` px per frame along the reference
+    (v_mid = n_p * fps, eq. 5.1); the tracking error of a frame is the distance from the feature
+    to the current midway target, and Table 5.1's accuracy and precision are computed over the
+    frames of one lap (``info["on_trajectory"]``). One step is one camera frame
+    (``dt`` = 1/30 s); 1 px is about 1.9 mm on the marker plane, 1.88 m from the camera.
 
-    **Action space**: ``Box(-v_max, v_max, (3,), float32)``, joint 2, 4, 6 velocities in rad/s
-    (v_max = 1, 2, 2 pi): a redundant 2x3 image Jacobian.
+    References (``trajectory``; ``uvs_gym.trajectories``), centred in the image, with sizes that
+    scale with it (at 320x240):
 
-    **Observation space**: ``Dict`` of ``observation`` (3,) joint 2, 4, 6 angles in rad;
-    ``achieved_goal`` (2,) the marker in px; ``desired_goal`` (2,) the current midway target in
-    px (consecutive ones give the target's motion, eq. 3.56).
+    - ``"square"``: side 90 px (0.375 H), from its top-left corner counter-clockwise as
+      displayed;
+    - ``"circle"`` (default): radius 45 px (0.1875 H), from its rightmost point
+      counter-clockwise as displayed;
+    - ``"sine"``: one period 160 px long (0.5 W) with a 30 px amplitude (0.125 H), an open path
+      from its left end, rising first;
+    - one's own: (N, 2) waypoints in px (finite, at least 2 points), a polyline closed when its
+      first and last points coincide (``uvs_gym.trajectories.polyline``), or a
+      ``uvs_gym.trajectories.ReferencePath``.
 
-    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+    Any reference must stay 25 px (half the tracking window) inside the image (ValueError
+    otherwise).
 
-    **Start state**: the tool upright at the reference's start point (within 3 px per axis,
-    drawn from the env's random generator), at rest. Reset option ``start_q`` (joint 2, 4, 6
-    angles in rad) starts the arm at rest there instead; it must be within the joint limits and
-    keep the marker 25 px inside the image (ValueError otherwise).
+    ```python
+    import gymnasium as gym
+    import uvs_gym
 
-    **Episode**: a 1 s lead-in at the start point, then one lap of the reference (to its end
-    for the sine); then truncated. ``info["on_trajectory"]`` marks the frames of the lap (the
-    frames Table 5.1's accuracy and precision are computed over). Terminated early only if the
-    marker comes within 25 px of the border (``features_lost``), or on success when
-    ``terminate_on_success`` (default False here).
+    box = [(100, 80), (100, 160), (220, 160), (220, 80), (100, 80)]  # closed: first = last
+    env = gym.make("uvs_gym/PA10Trajectory-v0", trajectory=box, n_p=2.0)
+    obs, info = env.reset(seed=0)
+    ```
 
-    **References** (``uvs_gym.trajectories``, 320x240 defaults): square of side 90 px, circle of
-    radius 45 px, one period of a sine 160 px long with a 30 px amplitude, centred in the image;
-    or one's own: (N, 2) waypoints in px, a polyline closed when its first and last points
-    coincide (``uvs_gym.trajectories.polyline``). Any reference must stay 25 px (half the
-    tracking window) inside the image. ``error_m`` is the error in metres on the marker plane
-    (about 1.9 mm per px at 1.88 m).
+    ## Action Space
+    ``Box(-v_max, v_max, (3,), float32)``: velocity commands of the actuated joints, bounded by
+    the PA10-7C's speed limits. Each joint is a velocity servo (a first-order lag, saturation at
+    the joint's speed and torque limits). An action out of bounds is clipped and flagged
+    (``info["action_clipped"]``); a non-finite one, or one of the wrong shape, raises
+    ValueError.
 
-    Arguments: ``trajectory`` ("square" | "circle" | "sine", (N, 2) waypoints in px, or a
-    ``ReferencePath``; default "circle"), ``n_p`` (px per frame, default 1.0: 30 px/s),
-    ``reference_size`` (px, named references only: the square's side, the circle's radius or
-    the sine's amplitude; default as above),
-    ``image_size`` ((320, 240): the sensor's (W, H) in px) and ``K`` (3x3 intrinsics; default
-    the thesis's K scaled to ``image_size``, ``diag(W / 320, H / 240, 1) K``: the same field of
-    view), and the common ones: ``features``, ``noise_px``
-    (0.2), ``latency_frames`` (1), ``reward_type``, ``success_px`` (1.0),
-    ``terminate_on_success`` (False), ``render_mode``, ``calibration_error``, ``dropout_prob``.
-    Reset option: ``start_q`` (above).
+    | Num | Action                                  | Min   | Max  | Joint | Unit  |
+    |-----|-----------------------------------------|-------|------|-------|-------|
+    | 0   | angular velocity of joint 2 (shoulder)  | -1    | 1    | S2    | rad/s |
+    | 1   | angular velocity of joint 4 (elbow)     | -2    | 2    | E1    | rad/s |
+    | 2   | angular velocity of joint 6 (wrist)     | -2 pi | 2 pi | W1    | rad/s |
+
+    ## Observation Space
+    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
+    ``desired_goal`` (``compute_reward`` takes the last two).
+
+    ``observation``: ``Box((3,), float64)``, the joint encoders, bounded by the joint limits
+    (+-94, +-137 and +-165 deg) plus 5%, as MuJoCo's joint limits are soft.
+
+    | Num | Observation      | Min   | Max  | Joint | Unit |
+    |-----|------------------|-------|------|-------|------|
+    | 0   | angle of joint 2 | -1.72 | 1.72 | S2    | rad  |
+    | 1   | angle of joint 4 | -2.51 | 2.51 | E1    | rad  |
+    | 2   | angle of joint 6 | -3.02 | 3.02 | W1    | rad  |
+
+    ``achieved_goal``: ``Box((2,), float64)``, the measured marker (noisy in model mode,
+    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-160 to 480 in x and
+    -120 to 360 in y at 320x240). Pixels are OpenCV's: x right, y down, centres at integers.
+
+    | Num | Observation            | Unit |
+    |-----|------------------------|------|
+    | 0   | x of the marker centre | px   |
+    | 1   | y of the marker centre | px   |
+
+    ``desired_goal``: ``Box((2,), float64)``, the current midway target, same bounds;
+    consecutive ones give the target's motion (eq. 3.56).
+
+    | Num | Observation                    | Unit |
+    |-----|--------------------------------|------|
+    | 0   | x of the current midway target | px   |
+    | 1   | y of the current midway target | px   |
+
+    ## Rewards
+    With e = norm(achieved_goal - desired_goal) in px, the observed tracking error
+    (``info["error_px"]``):
+
+    - ``reward_type="dense"`` (default): -e;
+    - ``reward_type="sparse"``: -1 while e > ``success_px``, 0 otherwise.
+
+    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
+    batches (for hindsight relabelling).
+
+    ## Starting State
+    The arm starts at rest with the tool upright and the marker within 3 px per axis of the
+    reference's start point (uniform, from the env's random generator: ``reset(seed=...)``).
+    The midway target waits 1 s (30 frames) at the start point, then moves along the reference.
+
+    ## Reset Options
+    ``env.reset(options={...})`` takes:
+
+    | Option    | Type     | Default      | Description                                      |
+    |-----------|----------|--------------|--------------------------------------------------|
+    | `start_q` | (3,) rad | at the start | start at rest at these joint 2, 4, 6 angles      |
+
+    ``start_q`` must be within the joint limits and keep the marker 25 px inside the image;
+    otherwise, or for an unknown option, ValueError.
+
+    ## Episode End
+    ### Termination
+    - The features are lost (``info["features_lost"]``): the marker comes within 25 px of the
+      image border or, in pixel mode, the tracker loses it.
+    - Success, if ``terminate_on_success`` (default False here): ``info["is_success"]``.
+
+    ### Truncation
+    After the 1 s lead-in and one lap of the reference, ceil(length / ``n_p``) frames (to its
+    end for an open one such as the sine); there is no registered step limit.
+
+    ## Arguments
+    ``gym.make("uvs_gym/PA10Trajectory-v0", **kwargs)`` takes:
+
+    | Parameter              | Type          | Default      | Description                          |
+    |------------------------|---------------|--------------|--------------------------------------|
+    | `trajectory`           | str or array  | `"circle"`   | name, (N, 2) px or ReferencePath     |
+    | `n_p`                  | float         | `1.0`        | target advance per frame, px (> 0)   |
+    | `reference_size`       | float or None | `None`       | size of a named reference, px        |
+    | `image_size`           | (int, int)    | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
+    | `K`                    | 3x3 or None   | `None`       | intrinsics; None: the thesis's K     |
+    | `features`             | str           | `"model"`    | "model" or "pixels" (notes)          |
+    | `noise_px`             | float         | `0.2`        | std of model features' noise, px     |
+    | `latency_frames`       | int           | `1`          | frames the features arrive late      |
+    | `reward_type`          | str           | `"dense"`    | "dense" or "sparse" (Rewards)        |
+    | `success_px`           | float         | `1.0`        | success bound on the true error, px  |
+    | `terminate_on_success` | bool          | `False`      | end the episode on success           |
+    | `render_mode`          | str or None   | `None`       | "human", "rgb_array", "depth_array"  |
+    | `render_camera`        | str           | `"sensor"`   | view: "sensor" or "scene" (notes)    |
+    | `render_overlay`       | bool          | `True`       | draw s, s* and the goal on the view  |
+    | `render_size`          | (int, int)    | `(480, 360)` | (W, H) of the scene view, px         |
+    | `calibration_error`    | float         | `0.0`        | relative error of `calibration`      |
+    | `dropout_prob`         | float         | `0.0`        | chance a frame's measurement drops   |
+
+    - ``trajectory``: the references above. ``n_p`` = 1.0 is 30 px/s.
+    - ``reference_size`` sizes the named references only (the square's side, the circle's
+      radius or the sine's amplitude; None: the defaults above); with waypoints it raises
+      ValueError (scale the waypoints instead).
+    - ``image_size`` and ``K`` set the sensor; the default K is the thesis's scaled to the size,
+      ``diag(W / 320, H / 240, 1) K``: the same field of view. K must have zero skew and its
+      principal point in the image. Features, spaces, calibration, the named references and
+      rendering all follow.
+    - ``features="model"`` projects the marker's centre through the true camera and adds
+      Gaussian noise of std ``noise_px`` (any finite value >= 0), clipped to the sensor (-0.5 to
+      W - 0.5 px, likewise in y), so ``achieved_goal`` stays in the observation space.
+      ``"pixels"`` tracks the marker on the rendered image with a 50x50 window tracker started
+      on it at reset (thesis 5.1.2); ``noise_px`` has no effect there.
+    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
+      frames ago.
+    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
+      valid features are held and ``info["features_valid"]`` is False, but the features are not
+      lost and the episode goes on.
+    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
+      calibration handed to model-based agents) has fx, fy, the depth, |t| and the robot
+      Jacobian's translational rows each scaled by 1 +/- the error (random signs).
+    - Views are options of ``render`` only (the features never see them).
+      ``render_camera="sensor"`` is the camera the features come from, at ``image_size``; with
+      ``render_overlay`` the measured marker is drawn as a green dot and the target as a red
+      cross. ``"scene"`` is a third-person view of the arm, the camera and the plate and, with
+      ``render_overlay``, the target as a red sphere on the marker's plane, at ``render_size``.
+      ``render_mode="human"`` shows the view in a window at every reset and step (RuntimeError
+      at construction where no window can open); ``"depth_array"`` gives the chosen camera's
+      depth in m (no overlay).
+    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
+      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
+      ValueError listing the valid ones.
+
+    ## Info Keys
+    ``reset`` and ``step`` return:
+
+    | Key              | Type  | Meaning                                                          |
+    |------------------|-------|------------------------------------------------------------------|
+    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
+    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
+    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
+    | `error_m`        | float | `true_error_px` in m on the marker plane (about 1.9 mm per px)   |
+    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
+    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
+    | `time_s`         | float | simulated time, s                                                |
+    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
+    | `on_trajectory`  | bool  | the target moves along the reference: a frame of the lap         |
+
+    ## Version History
+    * v0: initial release: model and pixel features, noise, latency, dropouts, calibration
+      error, dense and sparse rewards, the named and own references (``trajectory``, ``n_p``,
+      ``reference_size``), own cameras (``image_size``, ``K``), the reset option ``start_q``,
+      and the sensor and scene views.
     """
 
     def __init__(

@@ -214,49 +214,178 @@ def _hull_indices(points: FloatArray) -> NDArray[np.intp]:
 class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     """Align a planar free-form shape on a PA10's tool to a taught pose (thesis 4.4, 5.1.1).
 
-    A Mitsubishi PA10-7C holds a dark plate with three concavities of different depths in
-    front of its wrist; a fixed camera (eye-to-hand, thesis 5.1.1 pose) sees it. Joints 2, 4
-    and 6 are actuated (the others locked), moving the plate in the robot xz-plane. Features are
-    the midpoints of the three bitangents, ordered from the deepest concavity counter-clockwise.
+    ## Description
+    A Mitsubishi PA10-7C holds a dark plate with three concavities of different depths in front
+    of its wrist; a fixed camera (eye-to-hand, the pose of thesis 5.1.1) sees it. Joints 2, 4
+    and 6 (S2, E1, W1, the pitch joints) are actuated and move the plate in the robot xz-plane;
+    the others are locked. The features s are the midpoints of the plate's three bitangents
+    (thesis 4.4), ordered from the deepest concavity counter-clockwise; the goal s* is taught by
+    showing (Starting State).
 
-    **Action space**: ``Box(-v_max, v_max, (3,), float32)``, joint 2, 4, 6 velocities in rad/s;
-    v_max = (1, 2, 2 pi), the PA10-7C speed limits. Out-of-bound actions are clipped and
-    flagged (``info["action_clipped"]``); non-finite ones raise ``ValueError``.
+    The camera is 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120), with
+    ``p_cam = R p_robot + t`` for the thesis's R and t = (0, 1, 2) m; the plate is about 1.88 m
+    away, so 1 px is about 1.9 mm on it. ``image_size`` and ``K`` change the sensor
+    (Arguments). One step is one camera frame (``dt`` = 1/30 s).
 
-    **Observation space**: ``Dict`` of ``observation`` (3,) joint 2, 4, 6 angles in rad;
-    ``achieved_goal`` (6,) the bitangent midpoints s in px (x1, y1, x2, y2, x3, y3);
-    ``desired_goal`` (6,) the taught midpoints s* in px.
+    ```python
+    import gymnasium as gym
+    import uvs_gym
 
-    **Reward**: dense ``-||s - s*||`` (px); sparse ``-(||s - s*|| > success_px)``.
+    env = gym.make("uvs_gym/PA10ShapeAlign-v0", features="pixels")
+    obs, info = env.reset(seed=0, options={"teach_motion": (0.03, 0.0, 0.1, 1.0)})
+    ```
 
-    **Start state**: joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg at rest, plate centred; reset
-    option ``start_q`` (joint 2, 4, 6 angles in rad) starts there instead (within the joint
-    limits, the shape in view; ValueError otherwise).
+    ## Action Space
+    ``Box(-v_max, v_max, (3,), float32)``: velocity commands of the actuated joints, bounded by
+    the PA10-7C's speed limits. Each joint is a velocity servo (a first-order lag, saturation at
+    the joint's speed and torque limits). An action out of bounds is clipped and flagged
+    (``info["action_clipped"]``); a non-finite one, or one of the wrong shape, raises
+    ValueError.
 
-    **Goal** (teach-by-showing, thesis 5.1.1): from the start pose the plate moves with random
-    V_x in +/-0.06 m/s, V_z in +/-0.05 m/s and Omega_y in +/-0.25 rad/s for 0.5-1.5 s (poses
-    that leave the shape less than 8 px inside the image are redrawn); s* is measured there by
-    the env's own feature route (the camera pipeline in pixel mode; in model mode the mean of
-    30 noisy frames, 1 s of teaching) and the arm returns to the start. Reset options fix the
-    taught pose: ``goal_q`` (joint 2, 4, 6 angles in rad; within the joint limits, the shape
-    8 px inside the image) or ``teach_motion=(V_x, V_z, Omega_y, seconds)`` (from the start),
-    not both.
+    | Num | Action                                  | Min   | Max  | Joint | Unit  |
+    |-----|-----------------------------------------|-------|------|-------|-------|
+    | 0   | angular velocity of joint 2 (shoulder)  | -1    | 1    | S2    | rad/s |
+    | 1   | angular velocity of joint 4 (elbow)     | -2    | 2    | E1    | rad/s |
+    | 2   | angular velocity of joint 6 (wrist)     | -2 pi | 2 pi | W1    | rad/s |
 
-    **Episode end**: terminated on success when ``terminate_on_success`` (true error below
-    ``success_px``) or when the shape leaves the image (``info["features_lost"]``); truncated
-    after 300 steps (10 s) by the registered time limit.
+    ## Observation Space
+    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
+    ``desired_goal`` (``compute_reward`` takes the last two).
 
-    **Camera**: 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120),
-    ``p_cam = R p_robot + t`` with the thesis's R and t = (0, 1, 2) m; the plate is about
-    1.88 m away, so 1 px is about 1.9 mm on it (``info["error_m"]``).
+    ``observation``: ``Box((3,), float64)``, the joint encoders, bounded by the joint limits
+    (+-94, +-137 and +-165 deg) plus 5%, as MuJoCo's joint limits are soft.
 
-    Arguments:
-    ``image_size`` ((320, 240): the sensor's (W, H) in px) and ``K`` (3x3 intrinsics; default
-    the thesis's K scaled to ``image_size``, ``diag(W / 320, H / 240, 1) K``: the same field of
-    view), ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
-    ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),
-    ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0),
-    ``dropout_prob`` (0.0). Reset options: ``start_q``, ``goal_q``, ``teach_motion`` (above).
+    | Num | Observation      | Min   | Max  | Joint | Unit |
+    |-----|------------------|-------|------|-------|------|
+    | 0   | angle of joint 2 | -1.72 | 1.72 | S2    | rad  |
+    | 1   | angle of joint 4 | -2.51 | 2.51 | E1    | rad  |
+    | 2   | angle of joint 6 | -3.02 | 3.02 | W1    | rad  |
+
+    ``achieved_goal``: ``Box((6,), float64)``, the measured midpoints s (noisy in model mode,
+    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-160 to 480 in x and
+    -120 to 360 in y at 320x240). Pixels are OpenCV's: x right, y down, centres at integers.
+
+    | Num | Observation                                      | Unit |
+    |-----|--------------------------------------------------|------|
+    | 0   | x of bitangent 1's midpoint (deepest concavity)  | px   |
+    | 1   | y of bitangent 1's midpoint                      | px   |
+    | 2   | x of bitangent 2's midpoint (counter-clockwise)  | px   |
+    | 3   | y of bitangent 2's midpoint                      | px   |
+    | 4   | x of bitangent 3's midpoint                      | px   |
+    | 5   | y of bitangent 3's midpoint                      | px   |
+
+    ``desired_goal``: ``Box((6,), float64)``, the taught midpoints s*, in the same order and
+    with the same bounds; constant over the episode.
+
+    ## Rewards
+    With e = norm(achieved_goal - desired_goal) in px, the observed error
+    (``info["error_px"]``):
+
+    - ``reward_type="dense"`` (default): -e;
+    - ``reward_type="sparse"``: -1 while e > ``success_px``, 0 otherwise.
+
+    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
+    batches (for hindsight relabelling).
+
+    ## Starting State
+    The arm starts at rest at joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg, the plate centred in
+    the image. The goal is taught by showing (thesis 5.1.1): from the start pose the plate moves
+    with random V_x in +-0.06 m/s, V_z in +-0.05 m/s and Omega_y in +-0.25 rad/s for 0.5-1.5 s
+    (poses that leave the shape less than 8 px inside the image are redrawn); s* is measured
+    there by the env's own feature route (the camera pipeline in pixel mode; in model mode the
+    mean of 30 noisy frames, 1 s of teaching), and the arm returns to the start. The draws use
+    the env's random generator (``reset(seed=...)``).
+
+    ## Reset Options
+    ``env.reset(options={...})`` takes:
+
+    | Option         | Type     | Default       | Description                                  |
+    |----------------|----------|---------------|----------------------------------------------|
+    | `start_q`      | (3,) rad | plate centred | start at rest at these joint 2, 4, 6 angles  |
+    | `goal_q`       | (3,) rad | taught        | teach s* at these joint 2, 4, 6 angles       |
+    | `teach_motion` | (4,)     | random        | teach s* after (V_x, V_z, Omega_y, seconds)  |
+
+    ``start_q`` must be within the joint limits and keep the shape in view; ``goal_q`` within
+    the joint limits and keep the shape 8 px inside the image; ``teach_motion`` is finite, with
+    seconds > 0, and moves from the start (``start_q`` if given) to such a pose. ``goal_q`` and
+    ``teach_motion`` both set the goal: give one. Otherwise, or for an unknown option,
+    ValueError.
+
+    ## Episode End
+    ### Termination
+    - The features are lost (``info["features_lost"]``): the shape's outline comes within 1 px
+      of the image border or, in pixel mode, the pipeline does not find three bitangents.
+    - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
+
+    ### Truncation
+    After 300 steps (10 s), by the registered time limit.
+
+    ## Arguments
+    ``gym.make("uvs_gym/PA10ShapeAlign-v0", **kwargs)`` takes:
+
+    | Parameter              | Type        | Default      | Description                          |
+    |------------------------|-------------|--------------|--------------------------------------|
+    | `image_size`           | (int, int)  | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
+    | `K`                    | 3x3 or None | `None`       | intrinsics; None: the thesis's K     |
+    | `features`             | str         | `"model"`    | "model" or "pixels" (notes)          |
+    | `noise_px`             | float       | `0.2`        | std of model features' noise, px     |
+    | `latency_frames`       | int         | `1`          | frames the features arrive late      |
+    | `reward_type`          | str         | `"dense"`    | "dense" or "sparse" (Rewards)        |
+    | `success_px`           | float       | `1.0`        | success bound on the true error, px  |
+    | `terminate_on_success` | bool        | `True`       | end the episode on success           |
+    | `render_mode`          | str or None | `None`       | "human", "rgb_array", "depth_array"  |
+    | `render_camera`        | str         | `"sensor"`   | view: "sensor" or "scene" (notes)    |
+    | `render_overlay`       | bool        | `True`       | draw s, s* and the goal on the view  |
+    | `render_size`          | (int, int)  | `(480, 360)` | (W, H) of the scene view, px         |
+    | `calibration_error`    | float       | `0.0`        | relative error of `calibration`      |
+    | `dropout_prob`         | float       | `0.0`        | chance a frame's measurement drops   |
+
+    - ``image_size`` and ``K`` set the sensor; the default K is the thesis's scaled to the size,
+      ``diag(W / 320, H / 240, 1) K``: the same field of view. K must have zero skew and its
+      principal point in the image. Features, spaces, calibration and rendering all follow.
+    - ``features="model"`` projects the plate's tangent points through the true camera, takes
+      their midpoints and adds Gaussian noise of std ``noise_px`` (any finite value >= 0),
+      clipped to the sensor (-0.5 to W - 0.5 px, likewise in y), so ``achieved_goal`` stays in
+      the observation space. ``"pixels"`` extracts the outline from the rendered image and
+      computes its bitangents; ``noise_px`` has no effect there.
+    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
+      frames ago.
+    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
+      valid features are held and ``info["features_valid"]`` is False, but the features are not
+      lost and the episode goes on.
+    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
+      calibration handed to model-based agents) has fx, fy, the depth, |t| and the robot
+      Jacobian's translational rows each scaled by 1 +/- the error (random signs).
+    - Views are options of ``render`` only (the features never see them).
+      ``render_camera="sensor"`` is the camera the features come from, at ``image_size``; with
+      ``render_overlay`` the measured s are drawn as green dots, s* as red crosses and the
+      bitangents as blue lines. ``"scene"`` is a third-person view of the arm, the camera and
+      the plate and, with ``render_overlay``, the goal as red spheres on the plate's plane, at
+      ``render_size``. ``render_mode="human"`` shows the view in a window at every reset and
+      step (RuntimeError at construction where no window can open); ``"depth_array"`` gives the
+      chosen camera's depth in m (no overlay).
+    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
+      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
+      ValueError listing the valid ones.
+
+    ## Info Keys
+    ``reset`` and ``step`` return:
+
+    | Key              | Type  | Meaning                                                          |
+    |------------------|-------|------------------------------------------------------------------|
+    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
+    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
+    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
+    | `error_m`        | float | `true_error_px` in m on the plate (about 1.9 mm per px)          |
+    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
+    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
+    | `time_s`         | float | simulated time, s                                                |
+    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
+
+    ## Version History
+    * v0: initial release: model and pixel features, noise, latency, dropouts, calibration
+      error, dense and sparse rewards, own cameras (``image_size``, ``K``), the reset options
+      ``start_q``, ``goal_q`` and ``teach_motion``, and the sensor and scene views.
     """
 
     def __init__(
