@@ -17,6 +17,7 @@ TASKS = (
     "micro-position",  # Tables 5.3-5.4
     "micro-trajectory",  # Tables 5.5-5.6
     "zoom-change",  # beyond the thesis: 1X -> 4X during the episode
+    "camera-bump",  # beyond the thesis: the PA10's camera knocked 10 deg, 2 cm mid-episode
     "robustness",  # noise, dropouts, latency, calibration error
     "speed",  # PA10 circle accuracy against the target speed n_p x fps
 )
@@ -30,6 +31,7 @@ Reference = tuple[str, str | list[list[float]]]
 ZOOMS = (1.0, 4.0)
 ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
 ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
+CAMERA_BUMP = (8.0, 10.0, 0.02)  # at 8 s (aligned by then) a 10 deg turn and a 2 cm shift
 SPEED_AGENTS = ("rls-gauss-newton", "sb3")  # the speed sweep's agents (of those asked for)
 
 
@@ -192,6 +194,16 @@ def build_plan(
             "position",
             condition=f"zoom 1X -> 4X at {ZOOM_CHANGE_S:g} s",
             max_episode_steps=330,
+        )
+    if "camera-bump" in tasks:
+        time_s, turn, shift = CAMERA_BUMP
+        add(
+            "camera-bump",
+            "uvs_gym/PA10ShapeAlign-v0",
+            {"camera_bump": CAMERA_BUMP},
+            "align",
+            condition=f"camera turned {turn:g} deg, shifted {100 * shift:g} cm at {time_s:g} s",
+            max_episode_steps=ALIGN_STEPS,
         )
     if "robustness" in tasks:
         conditions = CONDITIONS[1:3] if quick else CONDITIONS

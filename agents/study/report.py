@@ -191,7 +191,8 @@ def micro_trajectory_table(rows: list[Row]) -> str:
     )
 
 
-def zoom_change_table(rows: list[Row]) -> str:
+def _change_table(rows: list[Row], task: str, change: str) -> str:
+    """Re-settling after a change of the set-up mid-episode (a zoom change, a camera bump)."""
     lines = [
         [
             r["agent"],
@@ -200,18 +201,26 @@ def zoom_change_table(rows: list[Row]) -> str:
             _cell(r, "final_true_error_px"),
             _f(r["final_true_error_p95_px"]),
         ]
-        for r in _rows(rows, "zoom-change", None)
+        for r in _rows(rows, task, None)
     ]
     return _table(
         [
             "agent",
             "settles again < 1 px",
-            "re-settling time s (after the change)",
+            f"re-settling time s (after the {change})",
             "final px (median)",
             "final px (p95)",
         ],
         lines,
     )
+
+
+def zoom_change_table(rows: list[Row]) -> str:
+    return _change_table(rows, "zoom-change", "change")
+
+
+def camera_bump_table(rows: list[Row]) -> str:
+    return _change_table(rows, "camera-bump", "bump")
 
 
 def robustness_table(rows: list[Row]) -> str:
@@ -327,6 +336,12 @@ SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
         micro_trajectory_table,
     ),
     ("zoom-change", "Zoom change 1X -> 4X mid-episode (beyond the thesis)", zoom_change_table),
+    (
+        "camera-bump",
+        "PA10 camera bumped 10 deg, 2 cm mid-alignment, calibration not updated (beyond the "
+        "thesis)",
+        camera_bump_table,
+    ),
     ("robustness", "Robustness (beyond the thesis)", robustness_table),
     ("speed", "PA10 circle: accuracy against target speed v_mid = n_p x 30 Hz", speed_table),
 )

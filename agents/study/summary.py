@@ -60,7 +60,7 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
     else:
         window = e[last]
         success = bool(np.isfinite(e[-1]) and e[-1] < SUCCESS_PX and not ep.features_lost)
-        if run.kind == "position" and np.isfinite(e).all():
+        if (run.kind == "position" or _change_time(run) is not None) and np.isfinite(e).all():
             start = _change_index(run, ep)
             settle = _settled_at(run, ep.time_s[start:], e[start:])
             if settle is not None:
@@ -96,9 +96,9 @@ def _probing_time(ep: Episode) -> float | None:
 
 
 def _settled_at(run: Run, t: np.ndarray, e: np.ndarray) -> float | None:
-    """When the error settles: within 3 % of the step (thesis 5.2.2); after a zoom change,
-    whose jump is small, once it stays below 1 px."""
-    if run.env_kwargs.get("zoom_schedule"):
+    """When the error settles: within 3 % of the step (thesis 5.2.2); after a zoom change or
+    a camera bump, whose jump is small, once it stays below 1 px."""
+    if _change_time(run) is not None:
         outside = np.flatnonzero(e >= SUCCESS_PX)
         if len(outside) == 0:
             return float(t[0])
@@ -109,12 +109,19 @@ def _settled_at(run: Run, t: np.ndarray, e: np.ndarray) -> float | None:
         return None
 
 
+def _change_time(run: Run) -> float | None:
+    """When the set-up changes during the episode: the last zoom change, or the camera bump;
+    None when it does not."""
+    schedule, bump = run.env_kwargs.get("zoom_schedule"), run.env_kwargs.get("camera_bump")
+    if schedule:
+        return float(schedule[-1][0])
+    return float(bump[0]) if bump else None
+
+
 def _change_index(run: Run, ep: Episode) -> int:
-    """Where the measured response starts: the reset, or the zoom change if there is one."""
-    schedule = run.env_kwargs.get("zoom_schedule")
-    if not schedule:
-        return 0
-    return int(np.searchsorted(ep.time_s, schedule[-1][0] - 1e-9))
+    """Where the measured response starts: the reset, or the change if there is one."""
+    change = _change_time(run)
+    return 0 if change is None else int(np.searchsorted(ep.time_s, change - 1e-9))
 
 
 def _mean(values: list[Any]) -> float | None:
@@ -136,7 +143,9 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         "task": run.task,
         "env_id": run.env_id,
         "env_kwargs": {
-            k: (list(map(list, v)) if k == "zoom_schedule" else v)
+            k: (
+                list(map(list, v)) if k == "zoom_schedule" else list(v) if k == "camera_bump" else v
+            )
             for k, v in run.env_kwargs.items()
         },
         "agent": run.agent,

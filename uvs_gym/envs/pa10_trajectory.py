@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.bump import BumpsCamera, CameraBump, check_camera_bump
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
 from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
 from uvs_gym.envs.schedule import (
@@ -21,6 +22,7 @@ from uvs_gym.envs.schedule import (
     trajectory_schedule,
 )
 from uvs_gym.envs.task import Task, TaskContext
+from uvs_gym.sim.camera import PinholeCamera
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import (
     DARK,
@@ -38,7 +40,7 @@ MARKER = Plate(disc_shape(0.012, name="marker"), DARK, lift=0.003)  # 12 mm: ~6.
 BACKING = Plate(square_shape(0.13, 0.01, name="backing"), WHITE)  # fills the 50x50 window
 
 
-class PointTrajectoryTask(FollowsSchedule, Task):
+class PointTrajectoryTask(BumpsCamera, FollowsSchedule, Task):
     """One tracked point (a marker at the tool centre) and midway targets along a reference.
 
     Model features project the marker's centre through the true camera; pixel features come
@@ -50,12 +52,27 @@ class PointTrajectoryTask(FollowsSchedule, Task):
     n_features = 2
     platform, kind = "pa10", "trajectory"
 
-    def __init__(self, scene: PA10Scene, robot: PA10, schedule: TrajectorySchedule) -> None:
+    def __init__(
+        self,
+        scene: PA10Scene,
+        robot: PA10,
+        schedule: TrajectorySchedule,
+        bump: CameraBump | None = None,
+    ) -> None:
         self.scene = scene
         self.robot = robot
-        self.camera = scene.camera
         self.schedule = schedule
         self.point = TrackedPoint(scene.camera, scene.plate_body, [0.0, 0.0, MARKER.front])
+        self.init_bump(scene.camera, bump)
+
+    def set_camera(self, ctx: TaskContext, camera: PinholeCamera) -> None:
+        super().set_camera(ctx, camera)
+        self.point.camera = camera
+
+    def rescale_tracking(self, ctx: TaskContext, ratio: float) -> None:
+        """After the camera bump: find the marker again near its last image (twice the usual
+        search range; ``WindowTracker.rescale``)."""
+        self.point.rescale_tracking(ctx.image(), self.point.tracker.center, ratio)
 
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:
         return self.point.true(data)
@@ -75,6 +92,7 @@ class PointTrajectoryTask(FollowsSchedule, Task):
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         check_options(options, ("start_q",))
+        self.unbump(ctx)
         if "start_q" in options:
             self._start_at(ctx, options["start_q"])
             return
@@ -165,9 +183,10 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         reference_size: float | None = None,
         image_size: tuple[int, int] = PA10_IMAGE_SIZE,
         K: ArrayLike | None = None,
+        camera_bump: tuple[float, float, float] | None = None,
         **kwargs: Any,
     ) -> None:
-        extra = ("trajectory", "n_p", "reference_size", "image_size", "K")
+        extra = ("trajectory", "n_p", "reference_size", "image_size", "K", "camera_bump")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
         kwargs.setdefault("terminate_on_success", False)
         EzPickle.__init__(
@@ -177,6 +196,7 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
             reference_size=reference_size,
             image_size=image_size,
             K=K,
+            camera_bump=camera_bump,
             **kwargs,
         )
         camera = check_pinhole_camera(image_size, K)
@@ -186,5 +206,5 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
         schedule = trajectory_schedule(trajectory, n_p, reference_size, cam.width, cam.height, fps)
         self.trajectory = trajectory
         self.n_p = float(n_p)
-        task = PointTrajectoryTask(scene, robot, schedule)
+        task = PointTrajectoryTask(scene, robot, schedule, check_camera_bump(camera_bump))
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.bump import BumpsCamera, CameraBump, check_camera_bump
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
@@ -34,7 +35,7 @@ LOST_MARGIN_PX = 1.0  # features are lost once the outline comes this close to t
 RESET_OPTIONS = ("start_q", "goal_q", "teach_motion")
 
 
-class ShapeAlignTask(Task):
+class ShapeAlignTask(BumpsCamera, Task):
     """Bitangent-midpoint features of a plate on the PA10 tool, and a taught desired pose.
 
     Model features: bitangent and tangent points are projective invariants (thesis 4.2.1): the
@@ -47,10 +48,12 @@ class ShapeAlignTask(Task):
 
     platform, kind = "pa10", "align"
 
-    def __init__(self, scene: PA10Scene, robot: PA10, plate: Plate) -> None:
+    def __init__(
+        self, scene: PA10Scene, robot: PA10, plate: Plate, bump: CameraBump | None = None
+    ) -> None:
         self.scene = scene
         self.robot = robot
-        self.camera = scene.camera
+        self.init_bump(scene.camera, bump)
         front = plate.front
         shape = plate.shape
         # bitangents() finds concavities on integer pixels: work in 0.1 mm units. The plate is
@@ -151,6 +154,7 @@ class ShapeAlignTask(Task):
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         check_options(options, RESET_OPTIONS)
+        self.unbump(ctx)
         if "goal_q" in options and "teach_motion" in options:
             raise ValueError("reset options goal_q and teach_motion both set the goal: give one")
         limits, joints = self.robot.limits, self.robot.axis_names
@@ -263,12 +267,13 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
         self,
         image_size: tuple[int, int] = PA10_IMAGE_SIZE,
         K: ArrayLike | None = None,
+        camera_bump: tuple[float, float, float] | None = None,
         **kwargs: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K"))
-        EzPickle.__init__(self, image_size=image_size, K=K, **kwargs)
+        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K", "camera_bump"))
+        EzPickle.__init__(self, image_size=image_size, K=K, camera_bump=camera_bump, **kwargs)
         plate = Plate(three_concavity_shape(), DARK)
         scene = build_pa10_scene((plate,), ACTUATED, START_Q, check_pinhole_camera(image_size, K))
         robot = PA10(scene.model, ACTUATED, START_Q)
-        task = ShapeAlignTask(scene, robot, plate)
+        task = ShapeAlignTask(scene, robot, plate, check_camera_bump(camera_bump))
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

@@ -101,8 +101,9 @@ class Task(ABC):
         """True composite Jacobian ds/dq of the actuated axes (m x n), eq. 3.4-3.5."""
 
     def on_frame(self, ctx: TaskContext) -> float | None:
-        """Called after each physics step, before measuring (e.g. to change the zoom); returns
-        the ratio by which the optics scaled the view, None when they did not change."""
+        """Called after each physics step, before measuring (e.g. to change the zoom or bump
+        the camera); returns the ratio by which the optics scaled the view (1.0 when the view
+        moved without scaling), None when they did not change."""
         return None
 
     def start_tracking(self, ctx: TaskContext) -> None:  # noqa: B027 (an optional hook)

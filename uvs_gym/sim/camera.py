@@ -9,7 +9,7 @@ to move it onto (cx, cy). A test checks that projection and rendering agree with
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import mujoco
@@ -110,6 +110,20 @@ class PinholeCamera:
     def in_image(self, pixels: FloatArray, margin: float = 0.0) -> bool:
         """True when every pixel lies inside the image, ``margin`` px away from its border."""
         return inside_image(pixels, self.width, self.height, margin)
+
+    def bumped(self, rotation_deg: float, shift_m: float) -> PinholeCamera:
+        """This camera turned by ``rotation_deg`` about its optical axis (from its x axis
+        towards its y axis) and shifted by ``shift_m`` along its x axis: with Rz that turn in
+        the camera frame, ``R' = Rz^T R`` and ``t' = Rz^T (t - (shift_m, 0, 0))``."""
+        a = np.deg2rad(rotation_deg)
+        rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
+        return replace(self, R=rz.T @ self.R, t=rz.T @ (self.t - [shift_m, 0.0, 0.0]))
+
+    def apply(self, model: mujoco.MjModel) -> None:
+        """Write this camera's pose into ``model`` (the renderer reads it there)."""
+        cam = model.camera(self.name).id
+        model.cam_pos[cam] = self.position
+        model.cam_quat[cam] = self.quat
 
 
 def inside_image(pixels: FloatArray, width: int, height: int, margin: float = 0.0) -> bool:
