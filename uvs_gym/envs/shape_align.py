@@ -331,6 +331,7 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     |------------------------|-------------|--------------|--------------------------------------|
     | `image_size`           | (int, int)  | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
     | `K`                    | 3x3 or None | `None`       | intrinsics; None: the thesis's K     |
+    | `camera_bump`          | 3 numbers   | `None`       | mid-episode camera move (notes)      |
     | `features`             | str         | `"model"`    | "model" or "pixels" (notes)          |
     | `noise_px`             | float       | `0.2`        | std of model features' noise, px     |
     | `latency_frames`       | int         | `1`          | frames the features arrive late      |
@@ -347,6 +348,11 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     - ``image_size`` and ``K`` set the sensor; the default K is the thesis's scaled to the size,
       ``diag(W / 320, H / 240, 1) K``: the same field of view. K must have zero skew and its
       principal point in the image. Features, spaces, calibration and rendering all follow.
+    - ``camera_bump=(time_s, rotation_deg, translation_m)``: at ``time_s`` (> 0) the camera
+      turns about its optical axis by ``rotation_deg`` (within +-90, from its x axis towards its
+      y axis) and shifts along its x axis by ``translation_m`` (within +-0.2 m); model features
+      and rendering follow it, ``calibration`` keeps the old pose (nobody recalibrates). Each
+      reset puts the camera back.
     - ``features="model"`` projects the plate's tangent points through the true camera, takes
       their midpoints and adds Gaussian noise of std ``noise_px`` (any finite value >= 0),
       clipped to the sensor (-0.5 to W - 0.5 px, likewise in y), so ``achieved_goal`` stays in
