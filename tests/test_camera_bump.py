@@ -99,3 +99,18 @@ def test_the_tracker_finds_the_marker_again_after_the_bump() -> None:
         error = np.abs(obs["achieved_goal"] - u.task.true_features(u.data)).max()
     assert u.task.camera is not u.task.home and error < 0.5
     env.close()
+
+
+def test_the_study_reports_re_settling_after_the_bump() -> None:
+    from agents.study.execute import run_all
+    from agents.study.plan import build_plan
+    from agents.study.report import camera_bump_table
+    from agents.study.summary import summarize
+
+    runs = build_plan(("camera-bump",), ("rls-gauss-newton",))
+    assert [r.env_kwargs["camera_bump"] for r in runs] == [(8.0, 10.0, 0.02)]
+    (episodes,) = run_all(runs, [100])
+    row = summarize(runs[0], episodes)
+    assert row["success_rate"] == 1.0
+    assert 0.5 < row["settling_time_s"] < 12.0  # counted from the bump, not the reset
+    assert "| rls-gauss-newton | 100 % |" in camera_bump_table([row])

@@ -158,7 +158,7 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         "accuracy_m": _mean([p.get("accuracy_m") for p in per]),
         "precision_m": _mean([p.get("precision_m") for p in per]),
         "settling_time_s": _median([p.get("settling_time_s") for p in per])
-        if run.kind == "position"
+        if run.kind == "position" or _change_time(run) is not None
         else None,
         "final_true_error_px": _median(finals),
         "final_true_error_p95_px": float(np.percentile(finite_finals, 95))
