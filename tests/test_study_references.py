@@ -82,3 +82,19 @@ def test_bad_references_are_refused_before_anything_runs(
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "--reference: reference 'tri'" in err and message in err
+
+
+def test_the_figures_follow_the_references_the_plan_ran() -> None:
+    from types import SimpleNamespace
+
+    from agents.study.figures import _first, _references
+
+    refs = [parse_reference("circle"), parse_reference(TRIANGLE)]
+    runs = build_plan(("pa10-trajectory",), ("rls-gauss-newton",), references=refs)
+    episode = SimpleNamespace(failed=None, seed=0)
+    results = [(run, [episode]) for run in runs]
+    assert _references(results, "pa10-trajectory") == ["circle", "triangle"]
+    (picked,) = _first(
+        results, task="pa10-trajectory", agent="rls-gauss-newton", reference="triangle"
+    )
+    assert picked[0].reference == "triangle"

@@ -36,6 +36,7 @@ def _first(results: Results, **match: object) -> list[tuple[Run, Episode]]:
             "task": run.task,
             "agent": run.agent,
             "condition": run.condition,
+            "reference": run.reference,
             **run.env_kwargs,
         }
         if (
@@ -45,6 +46,13 @@ def _first(results: Results, **match: object) -> list[tuple[Run, Episode]]:
         ):
             out.append((run, episodes[0]))
     return out
+
+
+def _references(results: Results, task: str) -> list[str]:
+    """The references the default-condition runs of ``task`` followed, in plan order (the
+    thesis's square, circle, sine, or those given with ``--reference``)."""
+    names = [r.reference for r, _ in results if r.task == task and r.condition == "default"]
+    return list(dict.fromkeys(n for n in names if n is not None))
 
 
 def _legend(ax: plt.Axes) -> None:
@@ -233,14 +241,14 @@ def _trajectories(
 ) -> None:
     picked = [
         p
-        for path in ("square", "circle", "sine")
-        for p in _first(results, task=task, agent=agent, trajectory=path, **match)[:1]
+        for name in _references(results, task)
+        for p in _first(results, task=task, agent=agent, reference=name, **match)[:1]
     ]
     if not picked:
         return
     fig, axes = plt.subplots(2, len(picked), figsize=(4.2 * len(picked), 6.5), squeeze=False)
     for col, (run, ep) in enumerate(picked):
-        who = f"{run.agent}, seed {ep.seed}, {run.env_kwargs['trajectory']}"
+        who = f"{run.agent}, seed {ep.seed}, {run.reference}"
         _image_plane(axes[0, col], ep, *size, f"{who}: feature s, midway targets s*")
         frames = ep.on_trajectory if ep.on_trajectory is not None else slice(None)
         axes[1, col].plot(
@@ -293,9 +301,7 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
     over every seed's episode."""
     tasks = (
         ("position", "micro-position", None),
-        ("square", "micro-trajectory", "square"),
-        ("circle", "micro-trajectory", "circle"),
-        ("sine", "micro-trajectory", "sine"),
+        *((name, "micro-trajectory", name) for name in _references(results, "micro-trajectory")),
     )
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     shown: list[tuple[str, int]] = []
@@ -305,13 +311,19 @@ def ellipses(results: Results, out: Path, figures: list[Figure]) -> None:
             for x, (_label, task, path) in enumerate(tasks):
                 match = {"task": task, "agent": agent, "zoom": zoom}
                 if path:
-                    match["trajectory"] = path
+                    match["reference"] = path
                 picked = [
                     (r, eps)
                     for r, eps in results
                     if r.condition == "default"
                     and all(
-                        {"task": r.task, "agent": r.agent, **r.env_kwargs}.get(k) == v
+                        {
+                            "task": r.task,
+                            "agent": r.agent,
+                            "reference": r.reference,
+                            **r.env_kwargs,
+                        }.get(k)
+                        == v
                         for k, v in match.items()
                     )
                 ]
