@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
+from uvs_gym.envs.distractors import CLEARANCE_PX, Distractors, check_distractors, place
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10_IMAGE_SIZE, PA10Scene, Plate, build_pa10_scene
@@ -47,8 +48,12 @@ class ShapeAlignTask(Task):
 
     platform, kind = "pa10", "align"
 
-    def __init__(self, scene: PA10Scene, robot: PA10, plate: Plate) -> None:
+    def __init__(
+        self, scene: PA10Scene, robot: PA10, plate: Plate, distractors: Distractors
+    ) -> None:
         self.scene = scene
+        self.distractors = distractors
+        self._shown = np.zeros((0, 2))  # the outline at the taught pose, as the operator shows it
         self.robot = robot
         self.camera = scene.camera
         front = plate.front
@@ -67,8 +72,14 @@ class ShapeAlignTask(Task):
         self._outline = lift([shape.outline, np.full(len(shape.outline), front)])
         self._data = mujoco.MjData(scene.model)
         self._desired = np.zeros(self.n_features)
+        self.taught_q = START_Q[list(ACTUATED)]  # the actuated joints at the taught pose
         self._true_desired = np.zeros(self.n_features)
         self._order_tangents_as_image()
+        if not distractors.clear_of(self.outline_pixels(self._data)):
+            raise ValueError(
+                f"distractors={len(distractors)}: a look-alike comes within {CLEARANCE_PX:g} px "
+                "of the plate's start pose in this camera's image"
+            )
 
     # -- geometry ---------------------------------------------------------------------------
     def _to_world(self, data: mujoco.MjData, plate_points: FloatArray) -> FloatArray:
@@ -103,8 +114,17 @@ class ShapeAlignTask(Task):
             return None
         return 0.5 * (pixels[0:k:2] + pixels[1:k:2]).ravel()
 
+    def _plate_contour(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        """The tool plate's contour: the largest dark blob; among look-alikes, the one that
+        matches the shape taught at the goal (taught on this image when none is yet)."""
+        if not self.distractors:
+            return shape_contour(image)
+        if self.distractors.taught is None:
+            return self.distractors.teach(image, self._shown)
+        return self.distractors.pick(image)
+
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        contour = shape_contour(image)
+        contour = self._plate_contour(image)
         if contour is None or not self.camera.in_image(contour, LOST_MARGIN_PX):
             return None
         segments = bitangents(contour)
@@ -161,12 +181,17 @@ class ShapeAlignTask(Task):
             ctx.kinematics()
             if self.true_features(ctx.data) is None:
                 raise ValueError(f"start_q={start.tolist()} takes the shape out of view")
+            if not self.distractors.clear_of(self.outline_pixels(ctx.data)):
+                raise ValueError(
+                    f"start_q={start.tolist()} brings the plate within {CLEARANCE_PX:g} px of "
+                    "a look-alike (distractors)"
+                )
         if "goal_q" in options:
             goal = check_joints("goal_q", options["goal_q"], limits, joints)
             if not self._teach(ctx, goal):
                 raise ValueError(
                     f"goal_q={goal.tolist()} does not keep the shape {TEACH_MARGIN_PX:g} px "
-                    "inside the image"
+                    f"inside the image and {CLEARANCE_PX:g} px from the look-alikes"
                 )
         else:
             self._teach_by_motion(ctx, options.get("teach_motion"), start)
@@ -186,12 +211,17 @@ class ShapeAlignTask(Task):
             if self._teach(ctx, self.taught_pose(motion, start)):
                 return
             if given is not None:
-                raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
+                raise ValueError(
+                    f"teach_motion {motion.tolist()} takes the shape out of view (or within "
+                    f"{CLEARANCE_PX:g} px of a look-alike)"
+                )
         raise RuntimeError("no taught pose keeps the shape in view")
 
     def _teach(self, ctx: TaskContext, q: FloatArray) -> bool:
         """Move to the taught pose ``q``, record s* there (the mean of ``TEACH_FRAMES`` noisy
-        measurements, 1 s of camera frames); False if it is not a valid pose."""
+        measurements, 1 s of camera frames); False if it is not a valid pose (the shape not
+        well inside the image, or near a look-alike). Among look-alikes the shape is taught
+        there too (pixel mode: the first reading teaches it)."""
         if np.any(np.abs(q) > self.robot.limits):
             return False
         self.robot.reset(ctx.data, q)
@@ -199,10 +229,16 @@ class ShapeAlignTask(Task):
         pixels = self.camera.project(self._to_world(ctx.data, self._hull))
         if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
             return False
+        if self.distractors:
+            self._shown = self.outline_pixels(ctx.data)
+            if not self.distractors.clear_of(self._shown):
+                return False
+            self.distractors.taught = None
         measured, true = ctx.read(TEACH_FRAMES)
         if measured is None or true is None:
             return False
         self._desired, self._true_desired = measured, true.copy()
+        self.taught_q = q.copy()
         return True
 
 
@@ -256,19 +292,24 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     view), ``features`` ("model" | "pixels"), ``noise_px`` (0.2), ``latency_frames`` (1),
     ``reward_type`` ("dense"), ``success_px`` (1.0), ``terminate_on_success`` (True),
     ``render_mode`` (None | "rgb_array" | "depth_array"), ``calibration_error`` (0.0),
-    ``dropout_prob`` (0.0). Reset options: ``start_q``, ``goal_q``, ``teach_motion`` (above).
+    ``dropout_prob`` (0.0), ``distractors`` (0; 0-4 look-alike plates fixed in view, kept 6 px
+    off the start and goal; pixel mode picks the taught plate by its canonical curve, 4.3.2).
+    Reset options: ``start_q``, ``goal_q``, ``teach_motion`` (above).
     """
 
     def __init__(
         self,
         image_size: tuple[int, int] = PA10_IMAGE_SIZE,
         K: ArrayLike | None = None,
+        distractors: int = 0,
         **kwargs: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K"))
-        EzPickle.__init__(self, image_size=image_size, K=K, **kwargs)
+        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K", "distractors"))
+        EzPickle.__init__(self, image_size=image_size, K=K, distractors=distractors, **kwargs)
         plate = Plate(three_concavity_shape(), DARK)
-        scene = build_pa10_scene((plate,), ACTUATED, START_Q, check_pinhole_camera(image_size, K))
+        camera = check_pinhole_camera(image_size, K)
+        fixed = place(check_distractors(distractors), camera)
+        scene = build_pa10_scene((plate,), ACTUATED, START_Q, camera, fixed)
         robot = PA10(scene.model, ACTUATED, START_Q)
-        task = ShapeAlignTask(scene, robot, plate)
+        task = ShapeAlignTask(scene, robot, plate, Distractors(fixed, camera))
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)

@@ -170,6 +170,23 @@ class Plate:
         return self.lift + 0.5 * self.shape.thickness
 
 
+@dataclass(frozen=True)
+class FixedPlate:
+    """A flat plate fixed in the cell (not on the arm): its centre ``pos`` (m) and the world
+    rotation ``axes`` (3x3) whose columns are its frame's u, v and normal; massless, drawn only
+    (a look-alike beside the tool plate)."""
+
+    plate: Plate
+    pos: FloatArray
+    axes: FloatArray
+
+    def outline_world(self) -> FloatArray:
+        """The plate's outline on its front face, in world coordinates (N, 3)."""
+        shape = self.plate.shape
+        local = np.column_stack([shape.outline, np.full(len(shape.outline), self.plate.front)])
+        return np.asarray(self.pos + local @ self.axes.T)
+
+
 DARK = (0.12, 0.12, 0.13, 1.0)
 WHITE = (0.98, 0.98, 0.98, 1.0)
 
@@ -205,8 +222,10 @@ def build_pa10_scene(
     actuated: tuple[int, ...],
     hold: FloatArray,
     camera: PinholeCamera = PA10_CAMERA,
+    fixed: tuple[FixedPlate, ...] = (),
 ) -> PA10Scene:
-    """Compile the cell: arm, tool plates (in front of the wrist), wall, eye-to-hand camera."""
+    """Compile the cell: arm, tool plates (in front of the wrist), ``fixed`` plates in the
+    cell, wall, eye-to-hand camera."""
     spec = mujoco.MjSpec()
     spec.modelname = "pa10_cell"
     spec.compiler.degree = False
@@ -253,6 +272,22 @@ def build_pa10_scene(
             pos=[0, 0, plate.lift],
             rgba=list(plate.rgba),
             mass=0.0,
+            contype=0,
+            conaffinity=0,
+        )
+    for i, f in enumerate(fixed):
+        mesh = f"fixed{i}_{f.plate.shape.name}"
+        verts, faces = f.plate.shape.mesh(DRAWN_TOLERANCE_M)
+        spec.add_mesh(name=mesh, uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
+        fixed_quat = np.zeros(4)
+        mujoco.mju_mat2Quat(fixed_quat, np.ascontiguousarray(f.axes).ravel())
+        spec.worldbody.add_geom(  # a world geom: static, massless, never in contact
+            name=mesh,
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mesh,
+            pos=(f.pos + f.axes[:, 2] * f.plate.lift).tolist(),
+            quat=fixed_quat.tolist(),
+            rgba=list(f.plate.rgba),
             contype=0,
             conaffinity=0,
         )

@@ -114,6 +114,77 @@ class PlanarShape:
         return verts, faces
 
 
+@dataclass(frozen=True)
+class Notch:
+    """A concavity of `notched_shape`: centre angle and half-width (deg), the radius of its
+    bottom and that corner's fillet (both as fractions of the rim radius)."""
+
+    centre_deg: float
+    half_width_deg: float
+    depth_radius: float
+    fillet: float
+
+
+LOBE_AT = (0.375, 0.625)  # a lobe's two vertices, as fractions of the gap between notch centres
+RIM_FILLET = 0.07  # the rims beside a notch, and the lobes' bulge (fractions of the rim radius)
+LOBE_RADIUS, LOBE_FILLET = 1.16, 0.6
+
+
+def notched_shape(
+    name: str, notches: tuple[Notch, ...], scale: float = 0.12, spacing: float = 0.0005
+) -> PlanarShape:
+    """A plate with a notch per ``notches`` (counter-clockwise, 110-130 deg apart) on a
+    rim of radius ``scale`` m, separated by lobes bulging to 1.16 x scale with large fillets;
+    the rims beside each notch have a small fillet, so its tangent points are well localised
+    (thesis 4.2). A lobe's vertices sit at 3/8 and 5/8 of the gap between notch centres."""
+    s = scale
+    spec: list[tuple[float, float, float]] = []
+    for i, n in enumerate(notches):
+        gap = (notches[(i + 1) % len(notches)].centre_deg - n.centre_deg) % 360.0
+        spec += [
+            (n.centre_deg - n.half_width_deg, 1.00 * s, RIM_FILLET * s),
+            (n.centre_deg, n.depth_radius * s, n.fillet * s),
+            (n.centre_deg + n.half_width_deg, 1.00 * s, RIM_FILLET * s),
+            *(
+                ((n.centre_deg + f * gap) % 360.0, LOBE_RADIUS * s, LOBE_FILLET * s)
+                for f in LOBE_AT
+            ),
+        ]
+    verts, radii = polar_vertices(spec)
+    return PlanarShape(name, rounded_polygon(verts, radii, spacing), 0.006)
+
+
+# The default plate: notch A (deepest) up, B (medium) lower-left, C (shallow) lower-right.
+THREE_CONCAVITIES = (
+    Notch(90.0, 16.0, 0.28, 0.06),
+    Notch(210.0, 14.0, 0.58, 0.06),
+    Notch(330.0, 12.0, 0.80, 0.05),
+)
+# Look-alikes (recognition among distractors): three notches too, laid out otherwise.
+LOOK_ALIKES = {
+    "mirrored": (  # the depths in the other cyclic order: the default plate's mirror image
+        Notch(90.0, 16.0, 0.28, 0.06),
+        Notch(210.0, 12.0, 0.80, 0.05),
+        Notch(330.0, 14.0, 0.58, 0.06),
+    ),
+    "two_deep": (  # notch B as deep as A
+        Notch(90.0, 16.0, 0.28, 0.06),
+        Notch(210.0, 14.0, 0.28, 0.06),
+        Notch(330.0, 12.0, 0.80, 0.05),
+    ),
+    "narrow_top": (  # notch A narrower
+        Notch(90.0, 10.0, 0.28, 0.06),
+        Notch(210.0, 14.0, 0.58, 0.06),
+        Notch(330.0, 12.0, 0.80, 0.05),
+    ),
+    "two_medium": (  # notches B and C of the same, medium depth
+        Notch(90.0, 16.0, 0.28, 0.06),
+        Notch(210.0, 14.0, 0.45, 0.06),
+        Notch(330.0, 12.0, 0.45, 0.05),
+    ),
+}
+
+
 def three_concavity_shape(scale: float = 0.12, spacing: float = 0.0005) -> PlanarShape:
     """The default test shape: three lobes, three notches of depth about 0.7, 0.4 and 0.2 x scale.
 
@@ -121,32 +192,16 @@ def three_concavity_shape(scale: float = 0.12, spacing: float = 0.0005) -> Plana
     1.9 m viewing distance). Notches point up (deepest), lower-left and lower-right; the rims
     beside each notch have a 1.5 %-of-scale fillet, the lobes bulge with large radii.
     """
-    s = scale
-    spec = [
-        # notch A (deepest), centred at 90 deg
-        (74.0, 1.00 * s, 0.07 * s),
-        (90.0, 0.28 * s, 0.06 * s),
-        (106.0, 1.00 * s, 0.07 * s),
-        # lobe between A and B
-        (135.0, 1.16 * s, 0.6 * s),
-        (165.0, 1.16 * s, 0.6 * s),
-        # notch B (medium), centred at 210 deg
-        (196.0, 1.00 * s, 0.07 * s),
-        (210.0, 0.58 * s, 0.06 * s),
-        (224.0, 1.00 * s, 0.07 * s),
-        # lobe between B and C
-        (255.0, 1.16 * s, 0.6 * s),
-        (285.0, 1.16 * s, 0.6 * s),
-        # notch C (shallow), centred at 330 deg
-        (318.0, 1.00 * s, 0.07 * s),
-        (330.0, 0.80 * s, 0.05 * s),
-        (342.0, 1.00 * s, 0.07 * s),
-        # lobe between C and A
-        (15.0, 1.16 * s, 0.6 * s),
-        (45.0, 1.16 * s, 0.6 * s),
-    ]
-    verts, radii = polar_vertices(spec)
-    return PlanarShape("three_concavity", rounded_polygon(verts, radii, spacing), 0.006)
+    return notched_shape("three_concavity", THREE_CONCAVITIES, scale, spacing)
+
+
+def look_alike_shapes(count: int, scale: float = 0.12) -> tuple[PlanarShape, ...]:
+    """``count`` (0-4) plates of the default one's size with three notches laid out otherwise
+    (`LOOK_ALIKES`, in that order): distractors for recognition (thesis 4.3.2)."""
+    if not 0 <= count <= len(LOOK_ALIKES):
+        raise ValueError(f"count must be in 0..{len(LOOK_ALIKES)}, got {count}")
+    names = list(LOOK_ALIKES)[:count]
+    return tuple(notched_shape(f"look_alike_{n}", LOOK_ALIKES[n], scale) for n in names)
 
 
 def disc_shape(radius: float, name: str = "disc", spacing: float = 0.0005) -> PlanarShape:

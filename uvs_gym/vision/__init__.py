@@ -1,10 +1,11 @@
-"""Pure NumPy/OpenCV vision: camera models, bitangents, invariants, window tracking (no MuJoCo
-here)."""
+"""Pure NumPy/OpenCV vision: camera models, bitangents, invariants, shape recognition, window
+tracking (no MuJoCo here)."""
 
 from uvs_gym.vision.bitangents import (
     bitangents,
     midpoints,
     shape_contour,
+    shape_contours,
     shape_features,
     subpixel_contour,
 )
@@ -16,19 +17,30 @@ from uvs_gym.vision.camera import (
 )
 from uvs_gym.vision.invariants import canonical_homography, cross_ratio
 from uvs_gym.vision.overlay import draw_features
+from uvs_gym.vision.recognition import (
+    ShapeSignature,
+    match_shape,
+    shape_signature,
+    signature_distance,
+)
 from uvs_gym.vision.tracking import WindowTracker
 
 __all__ = [
+    "ShapeSignature",
     "WindowTracker",
     "bitangents",
     "canonical_homography",
     "cross_ratio",
     "draw_features",
+    "match_shape",
     "midpoints",
     "point_interaction_matrix",
     "project_points",
     "shape_contour",
+    "shape_contours",
     "shape_features",
+    "shape_signature",
+    "signature_distance",
     "skew",
     "subpixel_contour",
     "velocity_transform",

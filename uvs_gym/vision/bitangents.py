@@ -5,6 +5,8 @@ Pixel convention: OpenCV's (pixel (i, j) has its centre at x = i, y = j; x right
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -279,16 +281,12 @@ def subpixel_contour(
     return out
 
 
-def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> FloatArray | None:
-    """Refined (N, 2) outer contour of the dark shape in a gray or RGB uint8 image, or None.
+Blobs = tuple[NDArray[np.uint8], float, list[NDArray[Any]], list[float]]
 
-    Canny (thresholds `canny`), keeping only edges that border dark pixels (Otsu's threshold,
-    dilated by 2 px: edges between light objects, such as a light arm against a light wall,
-    are not the shape's; the stubs such edges leave where they meet the shape are dropped by
-    `subpixel_contour`'s `dark_below`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE),
-    the largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None
-    when no contour of at least 8 points and 16 px^2 is found.
-    """
+
+def _dark_blobs(image: ArrayLike, canny: tuple[float, float]) -> Blobs | None:
+    """Gray image, Otsu level, and the outer edge contours (integer) of the dark regions with
+    their areas; None for an image without dark pixels (thesis Fig. 4.3 blocks I-II)."""
     g = _as_gray(image)
     level, dark = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
     x, y, w, h = cv2.boundingRect(dark)  # Canny only around the dark region (thesis block I)
@@ -300,14 +298,52 @@ def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> F
     near_dark = cv2.dilate(dark[y0:y1, x0:x1], _NEIGHBOURS, iterations=2)
     edges = cv2.bitwise_and(edges, near_dark)
     contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0))
-    if not contours:
+    found = [np.asarray(c) for c in contours]
+    return g, float(level), found, [cv2.contourArea(c) for c in found]
+
+
+def _refined(
+    g: NDArray[np.uint8], level: float, contour: NDArray[np.int32], area: float
+) -> FloatArray | None:
+    """`subpixel_contour` of one blob's edge, or None when it is too small (8 points, 16 px^2)."""
+    if len(contour) < _MIN_CONTOUR_POINTS or area < _MIN_CONTOUR_AREA:
         return None
-    areas = [cv2.contourArea(c) for c in contours]
-    best = int(np.argmax(areas))
-    if len(contours[best]) < _MIN_CONTOUR_POINTS or areas[best] < _MIN_CONTOUR_AREA:
-        return None
-    refined = subpixel_contour(g, contours[best], dark_below=level)
+    refined = subpixel_contour(g, contour, dark_below=level)
     return refined if len(refined) >= _MIN_CONTOUR_POINTS else None
+
+
+def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> FloatArray | None:
+    """Refined (N, 2) outer contour of the dark shape in a gray or RGB uint8 image, or None.
+
+    Canny (thresholds `canny`), keeping only edges that border dark pixels (Otsu's threshold,
+    dilated by 2 px: edges between light objects, such as a light arm against a light wall,
+    are not the shape's; the stubs such edges leave where they meet the shape are dropped by
+    `subpixel_contour`'s `dark_below`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE),
+    the largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None
+    when no contour of at least 8 points and 16 px^2 is found.
+    """
+    blobs = _dark_blobs(image, canny)
+    if blobs is None or not blobs[2]:
+        return None
+    g, level, contours, areas = blobs
+    best = int(np.argmax(areas))
+    return _refined(g, level, contours[best], areas[best])
+
+
+def shape_contours(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> list[FloatArray]:
+    """Refined (N, 2) outer contours of every dark blob in the image, largest first: the
+    pipeline of `shape_contour` keeping all blobs of at least 8 points and 16 px^2 (the
+    candidates `match_shape` chooses from when several plates are in view)."""
+    blobs = _dark_blobs(image, canny)
+    if blobs is None:
+        return []
+    g, level, contours, areas = blobs
+    out = []
+    for i in np.argsort(areas, kind="stable")[::-1]:
+        refined = _refined(g, level, contours[i], areas[i])
+        if refined is not None:
+            out.append(refined)
+    return out
 
 
 def shape_features(

@@ -1,0 +1,86 @@
+"""Recognition among look-alikes by canonical curves (uvs_gym.vision.match_shape, thesis 4.3.2)
+on synthetic contours: random perspective views (plane homographies) and 0.5 px noise."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from uvs_gym.sim.shapes import look_alike_shapes, square_shape, three_concavity_shape
+from uvs_gym.vision import ShapeSignature, match_shape, shape_signature, signature_distance
+
+F = NDArray[np.float64]
+TAUGHT = three_concavity_shape().outline
+LOOK_ALIKES = [s.outline for s in look_alike_shapes(4)]
+MAX_TILT_RAD = 0.35  # out of the image plane: 20 deg
+
+
+def random_homography(rng: np.random.Generator) -> F:
+    """The plane -> image homography K [r1 r2 t] of a random pose: any in-plane turn, a tilt up
+    to 20 deg, 1.5-2.5 m away, up to 0.2 m off the optical axis (f = 1000 px)."""
+    turn = cv2.Rodrigues(np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi)]))[0]
+    axis = rng.normal(size=2)
+    tilt = np.append(axis / np.linalg.norm(axis), 0.0) * rng.uniform(0.0, MAX_TILT_RAD)
+    R = cv2.Rodrigues(tilt)[0] @ turn
+    t = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(1.5, 2.5)])
+    K = np.array([[1000.0, 0.0, 160.0], [0.0, 1000.0, 120.0], [0.0, 0.0, 1.0]])
+    return K @ np.column_stack([R[:, 0], R[:, 1], t])
+
+
+def view(outline: F, rng: np.random.Generator, noise_px: float = 0.5) -> F:
+    """The outline (m) seen through a random homography, resampled at about 1 px as an edge
+    tracer gives it, plus Gaussian noise of ``noise_px``."""
+    image = cv2.perspectiveTransform(outline.reshape(-1, 1, 2), random_homography(rng))[:, 0]
+    closed = np.vstack([image, image[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    u = np.arange(0.0, s[-1], 1.0)
+    px = np.column_stack([np.interp(u, s, closed[:, 0]), np.interp(u, s, closed[:, 1])])
+    return px + rng.normal(0.0, noise_px, px.shape)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_match_shape_picks_the_taught_plate_among_look_alikes(seed: int) -> None:
+    """Taught from one noisy perspective view, the plate is found among the four look-alikes
+    in another (shuffled, all at random poses and sizes), scoring higher than any of them."""
+    rng = np.random.default_rng(seed)
+    taught = shape_signature(view(TAUGHT, rng))
+    order = rng.permutation(5)
+    outlines = [TAUGHT, *LOOK_ALIKES]
+    contours = [view(outlines[i], rng) for i in order]
+    index, score = match_shape(contours, taught)
+    assert order[index] == 0, (order, index, score)
+    assert 0.5 < score <= 1.0
+    others = [match_shape([c], taught)[1] for i, c in zip(order, contours, strict=True) if i]
+    assert max(others) < score
+
+
+def test_canonical_curves_are_projective_invariants() -> None:
+    """Noise-free views of the plate agree in the canonical frame (eq. 4.10-4.11) within 0.2 %
+    of the unit square, whatever the view; every look-alike is at least 5 times farther."""
+    rng = np.random.default_rng(100)
+    taught = shape_signature(view(TAUGHT, rng, 0.0))
+    same = [signature_distance(view(TAUGHT, rng, 0.0), taught) for _ in range(5)]
+    assert max(same) < 0.002
+    others = [signature_distance(view(o, rng, 0.0), taught) for o in LOOK_ALIKES]
+    assert min(others) > 5 * max(same)
+    assert match_shape([view(TAUGHT, rng, 0.0)], taught)[1] > 0.8
+
+
+def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
+    rng = np.random.default_rng(0)
+    taught = shape_signature(view(TAUGHT, rng))
+    square = view(square_shape(0.2, 0.02).outline, rng)  # no concavity: not comparable
+    assert match_shape([square], taught) == (-1, 0.0)
+    assert match_shape([], taught) == (-1, 0.0)
+    assert signature_distance(square, taught) == np.inf
+    index, _ = match_shape([square, view(TAUGHT, rng)], taught)
+    assert index == 1
+    assert isinstance(taught, ShapeSignature) and taught.n_concavities == 3
+    with pytest.raises(ValueError, match="at least two concavities"):
+        shape_signature(square)
+    with pytest.raises(TypeError, match="ShapeSignature"):
+        match_shape([square], "taught")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="shape"):
+        match_shape([np.zeros((5, 3))], taught)

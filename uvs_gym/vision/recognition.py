@@ -1,0 +1,192 @@
+"""Recognition of a planar shape among look-alikes by its canonical curves (thesis 4.3.2).
+
+Four peq-points of a curve fix a projective frame: the homography T_c that sends them to the
+unit-square corners (eq. 4.10-4.11) maps every view of the curve to the same canonical curve.
+Here the four points are the two bitangents of a pair of consecutive concavities (thesis
+Fig. 4.6), one frame per pair, so a shape with k concavities has k canonical curves. Two
+contours show the same plate when, for some cyclic relabelling of their concavities, their
+canonical curves coincide.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uvs_gym.vision.bitangents import _as_contour, bitangents
+from uvs_gym.vision.invariants import canonical_homography
+
+FloatArray = NDArray[np.float64]
+
+CURVE_POINTS = 240  # samples of the taught canonical curve, evenly spaced along it
+SAMPLES = 120  # samples of a candidate contour
+SHIFT_ITERS = 4  # re-registrations on the taught canonical curve for each relabelling ...
+REFINE_ITERS = 2  # ... and then for the best
+SMOOTH_PX = 3  # half-width (px) of the moving average along a contour before comparing
+SCORE_SCALE = 0.01  # canonical-frame distance (unit-square sides) at which the score is 1/2
+
+
+@dataclass(frozen=True)
+class ShapeSignature:
+    """A shape's description for `match_shape`: its canonical curve (CURVE_POINTS, 2) in the
+    frame of its first two bitangents (eq. 4.10-4.11) and its 2k tangent points in that frame
+    (traversal order of `bitangents`)."""
+
+    curve: FloatArray
+    points: FloatArray
+
+    @property
+    def n_concavities(self) -> int:
+        return len(self.points) // 2
+
+
+def _resample(curve: FloatArray, count: int) -> FloatArray:
+    """``count`` points evenly spaced along the closed polyline ``curve``."""
+    closed = np.vstack([curve, curve[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    t = np.linspace(0.0, s[-1], count, endpoint=False)
+    return np.column_stack([np.interp(t, s, closed[:, 0]), np.interp(t, s, closed[:, 1])])
+
+
+def _smoothed(contour: FloatArray) -> FloatArray:
+    """The contour resampled at about 1 px and averaged over SMOOTH_PX along it (circularly):
+    pixel noise averages out, notches and lobes (tens of px) stay."""
+    closed = np.vstack([contour, contour[:1]])
+    perimeter = float(np.linalg.norm(np.diff(closed, axis=0), axis=1).sum())
+    dense = _resample(contour, max(int(perimeter), CURVE_POINTS))
+    w = SMOOTH_PX
+    padded = np.vstack([dense[-w:], dense, dense[:w]])
+    kernel = np.ones(2 * w + 1) / (2 * w + 1)
+    return np.column_stack([np.convolve(padded[:, i], kernel, "valid") for i in range(2)])
+
+
+def _transform(points: FloatArray, H: FloatArray) -> FloatArray:
+    return np.asarray(cv2.perspectiveTransform(points.reshape(-1, 1, 2), H)[:, 0], np.float64)
+
+
+def shape_signature(contour: ArrayLike) -> ShapeSignature:
+    """The `ShapeSignature` of a contour ((N, 2) or (N, 1, 2), pixel coordinates): the one seen
+    at the taught pose. ValueError if the shape has fewer than two concavities (no frame) or
+    its first four bitangent points are degenerate."""
+    c = _as_contour(contour)
+    segments = bitangents(c)
+    if len(segments) < 2:
+        raise ValueError("a shape signature needs a contour with at least two concavities")
+    T = canonical_homography(segments[:2].reshape(4, 2))  # eq. 4.11
+    curve = _resample(_transform(_smoothed(c), T), CURVE_POINTS)
+    return ShapeSignature(curve, _transform(segments, T))
+
+
+def _closest(
+    points: FloatArray, curve: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """Distance from each of ``points`` (M, 2) to the closed polyline ``curve`` (P, 2), the
+    nearest point on it and the index of its segment (the nearest segment, not vertex: the
+    sampling adds no distance)."""
+    ab = np.roll(curve, -1, axis=0) - curve
+    apx = points[:, :1] - curve[:, 0]  # (M, P), x and y apart: no (M, P, 2) temporaries
+    apy = points[:, 1:] - curve[:, 1]
+    t = (apx * ab[:, 0] + apy * ab[:, 1]) / np.maximum((ab * ab).sum(axis=1), 1e-18)
+    np.clip(t, 0.0, 1.0, out=t)
+    dx, dy = apx - t * ab[:, 0], apy - t * ab[:, 1]
+    d2 = dx * dx + dy * dy
+    j = d2.argmin(axis=1)
+    rows = np.arange(len(points))
+    return np.sqrt(d2[rows, j]), points - np.column_stack([dx[rows, j], dy[rows, j]]), j
+
+
+def _homography(src: FloatArray, dst: FloatArray) -> FloatArray | None:
+    """Least-squares homography src -> dst (eq. 4.8-4.9, by OpenCV's normalised DLT), or None."""
+    H, _ = cv2.findHomography(src, dst, 0)
+    return None if H is None else np.asarray(H, np.float64)
+
+
+def _distance(samples: FloatArray, H: FloatArray, taught: ShapeSignature) -> float:
+    """Symmetric mean point-to-curve distance between ``samples`` mapped by ``H`` and the
+    taught canonical curve."""
+    mapped = _transform(samples, H)
+    there, back = _closest(mapped, taught.curve)[0], _closest(taught.curve, mapped)[0]
+    return 0.5 * float(there.mean() + back.mean())
+
+
+def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
+    """Distance (unit-square sides) between a contour and the taught canonical curve; inf when
+    the contour has another number of concavities (thesis 4.3.2).
+
+    The contour is registered on the taught canonical frame by the least-squares homography of
+    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for each of the k cyclic
+    relabellings of its concavities (the deepest concavity of one view need not be that of
+    another), each re-registered on its closest points of the curve SHIFT_ITERS times, the
+    best REFINE_ITERS more; the distance is then the symmetric mean point-to-curve distance.
+    """
+    c = _as_contour(contour)
+    segments = bitangents(c)
+    k = len(segments)
+    if k != taught.n_concavities:
+        return float("inf")
+    samples = _resample(_smoothed(c), SAMPLES)
+    fits = []
+    for shift in range(k):
+        P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
+        fits.append(_refine(samples, _homography(P, taught.points), taught, SHIFT_ITERS))
+    best = min(fits, key=lambda fit: fit[0])
+    return min(best[0], _refine(samples, best[1], taught, REFINE_ITERS)[0])
+
+
+def _refine(
+    samples: FloatArray, H: FloatArray | None, taught: ShapeSignature, iters: int
+) -> tuple[float, FloatArray | None]:
+    """Re-register ``samples`` mapped by ``H`` on the taught curve: ``iters`` Gauss-Newton
+    steps on the 8 entries of H (t33 = 1, as in eq. 4.8) minimising the distances of the
+    mapped samples to the lines of their closest segments; (distance, homography), (inf, None)
+    if ``H`` is None."""
+    if H is None:
+        return float("inf"), None
+    # samples normalised to zero mean and unit spread: a well-conditioned step
+    centre, spread = samples.mean(axis=0), float(samples.std()) or 1.0
+    S = np.array(
+        [[1 / spread, 0, -centre[0] / spread], [0, 1 / spread, -centre[1] / spread], [0, 0, 1]]
+    )
+    G = H @ np.linalg.inv(S)
+    G /= G[2, 2]
+    x, y = ((samples - centre) / spread).T
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    seg = np.roll(taught.curve, -1, axis=0) - taught.curve
+    normals = np.column_stack([-seg[:, 1], seg[:, 0]]) / np.maximum(
+        np.linalg.norm(seg, axis=1, keepdims=True), 1e-18
+    )
+    for _ in range(iters):
+        w = G[2, 0] * x + G[2, 1] * y + 1.0
+        u = (G[0, 0] * x + G[0, 1] * y + G[0, 2]) / w
+        v = (G[1, 0] * x + G[1, 1] * y + G[1, 2]) / w
+        mapped = np.column_stack([u, v])
+        _, foot, j = _closest(mapped, taught.curve)
+        n = normals[j]
+        r = ((mapped - foot) * n).sum(axis=1)  # signed distance to the segment's line
+        du = np.column_stack([x, y, one, zero, zero, zero, -u * x, -u * y]) / w[:, None]
+        dv = np.column_stack([zero, zero, zero, x, y, one, -v * x, -v * y]) / w[:, None]
+        J = n[:, :1] * du + n[:, 1:] * dv
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        G = G + np.append(step, 0.0).reshape(3, 3)
+    return _distance(samples, G @ S, taught), G @ S
+
+
+def match_shape(contours: Sequence[ArrayLike], taught: ShapeSignature) -> tuple[int, float]:
+    """(index, score) of the contour that shows the taught shape (thesis 4.3.2).
+
+    Every candidate is compared with the taught canonical curve (`signature_distance` d); the
+    closest wins, scored 1 / (1 + d / SCORE_SCALE), 1 for identical curves. Only projective
+    invariants decide: never position, size or colour. (-1, 0.0) when no candidate has the
+    taught number of concavities (or none is given).
+    """
+    if not isinstance(taught, ShapeSignature):
+        raise TypeError(f"taught must be a ShapeSignature, got {type(taught).__name__}")
+    distances = [signature_distance(c, taught) for c in contours]
+    if not distances or not np.isfinite(min(distances)):
+        return -1, 0.0
+    best = int(np.argmin(distances))
+    return best, 1.0 / (1.0 + distances[best] / SCORE_SCALE)
