@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from tests.conftest import checker_warnings
 from tests.test_shape_align import true_jacobian_step
 from uvs_gym.envs.distractors import CLEARANCE_PX
 
@@ -35,6 +36,11 @@ def gap_px(a: np.ndarray, b: np.ndarray) -> float:
     return min(outside(a[::8], b), outside(b[::8], a))
 
 
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_env_checkers_with_distractors(features: str) -> None:
+    assert checker_warnings(ENV_ID, features=features, distractors=2) == []
+
+
 def test_distractors_are_fixed_in_view_and_massless() -> None:
     env = gym.make(ENV_ID, distractors=4, render_mode="rgb_array", render_overlay=False)
     plain = gym.make(ENV_ID)
@@ -59,7 +65,7 @@ def test_distractors_are_fixed_in_view_and_massless() -> None:
     env.close()
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(16))
 def test_distractors_keep_clear_of_the_plate_at_start_and_goal(seed: int) -> None:
     env = gym.make(ENV_ID, distractors=4, noise_px=0.0)
     env.reset(seed=seed)

@@ -56,6 +56,19 @@ def test_match_shape_picks_the_taught_plate_among_look_alikes(seed: int) -> None
     assert max(others) < score
 
 
+def test_match_shape_relabels_concavities_whose_depth_order_changes_with_the_view() -> None:
+    """Taught a look-alike whose notches A and B are equally deep (which one `bitangents` lists
+    first depends on the view), the matcher still finds it among the others: it tries every
+    cyclic relabelling of the concavities."""
+    rng = np.random.default_rng(1)
+    outlines = [TAUGHT, *LOOK_ALIKES]
+    for _ in range(8):
+        taught = shape_signature(view(LOOK_ALIKES[1], rng))
+        order = rng.permutation(5)
+        index, _ = match_shape([view(outlines[i], rng) for i in order], taught)
+        assert order[index] == 2
+
+
 def test_canonical_curves_are_projective_invariants() -> None:
     """Noise-free views of the plate agree in the canonical frame (eq. 4.10-4.11) within 0.2 %
     of the unit square, whatever the view; every look-alike is at least 5 times farther."""

@@ -108,7 +108,9 @@ class Distractors:
         operator, as in teach-by-showing) becomes the taught shape; returns its contour."""
         centre = outline_px.mean(axis=0)
         for contour in shape_contours(image):
-            inside = cv2.pointPolygonTest(contour.astype(np.float32), tuple(centre), False)
+            inside = cv2.pointPolygonTest(
+                contour.astype(np.float32), (float(centre[0]), float(centre[1])), False
+            )
             if inside > 0:
                 self.taught = shape_signature(contour)
                 return contour

@@ -1,11 +1,12 @@
-"""Recognition of a planar shape among look-alikes by its canonical curves (thesis 4.3.2).
+"""Recognition of a planar shape among look-alikes by its canonical curve (thesis 4.3.2).
 
-Four peq-points of a curve fix a projective frame: the homography T_c that sends them to the
-unit-square corners (eq. 4.10-4.11) maps every view of the curve to the same canonical curve.
-Here the four points are the two bitangents of a pair of consecutive concavities (thesis
-Fig. 4.6), one frame per pair, so a shape with k concavities has k canonical curves. Two
-contours show the same plate when, for some cyclic relabelling of their concavities, their
-canonical curves coincide.
+The taught contour is mapped to its canonical frame by T_c, the homography that sends the four
+tangent points of its first two bitangents to the unit-square corners (eq. 4.10-4.11, thesis
+Fig. 4.6). A candidate is brought into that frame by the least-squares homography of its 2k
+tangent points onto the taught ones (eq. 4.8-4.9; tangent points are projective invariants,
+4.2.1), for each cyclic relabelling of its concavities, then refined on the taught canonical
+curve. Views of the same plate then coincide up to noise; a look-alike keeps a distance.
+Position, size and colour play no part.
 """
 
 from __future__ import annotations
