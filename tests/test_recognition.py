@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from uvs_gym.sim.shapes import look_alike_shapes, square_shape, three_concavity_shape
 from uvs_gym.vision import ShapeSignature, match_shape, shape_signature, signature_distance
+from uvs_gym.vision.recognition import MEMO_SIZE
 
 F = NDArray[np.float64]
 TAUGHT = three_concavity_shape().outline
@@ -79,6 +80,21 @@ def test_canonical_curves_are_projective_invariants() -> None:
     others = [signature_distance(view(o, rng, 0.0), taught) for o in LOOK_ALIKES]
     assert min(others) > 5 * max(same)
     assert match_shape([view(TAUGHT, rng, 0.0)], taught)[1] > 0.8
+
+
+def test_a_signature_remembers_a_bounded_number_of_contours() -> None:
+    """A contour seen again (a fixed look-alike) is looked up, with the same result; the
+    memory stays bounded."""
+    rng = np.random.default_rng(3)
+    taught = shape_signature(view(TAUGHT, rng))
+    contours = [view(o, rng) for o in [TAUGHT, *LOOK_ALIKES]]
+    first = match_shape(contours, taught)
+    assert match_shape(contours, taught) == first
+    assert match_shape([c.copy() for c in contours], taught) == first
+    square = view(square_shape(0.2, 0.02).outline, rng)
+    for i in range(MEMO_SIZE + 5):
+        match_shape([square + i], taught)
+    assert len(taught._memo) == MEMO_SIZE
 
 
 def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:

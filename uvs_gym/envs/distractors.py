@@ -18,7 +18,13 @@ from uvs_gym.envs.checks import check_number
 from uvs_gym.sim.camera import PinholeCamera
 from uvs_gym.sim.scene import DARK, FixedPlate, Plate
 from uvs_gym.sim.shapes import LOOK_ALIKES, look_alike_shapes
-from uvs_gym.vision import ShapeSignature, match_shape, shape_contours, shape_signature
+from uvs_gym.vision import (
+    ShapeSignature,
+    match_shape,
+    shape_contour,
+    shape_contours,
+    shape_signature,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -91,6 +97,7 @@ class Distractors:
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         self._near = cv2.dilate(mask, disc).astype(bool)  # the look-alikes, grown by the clearance
         self.taught: ShapeSignature | None = None
+        self._shown = np.zeros((0, 2))  # the tool plate's outline at the taught pose
 
     def __len__(self) -> int:
         return len(self.fixed)
@@ -103,10 +110,29 @@ class Distractors:
         cv2.fillPoly(plate, [np.round(outline_px).astype(np.int32)], 1)
         return not bool(np.any(self._near & plate.astype(bool)))
 
-    def teach(self, image: NDArray[np.uint8], outline_px: FloatArray) -> FloatArray | None:
-        """At the taught pose: the blob the tool plate's projected outline covers (shown by the
+    def begin_teaching(self, outline_px: FloatArray) -> bool:
+        """At a candidate taught pose (the tool plate's projected outline ``outline_px``):
+        False if it comes near a look-alike; otherwise forget the taught shape, which the next
+        `plate_contour` teaches from the blob under the outline."""
+        if not self.clear_of(outline_px):
+            return False
+        self._shown, self.taught = outline_px, None
+        return True
+
+    def plate_contour(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        """The tool plate's contour in a sensor image: the largest dark blob without
+        look-alikes; among them, the blob `match_shape` takes for the taught shape (taught on
+        this image when none is yet: at the taught pose, in reset)."""
+        if not self.fixed:
+            return shape_contour(image)
+        if self.taught is None:
+            return self._teach(image)
+        return self._pick(image)
+
+    def _teach(self, image: NDArray[np.uint8]) -> FloatArray | None:
+        """The blob under the tool plate's outline shown at the taught pose (pointed out by the
         operator, as in teach-by-showing) becomes the taught shape; returns its contour."""
-        centre = outline_px.mean(axis=0)
+        centre = self._shown.mean(axis=0)
         for contour in shape_contours(image):
             inside = cv2.pointPolygonTest(
                 contour.astype(np.float32), (float(centre[0]), float(centre[1])), False
@@ -116,11 +142,10 @@ class Distractors:
                 return contour
         return None
 
-    def pick(self, image: NDArray[np.uint8]) -> FloatArray | None:
+    def _pick(self, image: NDArray[np.uint8]) -> FloatArray | None:
         """The contour that ``match_shape`` takes for the taught plate, None if none scores
         MIN_SCORE (the plate is hidden or merged with a look-alike)."""
-        if self.taught is None:
-            raise RuntimeError("no shape taught: reset the env first")
+        assert self.taught is not None
         contours = shape_contours(image)
         index, score = match_shape(contours, self.taught)
         return contours[index] if index >= 0 and score >= MIN_SCORE else None

@@ -18,7 +18,7 @@ from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10_IMAGE_SIZE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
-from uvs_gym.vision import bitangents, midpoints, shape_contour
+from uvs_gym.vision import bitangents, midpoints
 
 FloatArray = NDArray[np.float64]
 
@@ -53,7 +53,6 @@ class ShapeAlignTask(Task):
     ) -> None:
         self.scene = scene
         self.distractors = distractors
-        self._shown = np.zeros((0, 2))  # the outline at the taught pose, as the operator shows it
         self.robot = robot
         self.camera = scene.camera
         front = plate.front
@@ -114,17 +113,8 @@ class ShapeAlignTask(Task):
             return None
         return 0.5 * (pixels[0:k:2] + pixels[1:k:2]).ravel()
 
-    def _plate_contour(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        """The tool plate's contour: the largest dark blob; among look-alikes, the one that
-        matches the shape taught at the goal (taught on this image when none is yet)."""
-        if not self.distractors:
-            return shape_contour(image)
-        if self.distractors.taught is None:
-            return self.distractors.teach(image, self._shown)
-        return self.distractors.pick(image)
-
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        contour = self._plate_contour(image)
+        contour = self.distractors.plate_contour(image)
         if contour is None or not self.camera.in_image(contour, LOST_MARGIN_PX):
             return None
         segments = bitangents(contour)
@@ -229,11 +219,8 @@ class ShapeAlignTask(Task):
         pixels = self.camera.project(self._to_world(ctx.data, self._hull))
         if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
             return False
-        if self.distractors:
-            self._shown = self.outline_pixels(ctx.data)
-            if not self.distractors.clear_of(self._shown):
-                return False
-            self.distractors.taught = None
+        if self.distractors and not self.distractors.begin_teaching(self.outline_pixels(ctx.data)):
+            return False
         measured, true = ctx.read(TEACH_FRAMES)
         if measured is None or true is None:
             return False

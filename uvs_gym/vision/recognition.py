@@ -12,7 +12,7 @@ Position, size and colour play no part.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -28,6 +28,7 @@ SAMPLES = 120  # samples of a candidate contour
 SHIFT_ITERS = 4  # re-registrations on the taught canonical curve for each relabelling ...
 REFINE_ITERS = 2  # ... and then for the best
 SMOOTH_PX = 3  # half-width (px) of the moving average along a contour before comparing
+MEMO_SIZE = 64
 SCORE_SCALE = 0.01  # canonical-frame distance (unit-square sides) at which the score is 1/2
 
 
@@ -35,10 +36,13 @@ SCORE_SCALE = 0.01  # canonical-frame distance (unit-square sides) at which the 
 class ShapeSignature:
     """A shape's description for `match_shape`: its canonical curve (CURVE_POINTS, 2) in the
     frame of its first two bitangents (eq. 4.10-4.11) and its 2k tangent points in that frame
-    (traversal order of `bitangents`)."""
+    (traversal order of `bitangents`). It remembers the distances of the last MEMO_SIZE
+    contours matched against it: a look-alike fixed in view, whose contour repeats exactly
+    frame after frame, is compared once."""
 
     curve: FloatArray
     points: FloatArray
+    _memo: dict[bytes, float] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_concavities(self) -> int:
@@ -176,6 +180,17 @@ def _refine(
     return _distance(samples, G @ S, taught), G @ S
 
 
+def _remembered_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
+    """`signature_distance`, looked up when ``taught`` has seen this very contour."""
+    c = _as_contour(contour)
+    key = c.tobytes()
+    if key not in taught._memo:
+        if len(taught._memo) >= MEMO_SIZE:
+            taught._memo.pop(next(iter(taught._memo)))  # the oldest
+        taught._memo[key] = signature_distance(c, taught)
+    return taught._memo[key]
+
+
 def match_shape(contours: Sequence[ArrayLike], taught: ShapeSignature) -> tuple[int, float]:
     """(index, score) of the contour that shows the taught shape (thesis 4.3.2).
 
@@ -186,7 +201,7 @@ def match_shape(contours: Sequence[ArrayLike], taught: ShapeSignature) -> tuple[
     """
     if not isinstance(taught, ShapeSignature):
         raise TypeError(f"taught must be a ShapeSignature, got {type(taught).__name__}")
-    distances = [signature_distance(c, taught) for c in contours]
+    distances = [_remembered_distance(c, taught) for c in contours]
     if not distances or not np.isfinite(min(distances)):
         return -1, 0.0
     best = int(np.argmin(distances))
