@@ -14,11 +14,12 @@ from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.bump import BumpsCamera, CameraBump, check_camera_bump
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
+from uvs_gym.envs.distractors import CLEARANCE_PX, Distractors, check_distractors, place
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10_IMAGE_SIZE, PA10Scene, Plate, build_pa10_scene
 from uvs_gym.sim.shapes import three_concavity_shape
-from uvs_gym.vision import bitangents, midpoints, shape_contour
+from uvs_gym.vision import bitangents, midpoints
 
 FloatArray = NDArray[np.float64]
 
@@ -49,9 +50,15 @@ class ShapeAlignTask(BumpsCamera, Task):
     platform, kind = "pa10", "align"
 
     def __init__(
-        self, scene: PA10Scene, robot: PA10, plate: Plate, bump: CameraBump | None = None
+        self,
+        scene: PA10Scene,
+        robot: PA10,
+        plate: Plate,
+        distractors: Distractors,
+        bump: CameraBump | None = None,
     ) -> None:
         self.scene = scene
+        self.distractors = distractors
         self.robot = robot
         self.init_bump(scene.camera, bump)
         front = plate.front
@@ -70,8 +77,14 @@ class ShapeAlignTask(BumpsCamera, Task):
         self._outline = lift([shape.outline, np.full(len(shape.outline), front)])
         self._data = mujoco.MjData(scene.model)
         self._desired = np.zeros(self.n_features)
+        self.taught_q = START_Q[list(ACTUATED)]  # the actuated joints at the taught pose
         self._true_desired = np.zeros(self.n_features)
         self._order_tangents_as_image()
+        if not distractors.clear_of(self.outline_pixels(self._data)):
+            raise ValueError(
+                f"distractors={len(distractors)}: a look-alike comes within {CLEARANCE_PX:g} px "
+                "of the plate's start pose in this camera's image"
+            )
 
     # -- geometry ---------------------------------------------------------------------------
     def _to_world(self, data: mujoco.MjData, plate_points: FloatArray) -> FloatArray:
@@ -107,7 +120,7 @@ class ShapeAlignTask(BumpsCamera, Task):
         return 0.5 * (pixels[0:k:2] + pixels[1:k:2]).ravel()
 
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
-        contour = shape_contour(image)
+        contour = self.distractors.plate_contour(image)
         if contour is None or not self.camera.in_image(contour, LOST_MARGIN_PX):
             return None
         segments = bitangents(contour)
@@ -165,12 +178,17 @@ class ShapeAlignTask(BumpsCamera, Task):
             ctx.kinematics()
             if self.true_features(ctx.data) is None:
                 raise ValueError(f"start_q={start.tolist()} takes the shape out of view")
+            if not self.distractors.clear_of(self.outline_pixels(ctx.data)):
+                raise ValueError(
+                    f"start_q={start.tolist()} brings the plate within {CLEARANCE_PX:g} px of "
+                    "a look-alike (distractors)"
+                )
         if "goal_q" in options:
             goal = check_joints("goal_q", options["goal_q"], limits, joints)
             if not self._teach(ctx, goal):
                 raise ValueError(
                     f"goal_q={goal.tolist()} does not keep the shape {TEACH_MARGIN_PX:g} px "
-                    "inside the image"
+                    f"inside the image and {CLEARANCE_PX:g} px from the look-alikes"
                 )
         else:
             self._teach_by_motion(ctx, options.get("teach_motion"), start)
@@ -190,12 +208,17 @@ class ShapeAlignTask(BumpsCamera, Task):
             if self._teach(ctx, self.taught_pose(motion, start)):
                 return
             if given is not None:
-                raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
+                raise ValueError(
+                    f"teach_motion {motion.tolist()} takes the shape out of view (or within "
+                    f"{CLEARANCE_PX:g} px of a look-alike)"
+                )
         raise RuntimeError("no taught pose keeps the shape in view")
 
     def _teach(self, ctx: TaskContext, q: FloatArray) -> bool:
         """Move to the taught pose ``q``, record s* there (the mean of ``TEACH_FRAMES`` noisy
-        measurements, 1 s of camera frames); False if it is not a valid pose."""
+        measurements, 1 s of camera frames); False if it is not a valid pose (the shape not
+        well inside the image, or near a look-alike). Among look-alikes the shape is taught
+        there too (pixel mode: the first reading teaches it)."""
         if np.any(np.abs(q) > self.robot.limits):
             return False
         self.robot.reset(ctx.data, q)
@@ -203,10 +226,13 @@ class ShapeAlignTask(BumpsCamera, Task):
         pixels = self.camera.project(self._to_world(ctx.data, self._hull))
         if not self.camera.in_image(pixels, TEACH_MARGIN_PX):
             return False
+        if self.distractors and not self.distractors.begin_teaching(self.outline_pixels(ctx.data)):
+            return False
         measured, true = ctx.read(TEACH_FRAMES)
         if measured is None or true is None:
             return False
         self._desired, self._true_desired = measured, true.copy()
+        self.taught_q = q.copy()
         return True
 
 
@@ -332,6 +358,7 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
     | `image_size`           | (int, int)  | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
     | `K`                    | 3x3 or None | `None`       | intrinsics; None: the thesis's K     |
     | `camera_bump`          | 3 numbers   | `None`       | mid-episode camera move (notes)      |
+    | `distractors`          | int         | `0`          | look-alike plates in view, 0-4       |
     | `features`             | str         | `"model"`    | "model" or "pixels" (notes)          |
     | `noise_px`             | float       | `0.2`        | std of model features' noise, px     |
     | `latency_frames`       | int         | `1`          | frames the features arrive late      |
@@ -353,6 +380,9 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
       y axis) and shifts along its x axis by ``translation_m`` (within +-0.2 m); model features
       and rendering follow it, ``calibration`` keeps the old pose (nobody recalibrates). Each
       reset puts the camera back.
+    - ``distractors`` (0-4): look-alike plates (the same colour and size, other concavity
+      layouts) fixed in view, kept 6 px off the start and the goal; pixel mode picks the taught
+      plate among them by its canonical curve (thesis 4.3.2, ``uvs_gym.vision.match_shape``).
     - ``features="model"`` projects the plate's tangent points through the true camera, takes
       their midpoints and adds Gaussian noise of std ``noise_px`` (any finite value >= 0),
       clipped to the sensor (-0.5 to W - 0.5 px, likewise in y), so ``achieved_goal`` stays in
@@ -403,12 +433,25 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
         image_size: tuple[int, int] = PA10_IMAGE_SIZE,
         K: ArrayLike | None = None,
         camera_bump: tuple[float, float, float] | None = None,
+        distractors: int = 0,
         **kwargs: Any,
     ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K", "camera_bump"))
-        EzPickle.__init__(self, image_size=image_size, K=K, camera_bump=camera_bump, **kwargs)
+        extra = ("image_size", "K", "camera_bump", "distractors")
+        check_kwargs(type(self).__name__, kwargs, extra=extra)
+        EzPickle.__init__(
+            self,
+            image_size=image_size,
+            K=K,
+            camera_bump=camera_bump,
+            distractors=distractors,
+            **kwargs,
+        )
         plate = Plate(three_concavity_shape(), DARK)
-        scene = build_pa10_scene((plate,), ACTUATED, START_Q, check_pinhole_camera(image_size, K))
+        camera = check_pinhole_camera(image_size, K)
+        fixed = place(check_distractors(distractors), camera)
+        scene = build_pa10_scene((plate,), ACTUATED, START_Q, camera, fixed)
         robot = PA10(scene.model, ACTUATED, START_Q)
-        task = ShapeAlignTask(scene, robot, plate, check_camera_bump(camera_bump))
+        task = ShapeAlignTask(
+            scene, robot, plate, Distractors(fixed, camera), check_camera_bump(camera_bump)
+        )
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)
