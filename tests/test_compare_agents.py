@@ -63,6 +63,7 @@ def test_quick_study_writes_a_valid_summary(quick: tuple[int, Path, Any]) -> Non
         "micro-position",
         "micro-trajectory",
         "zoom-change",
+        "camera-bump",
         "robustness",
         "speed",
     }
