@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+import cv2
 import gymnasium as gym
 import numpy as np
 
@@ -80,11 +83,22 @@ def _failed(seed: int, message: str) -> Episode:
     )
 
 
+def _one_thread_each() -> None:
+    """In a pool worker: one thread for each library that would start one per core (Mesa's
+    rasteriser, OpenCV, torch): the pool already keeps every core busy, and oversubscribed
+    threads only spin and swap caches."""
+    os.environ["LP_NUM_THREADS"] = "1"  # read when the worker creates its GL context
+    os.environ["OMP_NUM_THREADS"] = "1"  # read when torch is first imported
+    cv2.setNumThreads(1)
+    if "torch" in sys.modules:  # inherited from the parent
+        sys.modules["torch"].set_num_threads(1)
+
+
 def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
         yield from map(run_job, jobs)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread_each) as pool:
         yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
 
 
