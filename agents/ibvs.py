@@ -30,9 +30,13 @@ class IBVSAgent(Agent):
 
         J = J_I T J_R,   theta_dot = -gain J^+ (s - s*)
 
-    - J_I (2N x 6): ``point_interaction_matrix`` at the features (eq. 3.19, 3.24), every
-      point at the calibration's nominal depth ``depth_m``; evaluated at the current features
-      s, at the desired s*, or the mean of both (``interaction``);
+    - J_I (2N x 6): ``point_interaction_matrix`` at the features (eq. 3.19, 3.24), each point
+      at its depth from the calibration (``calibration.depths``: per point where the
+      calibration models the features' plane, from the nominal camera and the nominal
+      kinematics at the encoder readings; else the nominal depth ``depth_m``); evaluated at
+      the current features s, at the desired s*, or the mean of both (``interaction``). The
+      goal pose's depths are unknown (its joint angles are): s* takes the depths of its rays
+      on the current plane;
     - T (6 x 6): robot-to-camera screw transform of eq. 3.22 from the calibration's R, t;
     - J_R (6 x n): ``calibration.jacobian(q)``, the robot screw of the actuated axes (eq. 3.3).
 
@@ -92,8 +96,9 @@ class IBVSAgent(Agent):
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         return _Target()  # the target's last position and step, for the feed-forward
 
-    def image_jacobian(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
-        """J_I T (2N x 6): feature motion per robot-frame screw (V, Omega) (eq. 3.19-3.24)."""
+    def image_jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
+        """J_I T (2N x 6) at joint angles ``q``: feature motion per robot-frame screw
+        (V, Omega) (eq. 3.19-3.24)."""
         c = self.calibration
         if c.pixel_size_m is not None:  # orthographic microscope
             block = np.zeros((2, 6))
@@ -102,7 +107,7 @@ class IBVSAgent(Agent):
 
         def J_I(points: FloatArray) -> FloatArray:
             p = points.reshape(-1, 2)
-            return point_interaction_matrix(p, np.full(len(p), c.depth_m), c.K)
+            return point_interaction_matrix(p, c.depths(q, p), c.K)
 
         if self.interaction == "current":
             L = J_I(s)
@@ -114,7 +119,7 @@ class IBVSAgent(Agent):
 
     def jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """The calibrated composite Jacobian ds/dq = J_I T J_R (m x n)."""
-        return self.image_jacobian(s, s_star) @ self.calibration.jacobian(q)
+        return self.image_jacobian(q, s, s_star) @ self.calibration.jacobian(q)
 
     def _act(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None

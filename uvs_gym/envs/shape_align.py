@@ -35,33 +35,44 @@ LOST_MARGIN_PX = 1.0  # features are lost once the outline comes this close to t
 RESET_OPTIONS = ("start_q", "goal_q", "teach_motion")
 
 
-class ShapeAlignTask(BumpsCamera, Task):
-    """Bitangent-midpoint features of a plate on the PA10 tool, and a taught desired pose.
+class BitangentTask(BumpsCamera, Task):
+    """A plate on the PA10 tool seen by its bitangents' tangent points, and a taught pose.
+
+    What the shape tasks share: the plate's tangent points, hull and outline (found once on
+    the plate's outline with ``uvs_gym.vision.bitangents``), their projection through the true
+    camera, the "lost" test, the pixel pipeline up to the bitangents, the Jacobian of the
+    tangent points, and the reset's start pose, ``goal_q`` and teaching by showing. A subclass
+    says how features follow from the tangent points (:meth:`from_tangents`,
+    :meth:`from_segments`, :meth:`from_tangent_jacobian`) and draws the default goal
+    (:meth:`teach_default`).
 
     Model features: bitangent and tangent points are projective invariants (thesis 4.2.1): the
     tangent points of the projected outline are the projections of the outline's own tangent
-    points. They are found once on the plate's outline (with ``uvs_gym.vision.bitangents``),
-    and each frame the six tangent points are projected through the true camera and their
-    image midpoints taken — the same quantity the pixel pipeline measures on the rendering,
-    without re-running hull extraction per frame (a test checks both routes agree).
+    points. Each frame the plate's tangent points are projected through the true camera: the
+    quantity the pixel pipeline measures on the rendering, without re-running hull extraction
+    per frame (a test checks both routes agree).
     """
 
     platform, kind = "pa10", "align"
+    features_per_bitangent: int  # 2: a midpoint; 4: both tangent points
+    reset_options: tuple[str, ...] = ("start_q", "goal_q")
 
     def __init__(
         self, scene: PA10Scene, robot: PA10, plate: Plate, bump: CameraBump | None = None
     ) -> None:
         self.scene = scene
         self.robot = robot
+        self.start = robot.hold[list(robot.actuated)]  # the default start: plate centred
         self.init_bump(scene.camera, bump)
-        front = plate.front
+        self.front = front = plate.front
         shape = plate.shape
         # bitangents() finds concavities on integer pixels: work in 0.1 mm units. The plate is
         # the outline polygon, so its exact tangent points are outline vertices: snap to them.
         approx = (bitangents(shape.outline * 1e4) / 1e4).reshape(-1, 1, 2)
         nearest = np.argmin(np.linalg.norm(shape.outline[None] - approx, axis=2), axis=1)
         segments = shape.outline[nearest].reshape(-1, 2, 2)
-        self.n_features = 2 * len(segments)
+        self.n_tangents = 2 * len(segments)
+        self.n_features = self.features_per_bitangent * len(segments)
         lift = np.column_stack  # plate (u, v) -> 3-D points on the plate's front face
         self._tangents = lift([segments.reshape(-1, 2), np.full(2 * len(segments), front)])
         on_hull = shape.outline[_hull_indices(shape.outline)].astype(np.float32)
@@ -72,6 +83,24 @@ class ShapeAlignTask(BumpsCamera, Task):
         self._desired = np.zeros(self.n_features)
         self._true_desired = np.zeros(self.n_features)
         self._order_tangents_as_image()
+
+    # -- features from tangent points (the subclass's part) ---------------------------------
+    def from_tangents(self, pixels: FloatArray) -> FloatArray:
+        """Features from the tangent points' pixels (2k, 2), in the task's order."""
+        raise NotImplementedError
+
+    def from_segments(self, segments: FloatArray) -> FloatArray | None:
+        """Features from the bitangents (k, 2, 2) the pipeline found on an image (in
+        ``bitangents``' order), or None if they cannot be put in the task's order."""
+        raise NotImplementedError
+
+    def from_tangent_jacobian(self, jacobian: FloatArray) -> FloatArray:
+        """ds/dq (m, n) from the tangent points' Jacobian (2k, 2, n)."""
+        raise NotImplementedError
+
+    def teach_default(self, ctx: TaskContext, options: dict[str, Any], start: FloatArray) -> None:
+        """Teach s* when no ``goal_q`` is given."""
+        raise NotImplementedError
 
     # -- geometry ---------------------------------------------------------------------------
     def _to_world(self, data: mujoco.MjData, plate_points: FloatArray) -> FloatArray:
@@ -86,7 +115,7 @@ class ShapeAlignTask(BumpsCamera, Task):
         """Order the plate's tangent points as ``bitangents`` orders them in the image at the
         start pose (deepest concavity first, counter-clockwise as displayed)."""
         d = self._data
-        self.robot.reset(d, START_Q[list(ACTUATED)])
+        self.robot.reset(d, self.start)
         mujoco.mj_kinematics(self.scene.model, d)
         image_segments = bitangents(self.outline_pixels(d))
         projected = self.camera.project(self._to_world(d, self._tangents))
@@ -101,27 +130,26 @@ class ShapeAlignTask(BumpsCamera, Task):
 
     def true_features(self, data: mujoco.MjData) -> FloatArray | None:
         pixels = self.camera.project(self._to_world(data, self._probe))
-        k = self.n_features
+        k = self.n_tangents
         if not self.camera.in_image(pixels[k:], LOST_MARGIN_PX):
             return None
-        return 0.5 * (pixels[0:k:2] + pixels[1:k:2]).ravel()
+        return self.from_tangents(pixels[:k])
 
     def image_features(self, image: NDArray[np.uint8]) -> FloatArray | None:
         contour = shape_contour(image)
         if contour is None or not self.camera.in_image(contour, LOST_MARGIN_PX):
             return None
         segments = bitangents(contour)
-        if 2 * len(segments) != self.n_features:
+        if 2 * len(segments) != self.n_tangents:
             return None
-        return midpoints(segments)
+        return self.from_segments(segments)
 
     def feature_jacobian(self, data: mujoco.MjData) -> FloatArray:
         rows = []
         for p in self._to_world(data, self._tangents):
             dp_dq = self.robot.point_jacobian(data, p, self.scene.plate_body)
             rows.append(self.camera.projection_jacobian(p) @ dp_dq)
-        tangent_jac = np.array(rows)  # (2k, 2, n)
-        return (0.5 * (tangent_jac[0::2] + tangent_jac[1::2])).reshape(self.n_features, -1)
+        return self.from_tangent_jacobian(np.array(rows))  # (2k, 2, n)
 
     def segments(self, data: mujoco.MjData) -> FloatArray:
         """The bitangents of the plate's true pose: its tangent points projected, paired."""
@@ -142,23 +170,15 @@ class ShapeAlignTask(BumpsCamera, Task):
         return self._desired, self._true_desired
 
     # -- reset: teach by showing ------------------------------------------------------------
-    def taught_pose(self, motion: FloatArray, start: FloatArray | None = None) -> FloatArray:
-        """Actuated joint angles after moving the plate from the start pose (``start``, default
-        the centred one) with the screw (V_x, V_z, Omega_y) = motion[:3] in the robot frame for
-        motion[3] seconds (thesis 5.1.1): the plate centre moves by V t and turns by Omega_y t
-        about the robot y axis."""
-        start = START_Q[list(ACTUATED)] if start is None else start
-        body = self.scene.plate_body
-        target = self.robot.planar_pose(start, body) + motion[:3] * motion[3]
-        return self.robot.planar_ik(target, body, start)
+    def check_goal_options(self, options: dict[str, Any]) -> None:
+        """Refuse contradicting reset options before anything moves (none by default)."""
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
-        check_options(options, RESET_OPTIONS)
+        check_options(options, self.reset_options)
         self.unbump(ctx)
-        if "goal_q" in options and "teach_motion" in options:
-            raise ValueError("reset options goal_q and teach_motion both set the goal: give one")
+        self.check_goal_options(options)
         limits, joints = self.robot.limits, self.robot.axis_names
-        start = START_Q[list(ACTUATED)]
+        start = self.start
         if "start_q" in options:
             start = check_joints("start_q", options["start_q"], limits, joints)
             self.robot.reset(ctx.data, start)
@@ -167,33 +187,16 @@ class ShapeAlignTask(BumpsCamera, Task):
                 raise ValueError(f"start_q={start.tolist()} takes the shape out of view")
         if "goal_q" in options:
             goal = check_joints("goal_q", options["goal_q"], limits, joints)
-            if not self._teach(ctx, goal):
+            if not self.teach(ctx, goal):
                 raise ValueError(
                     f"goal_q={goal.tolist()} does not keep the shape {TEACH_MARGIN_PX:g} px "
                     "inside the image"
                 )
         else:
-            self._teach_by_motion(ctx, options.get("teach_motion"), start)
+            self.teach_default(ctx, options, start)
         self.robot.reset(ctx.data, start)
 
-    def _teach_by_motion(self, ctx: TaskContext, given: object, start: FloatArray) -> None:
-        """Teach s* at the pose a motion from ``start`` reaches: ``given`` (V_x, V_z, Omega_y,
-        seconds) or, if None, random ones until a pose keeps the shape in view."""
-        for _ in range(100):
-            if given is None:
-                v = ctx.rng.uniform(-TEACH_V_MAX, TEACH_V_MAX)
-                motion = np.append(v, ctx.rng.uniform(*TEACH_DURATION_S))
-            else:
-                motion = np.asarray(given, dtype=float)
-                if motion.shape != (4,) or not np.all(np.isfinite(motion)) or motion[3] <= 0:
-                    raise ValueError("teach_motion must be finite (V_x, V_z, Omega_y, seconds > 0)")
-            if self._teach(ctx, self.taught_pose(motion, start)):
-                return
-            if given is not None:
-                raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
-        raise RuntimeError("no taught pose keeps the shape in view")
-
-    def _teach(self, ctx: TaskContext, q: FloatArray) -> bool:
+    def teach(self, ctx: TaskContext, q: FloatArray) -> bool:
         """Move to the taught pose ``q``, record s* there (the mean of ``TEACH_FRAMES`` noisy
         measurements, 1 s of camera frames); False if it is not a valid pose."""
         if np.any(np.abs(q) > self.robot.limits):
@@ -210,12 +213,89 @@ class ShapeAlignTask(BumpsCamera, Task):
         return True
 
 
+class ShapeAlignTask(BitangentTask):
+    """Bitangent-midpoint features of a plate on the PA10 tool (thesis 4.4, 5.1.1): the
+    midpoints of the projected tangent points, in ``bitangents``' order (deepest concavity
+    first), and a goal taught by a planar motion."""
+
+    features_per_bitangent = 2
+    reset_options = RESET_OPTIONS
+
+    def from_tangents(self, pixels: FloatArray) -> FloatArray:
+        return 0.5 * (pixels[0::2] + pixels[1::2]).ravel()
+
+    def from_segments(self, segments: FloatArray) -> FloatArray | None:
+        return midpoints(segments)
+
+    def from_tangent_jacobian(self, jacobian: FloatArray) -> FloatArray:
+        return (0.5 * (jacobian[0::2] + jacobian[1::2])).reshape(self.n_features, -1)
+
+    def check_goal_options(self, options: dict[str, Any]) -> None:
+        if "goal_q" in options and "teach_motion" in options:
+            raise ValueError("reset options goal_q and teach_motion both set the goal: give one")
+
+    def taught_pose(self, motion: FloatArray, start: FloatArray | None = None) -> FloatArray:
+        """Actuated joint angles after moving the plate from the start pose (``start``, default
+        the centred one) with the screw (V_x, V_z, Omega_y) = motion[:3] in the robot frame for
+        motion[3] seconds (thesis 5.1.1): the plate centre moves by V t and turns by Omega_y t
+        about the robot y axis."""
+        start = self.start if start is None else start
+        body = self.scene.plate_body
+        target = self.robot.planar_pose(start, body) + motion[:3] * motion[3]
+        return self.robot.planar_ik(target, body, start)
+
+    def teach_default(self, ctx: TaskContext, options: dict[str, Any], start: FloatArray) -> None:
+        self._teach_by_motion(ctx, options.get("teach_motion"), start)
+
+    def _teach_by_motion(self, ctx: TaskContext, given: object, start: FloatArray) -> None:
+        """Teach s* at the pose a motion from ``start`` reaches: ``given`` (V_x, V_z, Omega_y,
+        seconds) or, if None, random ones until a pose keeps the shape in view."""
+        for _ in range(100):
+            if given is None:
+                v = ctx.rng.uniform(-TEACH_V_MAX, TEACH_V_MAX)
+                motion = np.append(v, ctx.rng.uniform(*TEACH_DURATION_S))
+            else:
+                motion = np.asarray(given, dtype=float)
+                if motion.shape != (4,) or not np.all(np.isfinite(motion)) or motion[3] <= 0:
+                    raise ValueError("teach_motion must be finite (V_x, V_z, Omega_y, seconds > 0)")
+            if self.teach(ctx, self.taught_pose(motion, start)):
+                return
+            if given is not None:
+                raise ValueError(f"teach_motion {motion.tolist()} takes the shape out of view")
+        raise RuntimeError("no taught pose keeps the shape in view")
+
+
 def _hull_indices(points: FloatArray) -> NDArray[np.intp]:
     hull = cv2.convexHull(points.astype(np.float32), returnPoints=False)
     return np.asarray(hull, dtype=np.intp).ravel()
 
 
-class PA10ShapeAlignEnv(ServoEnv, EzPickle):
+class ShapeEnv(ServoEnv, EzPickle):
+    """What the PA10 shape-alignment IDs share: a dark three-concavity plate on the tool, the
+    thesis's camera (``image_size``, ``K``, ``camera_bump``), and a task of ``task_class``
+    on the joints ``actuated`` (0-based); each ID's docstring is on its class."""
+
+    actuated: tuple[int, ...]
+    task_class: type[BitangentTask]
+
+    def __init__(
+        self,
+        image_size: tuple[int, int] = PA10_IMAGE_SIZE,
+        K: ArrayLike | None = None,
+        camera_bump: tuple[float, float, float] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K", "camera_bump"))
+        EzPickle.__init__(self, image_size=image_size, K=K, camera_bump=camera_bump, **kwargs)
+        plate = Plate(three_concavity_shape(), DARK)
+        camera = check_pinhole_camera(image_size, K)
+        scene = build_pa10_scene((plate,), self.actuated, START_Q, camera)
+        robot = PA10(scene.model, self.actuated, START_Q)
+        task = self.task_class(scene, robot, plate, check_camera_bump(camera_bump))
+        super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)
+
+
+class PA10ShapeAlignEnv(ShapeEnv):
     """Align a planar free-form shape on a PA10's tool to a taught pose (thesis 4.4, 5.1.1).
 
     ## Description
@@ -398,17 +478,5 @@ class PA10ShapeAlignEnv(ServoEnv, EzPickle):
       ``start_q``, ``goal_q`` and ``teach_motion``, and the sensor and scene views.
     """
 
-    def __init__(
-        self,
-        image_size: tuple[int, int] = PA10_IMAGE_SIZE,
-        K: ArrayLike | None = None,
-        camera_bump: tuple[float, float, float] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        check_kwargs(type(self).__name__, kwargs, extra=("image_size", "K", "camera_bump"))
-        EzPickle.__init__(self, image_size=image_size, K=K, camera_bump=camera_bump, **kwargs)
-        plate = Plate(three_concavity_shape(), DARK)
-        scene = build_pa10_scene((plate,), ACTUATED, START_Q, check_pinhole_camera(image_size, K))
-        robot = PA10(scene.model, ACTUATED, START_Q)
-        task = ShapeAlignTask(scene, robot, plate, check_camera_bump(camera_bump))
-        super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)
+    actuated = ACTUATED
+    task_class = ShapeAlignTask

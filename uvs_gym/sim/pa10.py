@@ -152,3 +152,47 @@ class PA10(ServoAxes):
             mujoco.mj_jacBody(model, d, jacp, jacr, body)
             q -= np.linalg.solve(np.vstack([jacp[0, cols], jacp[2, cols], jacr[1, cols]]), error)
         return q
+
+    def pose(self, q_actuated: FloatArray, body: int) -> tuple[FloatArray, FloatArray]:
+        """(position (3,), rotation (3, 3)) of ``body`` in the robot frame at actuated angles."""
+        d = self._scratch
+        d.qpos[self.qpos_adr] = self.full_q(q_actuated)
+        mujoco.mj_kinematics(self.model, d)
+        return d.xpos[body].copy(), d.xmat[body].reshape(3, 3).copy()
+
+    def pose_ik(
+        self,
+        position: FloatArray,
+        rotation: FloatArray,
+        body: int,
+        q_start: FloatArray,
+        iterations: int = 50,
+        tol: float = 1e-10,
+    ) -> FloatArray | None:
+        """Actuated angles of six joints that put ``body`` at ``position`` with ``rotation``
+        (robot frame): Newton iterations on the true kinematics from ``q_start`` (the pose
+        error as position and rotation vector). None if they do not converge (out of reach
+        or singular)."""
+        if self.n_actuated != 6:
+            raise ValueError(f"pose_ik needs 6 actuated joints, this arm has {self.n_actuated}")
+        model, d = self.model, self._scratch
+        cols = self.dof_adr[list(self.actuated)]
+        q = np.asarray(q_start, dtype=float).copy()
+        jacp = np.zeros((3, model.nv))
+        jacr = np.zeros((3, model.nv))
+        for _ in range(iterations):
+            p, r = self.pose(q, body)
+            turn = np.zeros(3)
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, (rotation @ r.T).ravel())
+            mujoco.mju_quat2Vel(turn, quat, 1.0)
+            error = np.concatenate([position - p, turn])
+            if np.abs(error).max() < tol:
+                return q
+            mujoco.mj_comPos(model, d)
+            mujoco.mj_jacBody(model, d, jacp, jacr, body)
+            jac = np.vstack([jacp[:, cols], jacr[:, cols]])
+            if np.linalg.cond(jac) > 1e8:
+                return None
+            q += np.linalg.solve(jac, error)
+        return None

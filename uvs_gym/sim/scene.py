@@ -187,16 +187,35 @@ class PA10Scene:
     flange_body: int
     camera_fps: float = PA10_CAMERA_FPS
 
-    def calibration(self, robot: PA10) -> Calibration:
+    def calibration(self, robot: PA10, face: float | None = None) -> Calibration:
         """What a coarse calibration of the cell gives (thesis 5.1.1 A): the camera's K, R
-        and t, the nominal depth Z = 2 m and the tool's robot Jacobian (eq. 3.3)."""
+        and t, the nominal depth Z = 2 m and the tool's robot Jacobian (eq. 3.3).
+
+        With ``face`` (the plate's front face along the tool normal, m) it also gives each
+        image point's depth: the ray through the pixel from the nominal camera meets the
+        plate's plane where the nominal kinematics put it at the encoder readings."""
         body = self.plate_body
+        K, R, t = self.camera.K.copy(), self.camera.R.copy(), self.camera.t.copy()
+
+        def point_depths(q: FloatArray, pixels: FloatArray) -> FloatArray:
+            assert face is not None
+            origin, axes = robot.pose(q, body)
+            normal = axes[:, 2]
+            on_face = R @ (origin + face * normal) + t  # in the camera frame
+            n_cam = R @ normal
+            rays = np.linalg.solve(K, np.column_stack([pixels, np.ones(len(pixels))]).T).T
+            along = rays @ n_cam  # rays have z = 1: the ray parameter is the depth Z
+            if np.any(np.abs(along) < 1e-9):
+                raise ValueError("a pixel's ray runs along the plate's plane: no depth")
+            return np.asarray((on_face @ n_cam) / along, dtype=np.float64)
+
         return Calibration(
-            K=self.camera.K.copy(),
-            R=self.camera.R.copy(),
-            t=self.camera.t.copy(),
+            K=K,
+            R=R,
+            t=t,
             depth_m=NOMINAL_DEPTH_M,
             robot_jacobian=lambda q: robot.screw_jacobian(q, body),
+            point_depths=point_depths if face is not None else None,
         )
 
 

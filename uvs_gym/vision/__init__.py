@@ -14,6 +14,11 @@ from uvs_gym.vision.camera import (
     skew,
     velocity_transform,
 )
+from uvs_gym.vision.correspondence import (
+    canonical_mismatch,
+    cyclic_mismatches,
+    order_by_canonical_frame,
+)
 from uvs_gym.vision.invariants import canonical_homography, cross_ratio
 from uvs_gym.vision.overlay import draw_features
 from uvs_gym.vision.tracking import WindowTracker
@@ -22,9 +27,12 @@ __all__ = [
     "WindowTracker",
     "bitangents",
     "canonical_homography",
+    "canonical_mismatch",
     "cross_ratio",
+    "cyclic_mismatches",
     "draw_features",
     "midpoints",
+    "order_by_canonical_frame",
     "point_interaction_matrix",
     "project_points",
     "shape_contour",
