@@ -171,6 +171,11 @@ _PA10 = {
     "probe_px": None,  # a joint may barely move a feature (W1 turns the marker in place)
     "min_step_px": 5.0,
 }
+# Six joints (PA10ShapeAlign6D): IBVS takes the interaction matrix at the mean of s and s*
+# (Malis's choice): with J_I at the current s the points head straight for their goals under
+# a large in-plane turn, the plate's image shrinks and leaves the view (3 of seeds 100-119
+# lost, measured; the mean: none).
+_PA10_6DOF = {"interaction": "mean"}
 _MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
     1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},
     4: {"kp": 2.0, "q": 0.6, "l": 0.4, "gain": 2.0},
@@ -215,6 +220,8 @@ def task_defaults(
         nearest = min(_MICRO, key=lambda z: abs(np.log(zoom / z)))
         table = {**_MICRO_COMMON, **_MICRO[nearest]}
         table["l"] = micro_l(table["l"], profile.camera_period_s)
+    if profile.platform == "pa10" and len(profile.axes) == 6:
+        table.update(_PA10_6DOF)
     if profile.moving_target and not thesis:
         table.update(_TRACKING[profile.platform])
     high = np.abs(np.asarray(action_space.high, dtype=float))

@@ -27,7 +27,7 @@ DOC_SECTIONS = (
 
 
 def test_every_id_is_registered_and_documented() -> None:
-    assert len(uvs_gym.ENV_IDS) == 4
+    assert len(uvs_gym.ENV_IDS) == 5
     for env_id in uvs_gym.ENV_IDS:
         env = gym.make(env_id)
         obs, info = env.reset(seed=0)
@@ -44,7 +44,7 @@ def test_every_id_is_registered_and_documented() -> None:
 
 
 @pytest.mark.parametrize(
-    ("env_id", "fps"), list(zip(uvs_gym.ENV_IDS, (30.0, 30.0, 33.0, 33.0), strict=True))
+    ("env_id", "fps"), list(zip(uvs_gym.ENV_IDS, (30.0, 30.0, 30.0, 33.0, 33.0), strict=True))
 )
 def test_the_camera_rate_sets_the_frame_and_render_rate(env_id: str, fps: float) -> None:
     env = gym.make(env_id)
@@ -91,6 +91,7 @@ def test_dropout_and_latency_arguments_are_checked() -> None:
 
 NUMPY_KWARGS = {  # numpy scalars and arrays where Python numbers, bools and pairs are taken
     "uvs_gym/PA10ShapeAlign-v0": {"latency_frames": np.int64(2), "noise_px": np.float32(0.5)},
+    "uvs_gym/PA10ShapeAlign6D-v0": {"latency_frames": np.int32(0), "noise_px": np.float64(0.3)},
     "uvs_gym/PA10Trajectory-v0": {"n_p": np.float32(2.0), "reference_size": np.int32(60)},
     "uvs_gym/MicroPosition-v0": {
         "zoom": np.float32(4),

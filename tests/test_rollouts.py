@@ -17,12 +17,16 @@ import pytest
 import uvs_gym
 
 DATA = Path(__file__).parent / "data" / "model_rollouts.npz"
+# IDs added after the first recording have their own file, so recording one leaves the others'
+# arrays untouched.
+OWN_FILE = {"uvs_gym/PA10ShapeAlign6D-v0": DATA.with_name("model_rollouts_6d.npz")}
 STEPS = 60
 SEED = 7
 INFO = ("error_px", "true_error_px", "error_m", "features_valid", "time_s", "action_clipped")
 # Each ID with the arguments that reach its less common branches (zoom change, dropouts).
 KWARGS = {
     "uvs_gym/PA10ShapeAlign-v0": {"dropout_prob": 0.2},
+    "uvs_gym/PA10ShapeAlign6D-v0": {"dropout_prob": 0.2},
     "uvs_gym/PA10Trajectory-v0": {"trajectory": "sine", "latency_frames": 2},
     "uvs_gym/MicroPosition-v0": {"zoom": 1.0, "zoom_schedule": [(0.9, 4.0)]},
     "uvs_gym/MicroTrajectory-v0": {"zoom": 4.0, "noise_px": 0.5},
@@ -58,13 +62,19 @@ def rollout(env_id: str) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
 def test_model_mode_rollout_is_bit_identical_to_the_recording(env_id: str) -> None:
-    recorded = np.load(DATA)
+    recorded = np.load(OWN_FILE.get(env_id, DATA))
     now = rollout(env_id)
     for key, value in now.items():
         np.testing.assert_array_equal(value, recorded[f"{env_id}|{key}"], err_msg=f"{env_id} {key}")
 
 
 if __name__ == "__main__":
-    arrays = {f"{i}|{k}": v for i in uvs_gym.ENV_IDS for k, v in rollout(i).items()}
-    np.savez_compressed(DATA, **arrays)
-    print(f"recorded {len(arrays)} arrays to {DATA}")
+    import sys
+
+    # python -m tests.test_rollouts [ID ...]: re-record the files of those IDs (default: all)
+    chosen = sys.argv[1:] or list(uvs_gym.ENV_IDS)
+    for path in {OWN_FILE.get(i, DATA) for i in chosen}:
+        ids = [i for i in uvs_gym.ENV_IDS if OWN_FILE.get(i, DATA) == path]
+        arrays = {f"{i}|{k}": v for i in ids for k, v in rollout(i).items()}
+        np.savez_compressed(path, **arrays)
+        print(f"recorded {len(arrays)} arrays of {ids} to {path}")

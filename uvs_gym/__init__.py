@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 # id -> (entry point, registered step limit; None where the task ends its own episode)
 _ENTRY_POINTS: dict[str, tuple[str, int | None]] = {
     "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 300),
+    "uvs_gym/PA10ShapeAlign6D-v0": ("uvs_gym.envs.shape_align_6d:PA10ShapeAlign6DEnv", 600),
     "uvs_gym/PA10Trajectory-v0": ("uvs_gym.envs.pa10_trajectory:PA10TrajectoryEnv", None),
     "uvs_gym/MicroPosition-v0": ("uvs_gym.envs.micro_position:MicroPositionEnv", 200),
     "uvs_gym/MicroTrajectory-v0": ("uvs_gym.envs.micro_trajectory:MicroTrajectoryEnv", None),

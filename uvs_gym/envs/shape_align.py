@@ -82,6 +82,7 @@ class BitangentTask(BumpsCamera, Task):
         self._data = mujoco.MjData(scene.model)
         self._desired = np.zeros(self.n_features)
         self._true_desired = np.zeros(self.n_features)
+        self.taught_q = self.start.copy()  # the actuated angles s* was taught at
         self._order_tangents_as_image()
 
     # -- features from tangent points (the subclass's part) ---------------------------------
@@ -210,6 +211,7 @@ class BitangentTask(BumpsCamera, Task):
         if measured is None or true is None:
             return False
         self._desired, self._true_desired = measured, true.copy()
+        self.taught_q = q.copy()
         return True
 
 

@@ -1,0 +1,209 @@
+"""PA10ShapeAlign6D-v0 and the canonical-frame correspondence of bitangent points."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+from agents.runner import run_episode
+from tests.conftest import INFO_KEYS, checker_warnings
+from uvs_gym.calibration import Calibration
+from uvs_gym.sim.shapes import three_concavity_shape
+from uvs_gym.vision import (
+    bitangents,
+    canonical_mismatch,
+    cyclic_mismatches,
+    order_by_canonical_frame,
+)
+
+ENV_ID = "uvs_gym/PA10ShapeAlign6D-v0"
+OUTLINE = three_concavity_shape().outline * 1e3  # mm
+TANGENTS = (bitangents(OUTLINE * 10) / 10).reshape(-1, 2)  # the plate's 6 points, in order
+
+
+def random_view(rng: np.random.Generator, max_turn: float) -> np.ndarray:
+    """A homography: an in-plane turn within +-max_turn rad, a scale, a shift, perspective."""
+    a = rng.uniform(-max_turn, max_turn)
+    H = np.eye(3)
+    H[:2, :2] = rng.uniform(0.5, 2.0) * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    H[:2, 2] = rng.uniform(-100, 100, 2)
+    H[2, :2] = rng.uniform(-1e-3, 1e-3, 2)  # per mm: up to +-12 % across the 240 mm plate
+    return H
+
+
+def apply(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    h = np.column_stack([points, np.ones(len(points))]) @ H.T
+    return h[:, :2] / h[:, 2:]
+
+
+# -- the correspondence -----------------------------------------------------------------------
+def test_the_order_survives_homographies_and_turns_up_to_180_deg() -> None:
+    """The plate's points seen through random views, listed from a random bitangent (as
+    `bitangents` would after a turn), are put back in the taught order."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        truth = apply(random_view(rng, np.pi), TANGENTS)
+        shift = int(rng.integers(3))
+        seen = np.roll(truth, -2 * shift, axis=0) + rng.normal(0, 0.3, truth.shape)  # 0.3 px
+        ordered, mismatch = order_by_canonical_frame(seen, TANGENTS)
+        np.testing.assert_allclose(ordered, truth, atol=1.5)
+        assert mismatch < 5e-3
+        assert np.sort(cyclic_mismatches(seen, TANGENTS))[1] > 20 * max(mismatch, 1e-4)
+
+
+def test_the_order_survives_the_bitangent_pipeline_on_viewed_outlines() -> None:
+    """From the viewed outline itself: `bitangents` starts at the deepest concavity it sees,
+    wherever that is; the canonical frame gives back the plate's order."""
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        H = random_view(rng, np.pi)
+        found = bitangents(apply(H, OUTLINE))
+        ordered, _ = order_by_canonical_frame(found, TANGENTS)
+        np.testing.assert_allclose(ordered, apply(H, TANGENTS), atol=0.5)
+
+
+def test_the_mismatch_is_a_projective_invariant_and_bad_input_is_refused() -> None:
+    rng = np.random.default_rng(2)
+    H = random_view(rng, np.pi)
+    assert canonical_mismatch(apply(H, TANGENTS), TANGENTS) < 1e-12
+    assert canonical_mismatch(np.roll(TANGENTS, 2, axis=0), TANGENTS) > 1e-2
+    with pytest.raises(ValueError, match="k >= 3 bitangents"):
+        order_by_canonical_frame(TANGENTS[:4], TANGENTS[:4])
+    with pytest.raises(ValueError, match="6 tangent points and taught 8"):
+        canonical_mismatch(TANGENTS, np.vstack([TANGENTS, TANGENTS[:2] + 5]))
+    with pytest.raises(ValueError, match="finite"):
+        order_by_canonical_frame(np.full((6, 2), np.nan), TANGENTS)
+    with pytest.raises(ValueError, match="collinear"):
+        order_by_canonical_frame(np.column_stack([np.arange(6.0), np.zeros(6)]), TANGENTS)
+
+
+# -- the contract -----------------------------------------------------------------------------
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_env_checkers(features: str) -> None:
+    assert checker_warnings(ENV_ID, features=features) == []
+
+
+def test_spaces_info_and_the_six_joint_calibration() -> None:
+    env = gym.make(ENV_ID, noise_px=0.0)
+    obs, info = env.reset(seed=3)
+    assert set(info) == INFO_KEYS and env.observation_space.contains(obs)
+    assert env.action_space.shape == (6,)
+    np.testing.assert_allclose(env.action_space.high, [1, 1, 2, 2, 2 * np.pi, 2 * np.pi])
+    assert obs["achieved_goal"].shape == obs["desired_goal"].shape == (12,)
+    assert env.spec is not None and env.spec.max_episode_steps == 600
+    u = env.unwrapped
+    cal = u.calibration
+    assert isinstance(cal, Calibration)
+    q = obs["observation"]
+    assert cal.jacobian(q).shape == (6, 6)
+    assert np.linalg.matrix_rank(cal.jacobian(q)) == 6
+    # the calibration's per-point depths are those of the plate's tangent points
+    camera_points = u.task._to_world(u.data, u.task._tangents) @ u.camera.R.T + u.camera.t
+    np.testing.assert_allclose(cal.depths(q, obs["achieved_goal"]), camera_points[:, 2], atol=1e-9)
+    assert u.true_jacobian().shape == (12, 6)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert set(info) == INFO_KEYS
+    perturbed = gym.make(ENV_ID, calibration_error=0.1).unwrapped
+    perturbed.reset(seed=3)
+    ratio = perturbed.calibration.depths(q, obs["achieved_goal"]) / camera_points[:, 2]
+    assert ratio[0] in (pytest.approx(0.9), pytest.approx(1.1))
+    env.close()
+
+
+def test_the_taught_pose_is_tilted_and_turned() -> None:
+    """The goals differ from the start in all six degrees of freedom: turned within +-90 deg
+    about the plate's normal, its normal tilted by up to 25 deg, its centre shifted."""
+    env = gym.make(ENV_ID, noise_px=0.0)
+    u = env.unwrapped
+    body = u.task.scene.plate_body
+    centre0, axes0 = u.robot.pose(u.task.start, body)
+    turns, tilts, shifts = [], [], []
+    for seed in range(30):
+        env.reset(seed=seed)
+        centre, axes = u.robot.pose(u.task.taught_q, body)
+        tilts.append(np.rad2deg(np.arccos(np.clip(axes[:, 2] @ axes0[:, 2], -1, 1))))
+        u_seen = axes[:, 0] - (axes[:, 0] @ axes0[:, 2]) * axes0[:, 2]  # u in the start's plane
+        turns.append(np.rad2deg(np.arctan2(u_seen @ axes0[:, 1], u_seen @ axes0[:, 0])))
+        shifts.append(np.abs(centre - centre0))
+    assert max(tilts) < 25.0 + 1e-6 and max(tilts) > 15.0
+    assert max(np.abs(turns)) < 90.0 + 25.0 and max(np.abs(turns)) > 60.0  # the tilt adds a bit
+    assert np.all(np.max(shifts, axis=0) > 0.02)
+    env.close()
+
+
+def test_seeded_determinism_and_pickle() -> None:
+    actions = np.random.default_rng(0).uniform(-0.05, 0.05, (60, 6))
+
+    def rollout(env: gym.Env) -> list:
+        out = [env.reset(seed=42)]
+        out += [env.step(a) for a in actions]
+        return out
+
+    env_a, env_b = gym.make(ENV_ID), gym.make(ENV_ID)
+    ra = rollout(env_a)
+    assert pickle.dumps(ra) == pickle.dumps(rollout(env_b))
+    clone = pickle.loads(pickle.dumps(env_a.unwrapped))
+    assert pickle.dumps(rollout(clone)) == pickle.dumps(ra)
+    assert not np.allclose(env_a.reset(seed=43)[0]["desired_goal"], ra[0][0]["desired_goal"])
+
+
+def test_reset_options_and_bad_input() -> None:
+    env = gym.make(ENV_ID, noise_px=0.0)
+    u = env.unwrapped
+    start = u.task.start
+    goal = start + np.deg2rad([1, -1, 2, 2, -3, 15])
+    obs, _ = env.reset(seed=0, options={"start_q": goal, "goal_q": goal})
+    np.testing.assert_allclose(obs["achieved_goal"], obs["desired_goal"], atol=1e-9)
+    obs, info = env.reset(seed=1, options={"goal_q": goal})
+    np.testing.assert_allclose(obs["observation"], start, atol=1e-12)
+    assert info["true_error_px"] > 20.0
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"teach_motion": (0, 0, 0, 1)})
+    with pytest.raises(ValueError, match="goal_q"):
+        env.reset(options={"goal_q": start + [0, 0.5, 0, 0, 0, 0]})  # 0.4 m away: out of view
+    with pytest.raises(ValueError, match=r"start_q=.*6 finite numbers"):
+        env.reset(options={"start_q": start[:3]})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match=r"unknown argument.*teach"):
+        gym.make(ENV_ID, teach_motion=1)
+    env.close()
+
+
+# -- features ---------------------------------------------------------------------------------
+def test_model_and_pixel_features_agree() -> None:
+    """Over seeded starts and goals (turned up to 90 deg, tilted up to 25 deg) and a motion,
+    the pipeline's ordered points on the rendering match the model's projection: rms below
+    0.5 px, every coordinate within 1.5 px (a wrong order would be off by tens of px)."""
+    env = gym.make(ENV_ID, features="pixels", latency_frames=0, terminate_on_success=False)
+    u = env.unwrapped
+    residuals = []
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed)
+        residuals.append(obs["desired_goal"] - u.task.desired(0.0)[1])
+        for _ in range(10):
+            residuals.append(obs["achieved_goal"] - u.task.true_features(u.data))
+            obs, *_ = env.step(np.array([0.02, -0.02, 0.05, 0.03, -0.1, 0.2]))
+    r = np.array(residuals)
+    assert np.sqrt(np.mean(r**2)) < 0.5 and np.abs(r).max() < 1.5
+    env.close()
+
+
+def test_a_model_free_agent_aligns_the_plate() -> None:
+    """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 106)."""
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    episode = run_episode(env, agents.make("rls-gauss-newton", env), 106)
+    assert episode.failed is None and episode.true_error_px[0] > 50.0
+    assert episode.final_true_error_px < 1.0
+    env.close()
+
+
+def test_sb3_has_no_shipped_model_for_the_6dof_task() -> None:
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
+        agents.make("sb3", env)
