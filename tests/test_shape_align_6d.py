@@ -18,6 +18,7 @@ from uvs_gym.vision import (
     canonical_mismatch,
     cyclic_mismatches,
     order_by_canonical_frame,
+    shape_contour,
 )
 
 ENV_ID = "uvs_gym/PA10ShapeAlign6D-v0"
@@ -56,12 +57,13 @@ def test_the_order_survives_homographies_and_turns_up_to_180_deg() -> None:
 
 
 def test_the_order_survives_the_bitangent_pipeline_on_viewed_outlines() -> None:
-    """From the viewed outline itself: `bitangents` starts at the deepest concavity it sees,
-    wherever that is; the canonical frame gives back the plate's order."""
+    """From the viewed outline itself, listed from any of its bitangents (`bitangents` starts
+    at the deepest concavity it sees, which a view need not keep): the canonical frame gives
+    back the plate's order."""
     rng = np.random.default_rng(1)
     for _ in range(30):
         H = random_view(rng, np.pi)
-        found = bitangents(apply(H, OUTLINE))
+        found = np.roll(bitangents(apply(H, OUTLINE)), int(rng.integers(3)), axis=0)
         ordered, _ = order_by_canonical_frame(found, TANGENTS)
         np.testing.assert_allclose(ordered, apply(H, TANGENTS), atol=0.5)
 
@@ -187,7 +189,11 @@ def test_model_and_pixel_features_agree() -> None:
         obs, _ = env.reset(seed=seed)
         residuals.append(obs["desired_goal"] - u.task.desired(0.0)[1])
         for _ in range(10):
-            residuals.append(obs["achieved_goal"] - u.task.true_features(u.data))
+            true = u.task.true_features(u.data)
+            residuals.append(obs["achieved_goal"] - true)
+            found = bitangents(shape_contour(u.camera_image()))
+            for shift in (1, 2):  # whichever bitangent the pipeline lists first
+                residuals.append(u.task.from_segments(np.roll(found, shift, axis=0)) - true)
             obs, *_ = env.step(np.array([0.02, -0.02, 0.05, 0.03, -0.1, 0.2]))
     r = np.array(residuals)
     assert np.sqrt(np.mean(r**2)) < 0.5 and np.abs(r).max() < 1.5
