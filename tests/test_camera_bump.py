@@ -114,3 +114,14 @@ def test_the_study_reports_re_settling_after_the_bump() -> None:
     assert row["success_rate"] == 1.0
     assert 0.5 < row["settling_time_s"] < 12.0  # counted from the bump, not the reset
     assert "| rls-gauss-newton | 100 % |" in camera_bump_table([row])
+
+
+def test_an_episode_that_ends_before_the_bump_has_not_settled_again() -> None:
+    from agents.study.plan import build_plan
+    from agents.study.summary import episode_metrics
+
+    (run,) = build_plan(("camera-bump",), ("rls-gauss-newton",))
+    env = gym.make(run.env_id, **run.env_kwargs, max_episode_steps=100)  # ends at 3.3 s
+    ep = run_episode(env, agents.make("rls-gauss-newton", env), seed=100)
+    metrics = episode_metrics(run, ep)
+    assert metrics["settling_time_s"] is None and not metrics["success"]

@@ -99,6 +99,8 @@ def _settled_at(run: Run, t: np.ndarray, e: np.ndarray) -> float | None:
     """When the error settles: within 3 % of the step (thesis 5.2.2); after a zoom change or
     a camera bump, whose jump is small, once it stays below 1 px."""
     if _change_time(run) is not None:
+        if len(e) == 0:  # the episode ended before the change
+            return None
         outside = np.flatnonzero(e >= SUCCESS_PX)
         if len(outside) == 0:
             return float(t[0])

@@ -201,8 +201,6 @@ def midpoints(segments: ArrayLike) -> FloatArray:
     return (0.5 * (s[:, 0] + s[:, 1])).ravel()
 
 
-_NEIGHBOURS = np.ones((3, 3), np.uint8)
-_ROI_MARGIN = 4  # px around the dark region's bounding box
 
 
 def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
@@ -284,20 +282,22 @@ def subpixel_contour(
 Blobs = tuple[NDArray[np.uint8], float, list[NDArray[Any]], list[float]]
 
 
-def _dark_blobs(image: ArrayLike, canny: tuple[float, float]) -> Blobs | None:
-    """Gray image, Otsu level, and the outer edge contours (integer) of the dark regions with
-    their areas; None for an image without dark pixels (thesis Fig. 4.3 blocks I-II)."""
+def _dark_blobs(image: ArrayLike) -> Blobs | None:
+    """Gray image, Otsu level, and the outer boundary contours (integer pixels) of the dark
+    regions with their areas; None for an image without dark pixels.
+
+    The thesis (Fig. 4.3, blocks I-II) traces Canny edges. The boundary of the dark region
+    (Otsu's threshold) is the same edge to within a pixel, which `subpixel_contour` then
+    refines, and it never runs along the edges of light objects touching the shape: where the
+    light arm meets the plate, traced Canny edges follow the arm's outline, and dropping those
+    points left a gap in the plate's contour that the convex hull bridged with a false
+    concavity.
+    """
     g = _as_gray(image)
     level, dark = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
-    x, y, w, h = cv2.boundingRect(dark)  # Canny only around the dark region (thesis block I)
-    if w == 0 or h == 0:
+    if not dark.any():
         return None
-    x0, y0 = max(x - _ROI_MARGIN, 0), max(y - _ROI_MARGIN, 0)
-    x1, y1 = min(x + w + _ROI_MARGIN, g.shape[1]), min(y + h + _ROI_MARGIN, g.shape[0])
-    edges = cv2.Canny(g[y0:y1, x0:x1], float(canny[0]), float(canny[1]))
-    near_dark = cv2.dilate(dark[y0:y1, x0:x1], _NEIGHBOURS, iterations=2)
-    edges = cv2.bitwise_and(edges, near_dark)
-    contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0))
+    contours, _ = cv2.findContours(dark, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     found = [np.asarray(c) for c in contours]
     return g, float(level), found, [cv2.contourArea(c) for c in found]
 
@@ -312,17 +312,15 @@ def _refined(
     return refined if len(refined) >= _MIN_CONTOUR_POINTS else None
 
 
-def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> FloatArray | None:
+def shape_contour(image: ArrayLike) -> FloatArray | None:
     """Refined (N, 2) outer contour of the dark shape in a gray or RGB uint8 image, or None.
 
-    Canny (thresholds `canny`), keeping only edges that border dark pixels (Otsu's threshold,
-    dilated by 2 px: edges between light objects, such as a light arm against a light wall,
-    are not the shape's; the stubs such edges leave where they meet the shape are dropped by
-    `subpixel_contour`'s `dark_below`) -> cv2.findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE),
-    the largest by area -> `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None
-    when no contour of at least 8 points and 16 px^2 is found.
+    Otsu's threshold -> the outer boundary of each dark region (cv2.findContours,
+    RETR_EXTERNAL, CHAIN_APPROX_NONE; see `_dark_blobs`), the largest by area ->
+    `subpixel_contour` (thesis 4.2.3, Fig. 4.3 blocks II-III). None when no contour of at
+    least 8 points and 16 px^2 is found.
     """
-    blobs = _dark_blobs(image, canny)
+    blobs = _dark_blobs(image)
     if blobs is None or not blobs[2]:
         return None
     g, level, contours, areas = blobs
@@ -330,11 +328,11 @@ def shape_contour(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> F
     return _refined(g, level, contours[best], areas[best])
 
 
-def shape_contours(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> list[FloatArray]:
+def shape_contours(image: ArrayLike) -> list[FloatArray]:
     """Refined (N, 2) outer contours of every dark blob in the image, largest first: the
     pipeline of `shape_contour` keeping all blobs of at least 8 points and 16 px^2 (the
     candidates `match_shape` chooses from when several plates are in view)."""
-    blobs = _dark_blobs(image, canny)
+    blobs = _dark_blobs(image)
     if blobs is None:
         return []
     g, level, contours, areas = blobs
@@ -346,16 +344,14 @@ def shape_contours(image: ArrayLike, canny: tuple[float, float] = (50, 150)) -> 
     return out
 
 
-def shape_features(
-    image: ArrayLike, canny: tuple[float, float] = (50, 150), min_depth: float | None = None
-) -> FloatArray:
+def shape_features(image: ArrayLike, min_depth: float | None = None) -> FloatArray:
     """Bitangent midpoints s = (x1, y1, ..., xk, yk) of the dark shape in a uint8 image.
 
     Pipeline of thesis 4.2.3 / 5.1.1: `shape_contour` -> `bitangents` -> `midpoints`, in the
     ordering of `bitangents`. Returns shape (0,) when no shape is found (never raises for a
     blank image); ValueError for a wrong dtype or shape of `image`.
     """
-    c = shape_contour(image, canny)
+    c = shape_contour(image)
     if c is None:
         return np.zeros(0)
     return midpoints(bitangents(c, min_depth))
