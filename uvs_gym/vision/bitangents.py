@@ -201,8 +201,6 @@ def midpoints(segments: ArrayLike) -> FloatArray:
     return (0.5 * (s[:, 0] + s[:, 1])).ravel()
 
 
-
-
 def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
     img = np.asarray(image)
     if img.dtype != np.uint8:
