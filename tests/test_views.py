@@ -214,3 +214,19 @@ def test_record_writes_gifs_and_refuses_bad_arguments(tmp_path: Path) -> None:
     assert bad.returncode == 2 and "--out" in bad.stderr
     bad = _record(tmp_path, "x.mp4", "--env", MICRO, "--agent", "nope")
     assert bad.returncode == 2 and "nope" in bad.stderr
+
+
+def test_the_sensor_skips_the_sky_the_scene_view_draws() -> None:
+    """The wall fills the sensor's view, so its renderer does not draw the sky (the software
+    rasteriser would fill every pixel with it); the scene view, which sees it, does."""
+    import mujoco
+
+    env = gym.make("uvs_gym/PA10ShapeAlign-v0", render_camera="scene", render_mode="rgb_array")
+    env.reset(seed=0)
+    u = env.unwrapped
+    u.camera_image()
+    env.render()
+    sky = mujoco.mjtRndFlag.mjRND_SKYBOX
+    assert u._renderer._renderer.scene.flags[sky] == 0
+    assert u._scene_renderer._renderer.scene.flags[sky] == 1
+    env.close()

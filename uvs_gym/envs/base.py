@@ -210,7 +210,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         self.dropout_prob = float(dropout_prob)
         self.metadata = {**self.metadata, "render_fps": float(camera_fps)}
         self._renderer = CameraRenderer(
-            model, camera.name, camera.width, camera.height, psf_px=camera.psf_px
+            model, camera.name, camera.width, camera.height, psf_px=camera.psf_px, skybox=False
         )
         offscreen = model.vis.global_  # the framebuffer must hold the scene view
         offscreen.offwidth = max(offscreen.offwidth, view_size[0])

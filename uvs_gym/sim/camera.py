@@ -255,7 +255,9 @@ class CameraRenderer:
 
     ``groups``: the geom groups drawn (MuJoCo's default, 0-2, when None); ``rgb`` can add
     marker spheres (drawn, not simulated) at world points. ``psf_px`` > 0 blurs the RGB image
-    with a Gaussian of that sigma (the camera optics' point-spread function).
+    with a Gaussian of that sigma (the camera optics' point-spread function). ``skybox=False``
+    does not draw the sky (for a camera whose view a wall fills: the software rasteriser would
+    still fill every pixel with it).
     """
 
     def __init__(
@@ -266,11 +268,13 @@ class CameraRenderer:
         height: int,
         groups: tuple[int, ...] | None = None,
         psf_px: float = 0.0,
+        skybox: bool = True,
     ) -> None:
         self._model = model
         self._camera = camera
         self._size = (height, width)
         self._psf_px = psf_px
+        self._skybox = skybox
         self._renderer: mujoco.Renderer | None = None
         self._depth: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
@@ -287,6 +291,7 @@ class CameraRenderer:
         a red sphere at each of the world points ``markers`` (N, 3)."""
         if self._renderer is None:
             self._renderer = new_renderer(self._model, *self._size)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = self._skybox
         self._update(self._renderer, data)
         if markers is not None:
             self._add_markers(self._renderer.scene, data, markers)
@@ -318,6 +323,7 @@ class CameraRenderer:
         """Depth along the optical axis in metres, (H, W) float32."""
         if self._depth is None:
             self._depth = new_renderer(self._model, *self._size)
+            self._depth.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = self._skybox
             self._depth.enable_depth_rendering()
         self._update(self._depth, data)
         return self._depth.render()
