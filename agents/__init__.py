@@ -15,7 +15,11 @@ the env's ``uvs_gym.Calibration``. Thesis chapter 3:
 - :func:`make` builds one by name (:data:`AGENT_NAMES`, recipes in ``agents.factory.REGISTRY``)
   with defaults from the env's ``uvs_gym.ServoingProfile`` (never from ``env.spec``);
   ``STUDY_AGENTS`` are those the comparison study runs by default (the ``-thesis`` variants,
-  the thesis's laws as printed, run beside their law on the trajectory tables).
+  the thesis's laws as printed, run beside their law on the trajectory tables);
+- agents from outside the project: :func:`register` (``factory(env, **params) -> Agent``),
+  the entry-point group ``uvs_gym.agents`` of installed packages, and ``"module:callable"``
+  names; :func:`agent_names` lists every name, :func:`check_agent` checks an agent's first
+  action.
 """
 
 from typing import TYPE_CHECKING, Any
@@ -23,7 +27,16 @@ from typing import TYPE_CHECKING, Any
 from agents.base import Agent
 from agents.controllers import GaussNewtonAgent, OptimalAgent
 from agents.estimators import BroydenEstimator, KalmanEstimator, RLSEstimator, probe_jacobian
-from agents.factory import AGENT_NAMES, CLASSICAL_AGENTS, STUDY_AGENTS, make
+from agents.factory import (
+    AGENT_NAMES,
+    CLASSICAL_AGENTS,
+    STUDY_AGENTS,
+    THESIS_VARIANTS,
+    agent_names,
+    check_agent,
+    make,
+    register,
+)
 from agents.ibvs import IBVSAgent
 
 if TYPE_CHECKING:
@@ -33,6 +46,7 @@ __all__ = [
     "AGENT_NAMES",
     "CLASSICAL_AGENTS",
     "STUDY_AGENTS",
+    "THESIS_VARIANTS",
     "Agent",
     "BroydenEstimator",
     "GaussNewtonAgent",
@@ -41,8 +55,11 @@ __all__ = [
     "OptimalAgent",
     "RLSEstimator",
     "SB3Agent",
+    "agent_names",
+    "check_agent",
     "make",
     "probe_jacobian",
+    "register",
 ]
 
 

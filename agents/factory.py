@@ -51,14 +51,23 @@ the 30 px/s circle by 30 px. IBVS gets the calibrated feed-forward of the target
 features over it (``predictor``) and take the tracking schedule below; the ``-thesis`` names
 run the thesis's laws as printed, without the prediction, at the thesis's gains (Kp = 0.6/s on
 the PA10, thesis 5.1.2).
+
+Agents from outside the project: :func:`register` adds a name whose factory
+``factory(env, **params)`` returns an :class:`~agents.base.Agent`; installed packages add
+names through the entry-point group ``uvs_gym.agents`` (each entry point a factory); and a
+name ``"package.module:callable"`` imports that factory. :func:`check_agent` takes one step
+with an agent, so a bad one fails, naming itself, before a study starts.
 """
 
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from importlib import metadata
 from typing import Any
 
 import numpy as np
@@ -250,12 +259,118 @@ class _SubEnvView:
         self.unwrapped = self
 
 
-def make(name: str, env: Any, **params: Any) -> Agent:
-    """An agent ``name`` (one of ``AGENT_NAMES``) for ``env``, defaults from its profile.
+AgentFactory = Callable[..., Agent]  # factory(env, **params) -> Agent
+ENTRY_POINT_GROUP = "uvs_gym.agents"
+_REGISTERED: dict[str, AgentFactory] = {}
 
-    ``params`` override the defaults; valid ones per name are in ``PARAMS``. ``env`` may be a
-    Gymnasium vector env: the agent is made for its sub-envs, its ``predict`` drives the batch
-    and follows the vector env's autoreset mode (``Agent.autoreset_mode``).
+
+def register(name: str, factory: AgentFactory) -> None:
+    """Let ``make(name, env, **params)`` return ``factory(env, **params)`` (an
+    :class:`~agents.base.Agent` for ``env``). The built-in names cannot be replaced; a name
+    registered again is replaced, with a warning."""
+    if not isinstance(name, str) or not name.strip() or ":" in name:
+        raise ValueError(f"agent name {name!r} must be a non-empty string without ':'")
+    if name in AGENT_NAMES:
+        raise ValueError(f"agent {name!r} is built in; register a factory under another name")
+    if not callable(factory):
+        raise TypeError(f"the factory of agent {name!r} must be callable, got {factory!r}")
+    if name in _REGISTERED and _REGISTERED[name] is not factory:
+        warnings.warn(f"agent {name!r} was registered already; replacing it", stacklevel=2)
+    _REGISTERED[name] = factory
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def agent_names() -> tuple[str, ...]:
+    """Every name :func:`make` knows: the built-in ``AGENT_NAMES``, then those added by
+    :func:`register` and by installed packages' ``uvs_gym.agents`` entry points."""
+    added = [*_REGISTERED, *_entry_points()]
+    return tuple(dict.fromkeys([*AGENT_NAMES, *added]))
+
+
+def is_factory_spec(name: str) -> bool:
+    """Whether ``name`` reads as ``"module:callable"`` (imported by :func:`factory_of`)."""
+    module, sep, attr = name.partition(":")
+    return bool(sep and module and attr)
+
+
+def _import(spec: str) -> Any:
+    module_name, _, attr = spec.partition(":")
+    try:
+        target: Any = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"agent {spec!r}: cannot import {module_name!r}: {error}") from None
+    for part in attr.split("."):
+        try:
+            target = getattr(target, part)
+        except AttributeError:
+            raise ValueError(f"agent {spec!r}: {module_name!r} has no {attr!r}") from None
+    return target
+
+
+def factory_of(name: str) -> AgentFactory:
+    """The factory of an agent that is not built in: registered with :func:`register`, an
+    installed ``uvs_gym.agents`` entry point, or ``"module:callable"`` (imported). ValueError
+    naming the agent when there is none, or it is not callable."""
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    entry = _entry_points().get(name)
+    if entry is not None:
+        try:
+            factory = entry.load()
+        except Exception as error:
+            raise ValueError(
+                f"agent {name!r}: entry point {entry.value!r} of {ENTRY_POINT_GROUP!r} does not "
+                f"load: {type(error).__name__}: {error}"
+            ) from None
+    elif is_factory_spec(name):
+        factory = _import(name)
+    else:
+        raise ValueError(
+            f"unknown agent {name!r}; valid names: {list(agent_names())}, or module:callable"
+        )
+    if not callable(factory):
+        raise ValueError(f"agent {name!r}: {factory!r} is not callable")
+    return factory
+
+
+def check_agent(name: str, agent: Any, env: Any) -> None:
+    """ValueError naming agent ``name`` unless it is an :class:`~agents.base.Agent` whose
+    first action for ``env`` (reset with seed 0) is finite with the action space's shape: the
+    check a study makes of an agent from outside the project before any episode runs."""
+    if not isinstance(agent, Agent):
+        raise ValueError(
+            f"agent {name!r} is a {type(agent).__name__}, not an agents.base.Agent "
+            "(reset, act and predict)"
+        )
+    obs, info = env.reset(seed=0)
+    try:
+        agent.reset(obs, info)
+        action = np.asarray(agent.act(obs, info))
+    except Exception as error:
+        raise ValueError(
+            f"agent {name!r}: its first step failed: {type(error).__name__}: {error}"
+        ) from error
+    shape = env.action_space.shape
+    if action.shape != shape or not np.issubdtype(action.dtype, np.number):
+        raise ValueError(
+            f"agent {name!r}: act returned an array of shape {action.shape} and dtype "
+            f"{action.dtype}, the action space {env.action_space} needs shape {shape}"
+        )
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"agent {name!r}: act returned a non-finite action {action}")
+
+
+def make(name: str, env: Any, **params: Any) -> Agent:
+    """An agent ``name`` for ``env``: a built-in one (``AGENT_NAMES``, defaults from the
+    env's profile) or one added from outside the project (:func:`factory_of`).
+
+    ``params`` override the defaults; valid ones per built-in name are in ``PARAMS``; an added
+    agent's factory gets them as keywords. ``env`` may be a Gymnasium vector env: the agent is
+    made for its sub-envs, its ``predict`` drives the batch and follows the vector env's
+    autoreset mode (``Agent.autoreset_mode``).
     """
     if isinstance(env, VectorEnv):
         agent = make(name, _SubEnvView(env), **params)
@@ -267,7 +382,13 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         return make_sb3(env, **params)
     recipe = REGISTRY.get(name)
     if recipe is None:
-        raise ValueError(f"unknown agent {name!r}; valid names: {list(AGENT_NAMES)}")
+        made = factory_of(name)(env, **params)
+        if not isinstance(made, Agent):
+            raise ValueError(
+                f"agent {name!r}: its factory returned a {type(made).__name__}, not an "
+                "agents.base.Agent (reset, act and predict)"
+            )
+        return made
     unknown = sorted(set(params) - set(recipe.parameters))
     if unknown:
         raise ValueError(

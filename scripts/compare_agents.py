@@ -15,6 +15,8 @@ calibration-error rows aside: only IBVS reads the calibration.
     python scripts/compare_agents.py --ray auto           # ... on the running Ray cluster
     python scripts/compare_agents.py --tasks pa10-trajectory --reference circle \
         "triangle=110,70;210,70;160,170;110,70"   # own references (px) on the trajectory tables
+    python scripts/compare_agents.py --agents ibvs my_pkg.my_module:make_my_agent  # own agent
+    python scripts/compare_agents.py --plan my_study.toml --quick   # own plan (docs/extending.md)
 """
 
 from __future__ import annotations
@@ -34,48 +36,59 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.distributed import add_ray_option, check_ray_option
-from agents.factory import AGENT_NAMES, STUDY_AGENTS
+from agents.factory import agent_names, factory_of, is_factory_spec
 from agents.jsonio import dumps
 from agents.study.execute import cannot_run, run_all
 from agents.study.figures import all_figures
-from agents.study.plan import TASKS, build_plan, check_references, parse_reference
+from agents.study.plan import TASKS, PlanError, load_plan, parse_reference
 from agents.study.report import markdown, tables
 from agents.study.summary import summarize
 from uvs_gym.envs.base import ServoEnv
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """The checked arguments, with ``seeds`` filled in and ``runs`` the plan they give; exit 2
-    with a message, before any episode runs, for an unknown name, a negative or repeated seed,
-    a task none of the agents runs, or a run whose env or agent cannot be built."""
+    """The checked arguments, with ``plan`` the loaded plan file, ``seeds`` filled in and
+    ``runs`` the plan they give; exit 2 with a message, before any episode runs, for a bad
+    plan file (naming its line), an unknown name, a negative or repeated seed, a task none of
+    the agents runs, or a run whose env or agent cannot be built (an agent from outside the
+    project must also take a first step of the action space's shape)."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--plan",
+        type=Path,
+        metavar="FILE.toml",
+        help="the study plan (default: the shipped default study, agents/study/default_plan.toml)",
     )
     parser.add_argument("--quick", action="store_true", help="1 seed, short episodes")
     parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default 0-4; quick: 0)")
     parser.add_argument(
         "--agents",
         nargs="+",
-        default=list(STUDY_AGENTS),
         metavar="NAME",
-        help=f"agents, from {', '.join(AGENT_NAMES)} (default: all but the -thesis variants, "
-        "which run beside their law on the trajectory tables)",
+        help=f"agents, from {', '.join(agent_names())}, or module:callable (a factory "
+        "factory(env, **params) -> Agent) (default: the plan's; the default study's are all "
+        "but the -thesis variants, which run beside their law on the trajectory tables)",
     )
     parser.add_argument(
         "--tasks",
         nargs="+",
-        default=list(TASKS),
         metavar="TASK",
-        help=f"tasks, from {', '.join(TASKS)}",
+        help=f"tasks of the plan (default: all; the default study's: {', '.join(TASKS)})",
     )
-    parser.add_argument("--features", choices=("model", "pixels"), default="model")
+    parser.add_argument(
+        "--features",
+        choices=("model", "pixels"),
+        help="the envs' features (default: the plan's; the default study's: model)",
+    )
     parser.add_argument(
         "--reference",
         nargs="+",
         metavar="REF",
-        help="the trajectory tables' references instead of square, circle, sine: a name, or "
-        "NAME=x1,y1;x2,y2;... waypoints in px (quote it; closed when the first and last "
-        "coincide), which must fit every trajectory task's image 25 px inside its border",
+        help="the trajectory tables' references instead of the plan's (square, circle, sine): "
+        "a name, or NAME=x1,y1;x2,y2;... waypoints in px (quote it; closed when the first and "
+        "last coincide), which must fit every trajectory task's image 25 px inside its border",
     )
     parser.add_argument(
         "--workers",
@@ -86,38 +99,51 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     add_ray_option(parser, "each (task, agent, seed, condition) episode")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
-    for name, given, valid in (("agent", args.agents, AGENT_NAMES), ("task", args.tasks, TASKS)):
-        bad = [g for g in given if g not in valid]
-        if bad:
-            parser.error(f"unknown {name}(s) {bad}; valid: {', '.join(valid)}")
+    try:
+        args.plan = load_plan(args.plan)
+    except PlanError as error:
+        parser.error(str(error))
+    plan = args.plan
+    args.tasks = args.tasks or list(plan.tasks)
+    args.agents = args.agents or list(plan.agents)
+    bad = [t for t in args.tasks if t not in plan.tasks]
+    if bad:
+        parser.error(f"unknown task(s) {bad}; valid: {', '.join(plan.tasks)}")
+    bad = [a for a in args.agents if not plan.known_agent(a)]
+    if bad:
+        valid = ", ".join([*agent_names(), *plan.defined])
+        parser.error(f"unknown agent(s) {bad}; valid: {valid}, or module:callable")
+    for spec in filter(is_factory_spec, args.agents):
+        try:
+            factory_of(spec)
+        except ValueError as error:
+            parser.error(str(error))
     if args.workers < 1:
         parser.error("--workers must be >= 1")
     check_ray_option(parser, args.ray)
     if args.reference:
         try:
             args.reference = [parse_reference(spec) for spec in args.reference]
-            check_references(args.reference, args.tasks)
+            plan.check_references(args.reference, args.tasks)
         except ValueError as error:
             parser.error(f"--reference: {error}")
-    args.seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4])
+    args.seeds = args.seeds or (plan.quick_seeds if args.quick else plan.seeds)
     negative = [s for s in args.seeds if s < 0]
     if negative:
         parser.error(f"--seeds must be >= 0 (Gymnasium's seeds are), got {negative}")
     if len(set(args.seeds)) < len(args.seeds):
         parser.error(f"--seeds must be distinct, got {args.seeds}")
     try:
-        args.runs = build_plan(
-            tuple(args.tasks),
-            tuple(args.agents),
-            args.features,
-            quick=args.quick,
-            references=args.reference,
+        args.runs = plan.runs(
+            args.tasks, args.agents, args.features, args.quick, references=args.reference
         )
     except ValueError as exc:
         parser.error(str(exc))
     problems = cannot_run(args.runs)
     if problems:
         parser.error("these runs cannot start:\n  " + "\n  ".join(problems))
+    kinds = {r.env_kwargs.get("features") for r in args.runs}
+    args.features = kinds.pop() if len(kinds) == 1 else None
     return args
 
 
@@ -143,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = [summarize(run, episodes) for run, episodes in zip(runs, results, strict=True)]
     failed = sum(bool(ep.failed) for episodes in results for ep in episodes)
     meta = {
+        "plan": args.plan.meta(),
+        "tasks": args.tasks,
+        "agents": args.agents,
         "versions": versions(),
         "seeds": seeds,
         "features": args.features,

@@ -108,7 +108,7 @@ def test_the_study_reports_re_settling_after_the_bump() -> None:
     from agents.study.summary import summarize
 
     runs = build_plan(("camera-bump",), ("rls-gauss-newton",))
-    assert [r.env_kwargs["camera_bump"] for r in runs] == [(8.0, 10.0, 0.02)]
+    assert [list(r.env_kwargs["camera_bump"]) for r in runs] == [[8.0, 10.0, 0.02]]  # TOML: a list
     (episodes,) = run_all(runs, [100])
     row = summarize(runs[0], episodes)
     assert row["success_rate"] == 1.0

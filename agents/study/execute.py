@@ -14,7 +14,7 @@ import numpy as np
 
 import uvs_gym  # registers the ids; headless rendering by default
 from agents.distributed import ray_map
-from agents.factory import make
+from agents.factory import AGENT_NAMES, check_agent, make
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
 
@@ -32,18 +32,23 @@ def _env(run: Run) -> gym.Env[Any, Any]:
 
 def cannot_run(runs: list[Run]) -> list[str]:
     """Why runs cannot start, one line each (their env or agent cannot be built, so every
-    episode would fail at once); empty when all can. Built here, before anything runs."""
+    episode would fail at once; an agent from outside the project must also take a first
+    step of the right shape: ``agents.check_agent``), prefixed with the plan line of the run;
+    empty when all can. Built here, before anything runs."""
     problems = []
     for run in runs:
+        where = f"{run.origin}: " if run.origin else ""
         try:
             env = _env(run)
         except Exception as exc:
-            problems.append(f"{run.label}: {type(exc).__name__}: {exc}")
+            problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
             continue
         try:
-            make(run.agent, env, **run.agent_params)
+            agent = make(run.builds, env, **run.agent_params)
+            if run.builds not in AGENT_NAMES:
+                check_agent(run.agent, agent, env)
         except Exception as exc:
-            problems.append(f"{run.label}: {type(exc).__name__}: {exc}")
+            problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
         finally:
             env.close()
     return problems
@@ -57,7 +62,7 @@ def run_job(job: Job) -> tuple[int, Episode]:
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     try:
-        agent = make(run.agent, env, **run.agent_params)
+        agent = make(run.builds, env, **run.agent_params)
         return index, run_episode(env, agent, seed, jacobian_error=hasattr(agent, "estimator"))
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")

@@ -205,7 +205,7 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
         env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **kwargs)
         env.reset(seed=ep.seed)
         start = env.render()
-        again = run_episode(env, make(run.agent, env, **run.agent_params), ep.seed)
+        again = run_episode(env, make(run.builds, env, **run.agent_params), ep.seed)
         end = env.render()
         env.close()
         for col, (image, k, label) in enumerate(((start, 0, "initial"), (end, -1, "final"))):

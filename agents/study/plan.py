@@ -1,38 +1,44 @@
-"""Which episodes the comparison study runs (thesis chapter 5, then robustness beyond it)."""
+"""Which episodes the comparison study runs: a plan file (TOML), loaded and checked.
+
+A plan lists runs of (env ID, env kwargs, episode kind, agents, named conditions as env kwarg
+overrides, episode length, thesis key); ``Plan.runs`` expands them into :class:`Run` rows,
+filtered or overridden by the command line (tasks, agents, references, ``--quick``). The
+default study (thesis chapter 5, then robustness beyond it) is the shipped
+``agents/study/default_plan.toml``, read the same way. The schema is in docs/extending.md.
+Every mistake in a plan file is a :class:`PlanError` naming the file and line, raised on
+loading, before anything runs.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import hashlib
+import importlib
+import itertools
+import re
+import tomllib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
 import uvs_gym  # noqa: F401 (registers the ids)
-from agents.factory import AGENT_NAMES, STUDY_AGENTS, THESIS_VARIANTS
-
-TASKS = (
-    "shape-align",  # thesis 5.1.1: IBVS vs RLS-Gauss-Newton (and the others)
-    "pa10-trajectory",  # Table 5.1
-    "micro-position",  # Tables 5.3-5.4
-    "micro-trajectory",  # Tables 5.5-5.6
-    "zoom-change",  # beyond the thesis: 1X -> 4X during the episode
-    "camera-bump",  # beyond the thesis: the PA10's camera knocked 10 deg, 2 cm mid-episode
-    "robustness",  # noise, dropouts, latency, calibration error
-    "speed",  # PA10 circle accuracy against the target speed n_p x fps
+from agents.factory import (
+    AGENT_NAMES,
+    STUDY_AGENTS,
+    THESIS_VARIANTS,
+    agent_names,
+    factory_of,
+    is_factory_spec,
 )
-PATHS = ("square", "circle", "sine")
-TRAJECTORY_TABLES = {  # the trajectory tasks whose references can be chosen
-    "pa10-trajectory": "uvs_gym/PA10Trajectory-v0",
-    "micro-trajectory": "uvs_gym/MicroTrajectory-v0",
-}
+
+PATHS = ("square", "circle", "sine")  # the envs' named references
+KINDS = ("align", "position", "trajectory")
+DEFAULT_PLAN = "default_plan.toml"  # in this package
 # (name, the envs' ``trajectory``): a named reference, or waypoints in px
 Reference = tuple[str, str | list[list[float]]]
-ZOOMS = (1.0, 4.0)
-ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
-ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
-CAMERA_BUMP = (8.0, 10.0, 0.02)  # at 8 s (aligned by then) a 10 deg turn and a 2 cm shift
-SPEED_AGENTS = ("rls-gauss-newton", "sb3")  # the speed sweep's agents (of those asked for)
 
 
 @dataclass
@@ -49,6 +55,9 @@ class Run:
     max_episode_steps: int | None = None
     agent_params: dict[str, Any] = field(default_factory=dict)
     reference: str | None = None  # the name of the reference of a trajectory-table run
+    factory: str | None = None  # what ``agents.make`` builds, when not ``agent`` itself
+    origin: str | None = None  # "file:line" of the plan's [[run]] table
+    plan: str | None = None  # the plan file's SHA-256
 
     @property
     def label(self) -> str:
@@ -56,18 +65,255 @@ class Run:
         args = ", ".join(f"{k}={v}" for k, v in {**self.env_kwargs, **named}.items())
         return f"{self.task} [{args}] {self.agent} ({self.condition})"
 
+    @property
+    def builds(self) -> str:
+        """The name ``agents.make`` takes for this run's agent."""
+        return self.factory or self.agent
 
-# (condition name, env kwargs) of the robustness table; "calibration error" only for IBVS
-CONDITIONS: tuple[tuple[str, dict[str, Any]], ...] = (
-    ("noise 0 px", {"noise_px": 0.0}),
-    ("noise 0.5 px", {"noise_px": 0.5}),
-    ("noise 2 px", {"noise_px": 2.0}),
-    ("dropout 20 %", {"dropout_prob": 0.2}),
-    ("latency 1 frame", {"latency_frames": 1}),
-    ("latency 3 frames", {"latency_frames": 3}),
-    ("calibration error 0 %", {"calibration_error": 0.0}),
-    ("calibration error 10 %", {"calibration_error": 0.1}),
+
+class PlanError(ValueError):
+    """A mistake in a plan file; the message starts with ``file:line:``."""
+
+
+# The keys each table of a plan may have (docs/extending.md).
+PLAN_KEYS = frozenset(
+    {"name", "description", "packages", "agents", "seeds", "env_kwargs", "quick", "agent", "run"}
 )
+AGENT_KEYS = frozenset({"name", "factory", "params"})
+ENV_KEYS = frozenset({"env_id", "kind", "env_kwargs", "max_episode_steps"})
+RUN_KEYS = ENV_KEYS | {
+    "task",
+    "envs",
+    "agents",
+    "only_agents",
+    "thesis_variants",
+    "vary",
+    "references",
+    "conditions",
+    "thesis_key",
+    "quick",
+}
+CONDITION_KEYS = frozenset({"name", "env_kwargs", "only_agents"})
+QUICK_KEYS = frozenset({"max_episode_steps", "env_kwargs", "references", "conditions", "vary"})
+
+
+class _Source:
+    """Line numbers in a plan's text (``tomllib`` gives none for values): a ``[[run]]`` table
+    spans from its header to the next table header of the same level."""
+
+    def __init__(self, name: str, text: str) -> None:
+        self.name = name
+        self.lines = text.splitlines()
+        self.runs = [
+            i for i, line in enumerate(self.lines) if re.match(r"\s*\[\[\s*run\s*\]\]", line)
+        ]
+        headers = [i for i, line in enumerate(self.lines) if re.match(r"\s*\[", line)]
+        self.top_end = headers[0] if headers else len(self.lines)
+
+    def line(self, run: int | None, *needles: str) -> int:
+        """The 1-based line of the first of ``needles`` (a key ``k=`` or a quoted value
+        ``"v"``) inside run ``run``'s table (None: the top of the file, else anywhere), or of
+        the table's header."""
+        if run is None:
+            start, end = 0, self.top_end
+        else:
+            start = self.runs[run]
+            end = self.runs[run + 1] if run + 1 < len(self.runs) else len(self.lines)
+        for needle in needles:
+            pattern = re.compile(rf"(^|[\s{{,.]){re.escape(needle)}\s*=|\"{re.escape(needle)}\"")
+            for span in ((start, end), (0, len(self.lines))):
+                for i in range(*span):
+                    if pattern.search(self.lines[i].split("#")[0]):
+                        return i + 1
+        return start + 1
+
+    def error(self, run: int | None, message: str, *needles: str) -> PlanError:
+        return PlanError(f"{self.name}:{self.line(run, *needles)}: {message}")
+
+
+@dataclass(frozen=True)
+class _Env:
+    env_id: str
+    kind: str
+    env_kwargs: dict[str, Any]
+    max_episode_steps: int | None
+
+
+@dataclass
+class _RunSpec:
+    """One ``[[run]]`` table, checked."""
+
+    index: int
+    task: str
+    envs: list[_Env]
+    agents: list[str] | None
+    only_agents: list[str] | None
+    thesis_variants: bool
+    vary: dict[str, list[Any]]
+    references: list[Reference] | None
+    conditions: list[tuple[str, dict[str, Any], list[str] | None]] | None
+    thesis_key: list[str]
+    quick: dict[str, Any]
+    origin: str
+
+
+@dataclass
+class Plan:
+    """A loaded and checked plan file; :meth:`runs` expands it."""
+
+    name: str
+    path: str
+    sha256: str
+    description: str
+    agents: list[str]
+    seeds: list[int]
+    quick_seeds: list[int]
+    env_kwargs: dict[str, Any]
+    defined: dict[str, tuple[str, dict[str, Any]]]  # plan agent name -> (factory, params)
+    specs: list[_RunSpec]
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The plan's tasks, in file order."""
+        return tuple(dict.fromkeys(spec.task for spec in self.specs))
+
+    @property
+    def reference_tasks(self) -> dict[str, list[str]]:
+        """The tasks whose references can be replaced (``--reference``): their env IDs."""
+        out: dict[str, list[str]] = {}
+        for spec in self.specs:
+            if spec.references is not None:
+                out.setdefault(spec.task, []).extend(env.env_id for env in spec.envs)
+        return out
+
+    def known_agent(self, name: str) -> bool:
+        """Whether ``name`` is an agent this plan can run (its own, or one make knows)."""
+        return name in self.defined or name in agent_names() or is_factory_spec(name)
+
+    def meta(self) -> dict[str, str]:
+        """What ``summary.json`` records of the plan: name, path and SHA-256 of its text."""
+        return {"name": self.name, "path": self.path, "sha256": self.sha256}
+
+    def runs(
+        self,
+        tasks: Sequence[str] | None = None,
+        agents: Sequence[str] | None = None,
+        features: str | None = None,
+        quick: bool = False,
+        references: Sequence[Reference] | None = None,
+    ) -> list[Run]:
+        """The plan's runs: only ``tasks`` (default: all, in plan order), with ``agents`` in
+        place of the plan's (a run's ``only_agents`` still restricts them), ``features`` for
+        the runs whose env kwargs have one, each run's ``quick`` values, and ``references``
+        (:func:`parse_reference`) in place of the runs' references. ValueError for an unknown
+        task or agent, or a task none of ``agents`` runs."""
+        chosen = self.tasks if tasks is None else tuple(tasks)
+        if not chosen or (agents is not None and not agents):
+            raise ValueError(
+                f"the plan needs a task and an agent, got tasks={tuple(chosen)}, agents={agents}"
+            )
+        bad = [t for t in chosen if t not in self.tasks]
+        if bad:
+            raise ValueError(f"unknown task(s) {bad}; valid: {list(self.tasks)}")
+        bad = [a for a in agents or () if not self.known_agent(a)]
+        if bad:
+            raise ValueError(
+                f"unknown agent(s) {bad}; valid: {[*agent_names(), *self.defined]}, or "
+                "module:callable"
+            )
+        if references is not None:
+            self.check_references(references, chosen)
+        runs = [
+            run
+            for spec in self.specs
+            if spec.task in chosen
+            for run in self._expand(spec, agents, features, quick, references)
+        ]
+        idle = [t for t in chosen if not any(r.task == t for r in runs)]
+        if idle:
+            every = [*AGENT_NAMES, *self.defined]
+            takes = {
+                t: sorted({r.agent for r in self.runs((t,), every, features, quick)}) for t in idle
+            }
+            raise ValueError(
+                f"no agent of {list(agents or self.agents)} runs task(s) {idle}; "
+                + "; ".join(f"{t} runs {', '.join(a)}" for t, a in takes.items())
+            )
+        return runs
+
+    def check_references(self, references: Sequence[Reference], tasks: Sequence[str]) -> None:
+        """ValueError unless the references have distinct names and each is a valid
+        ``trajectory`` of every env of the runs with references in ``tasks`` (the env checks
+        it fits its image)."""
+        tables = self.reference_tasks
+        if not any(task in tables for task in tasks):
+            raise ValueError(f"references are for the tasks {list(tables)}; none is chosen")
+        names = [name for name, _ in references]
+        if len(set(names)) != len(names):
+            raise ValueError(f"reference names must be distinct, got {names}")
+        for task, env_ids in tables.items():
+            for env_id in dict.fromkeys(env_ids) if task in tasks else ():
+                for name, trajectory in references:
+                    try:
+                        gym.make(env_id, trajectory=trajectory).close()
+                    except ValueError as error:
+                        raise ValueError(f"reference {name!r} on {task}: {error}") from None
+
+    def _expand(
+        self,
+        spec: _RunSpec,
+        agents: Sequence[str] | None,
+        features: str | None,
+        quick: bool,
+        references: Sequence[Reference] | None,
+    ) -> Iterator[Run]:
+        """Conditions, then envs, then ``vary`` (outer to inner), then references, then
+        agents: the order of the rows in the report's tables."""
+        fast = spec.quick if quick else {}
+        names = list(agents if agents is not None else spec.agents or self.agents)
+        if spec.thesis_variants:
+            variants = (THESIS_VARIANTS[a] for a in names if a in THESIS_VARIANTS)
+            names += [v for v in variants if v not in names]
+        if spec.only_agents is not None:
+            names = [a for a in spec.only_agents if a in names]
+        conditions = spec.conditions or [("default", {}, None)]
+        if "conditions" in fast:
+            conditions = [c for c in conditions if c[0] in fast["conditions"]]
+        vary = fast.get("vary", spec.vary)
+        refs: list[Reference | None] = list(references or fast.get("references") or [])
+        if spec.references is None:
+            refs = [None]
+        elif not refs:
+            refs = list(spec.references)
+        grid = [dict(zip(vary, v, strict=True)) for v in itertools.product(*vary.values())]
+        cells = itertools.product(conditions, spec.envs, grid, refs)
+        for (condition, overrides, only), env, point, ref in cells:
+            kwargs = {**self.env_kwargs, **env.env_kwargs, **point}
+            if ref is not None:
+                kwargs["trajectory"] = ref[1]
+            kwargs.update(fast.get("env_kwargs", {}))
+            kwargs.update(overrides)
+            if features is not None and "features" in kwargs:
+                kwargs["features"] = features
+            named = {"reference": ref[0] if ref else None, **kwargs}
+            key = [named.get(k) for k in spec.thesis_key]
+            for agent in names if only is None else [a for a in names if a in only]:
+                factory, params = self.defined.get(agent, (None, {}))
+                yield Run(
+                    spec.task,
+                    env.env_id,
+                    dict(kwargs),
+                    agent,
+                    env.kind,
+                    condition=condition,
+                    key=None if not key else key[0] if len(key) == 1 else tuple(key),
+                    max_episode_steps=fast.get("max_episode_steps", env.max_episode_steps),
+                    agent_params=dict(params),
+                    reference=ref[0] if ref else None,
+                    factory=factory,
+                    origin=spec.origin,
+                    plan=self.sha256,
+                )
 
 
 def parse_reference(spec: str) -> Reference:
@@ -86,168 +332,326 @@ def parse_reference(spec: str) -> Reference:
         points = [[float(v) for v in point.split(",")] for point in text.split(";") if point]
     except ValueError:
         raise ValueError(f"reference {name!r}: waypoints {text!r} are not numbers") from None
-    if len(points) < 2 or any(len(point) != 2 for point in points):
+    return _waypoints(name, points, text)
+
+
+def _waypoints(name: str, points: Any, given: object) -> Reference:
+    if (
+        not isinstance(points, list)
+        or len(points) < 2
+        or any(not isinstance(p, list) or len(p) != 2 for p in points)
+    ):
         raise ValueError(
-            f"reference {name!r}: give at least 2 waypoints as x,y pairs, got {text!r}"
+            f"reference {name!r}: give at least 2 waypoints as x,y pairs, got {given!r}"
         )
-    return name, points
+    return name, [[float(v) for v in p] for p in points]
 
 
-def check_references(references: Sequence[Reference], tasks: Sequence[str]) -> None:
-    """ValueError unless the references have distinct names and each is a valid ``trajectory``
-    of every trajectory task in ``tasks`` (the env checks it fits its image)."""
-    if not any(task in TRAJECTORY_TABLES for task in tasks):
-        raise ValueError(f"references are for the tasks {list(TRAJECTORY_TABLES)}; none is chosen")
-    names = [name for name, _ in references]
-    if len(set(names)) != len(names):
-        raise ValueError(f"reference names must be distinct, got {names}")
-    for task, env_id in TRAJECTORY_TABLES.items():
-        for name, trajectory in references if task in tasks else ():
+# -- loading ---------------------------------------------------------------------------------
+
+
+def load_plan(path: str | Path | None = None) -> Plan:
+    """The plan in the TOML file ``path`` (default: the shipped default study), checked:
+    PlanError naming the file and line for an unknown key, env ID, agent, condition or a
+    value of the wrong type. Its ``packages`` are imported first (they may register env IDs
+    and agents)."""
+    if path is None:
+        text = resources.files(__package__).joinpath(DEFAULT_PLAN).read_text(encoding="utf-8")
+        shown = f"{__package__.replace('.', '/')}/{DEFAULT_PLAN}"
+    else:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as error:
+            raise PlanError(f"{path}: cannot read the plan: {error.strerror}") from None
+        shown = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise PlanError(f"{shown}: not valid TOML: {error}") from None
+    return _Checker(_Source(shown, text), data).plan(
+        hashlib.sha256(text.encode("utf-8")).hexdigest()
+    )
+
+
+class _Checker:
+    """Checks a parsed plan, with line numbers from its source."""
+
+    def __init__(self, source: _Source, data: dict[str, Any]) -> None:
+        self.src = source
+        self.data = data
+        self.defined: dict[str, tuple[str, dict[str, Any]]] = {}
+
+    def fail(self, run: int | None, message: str, *needles: str) -> PlanError:
+        where = "" if run is None else f"[[run]] {run + 1}: "
+        return self.src.error(run, where + message, *needles)
+
+    def keys(self, table: Any, allowed: frozenset[str], run: int | None, what: str) -> None:
+        if not isinstance(table, dict):
+            raise self.fail(run, f"{what} must be a table, got {table!r}")
+        unknown = sorted(set(table) - allowed)
+        if unknown:
+            raise self.fail(
+                run, f"unknown key {unknown[0]!r} in {what}; valid: {sorted(allowed)}", *unknown
+            )
+
+    def typed(self, value: Any, kind: type | tuple[type, ...], run: int | None, key: str) -> Any:
+        ok = isinstance(value, kind) and not (isinstance(value, bool) and kind is int)
+        if not ok:
+            names = (
+                kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            )
+            raise self.fail(run, f"{key} must be a {names}, got {value!r}", key)
+        return value
+
+    def strings(self, value: Any, run: int | None, key: str) -> list[str]:
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise self.fail(run, f"{key} must be a list of strings, got {value!r}", key)
+        return value
+
+    def agent_list(self, value: Any, run: int | None, key: str) -> list[str]:
+        names = self.strings(value, run, key)
+        for name in names:
+            self.agent(name, run)
+        return names
+
+    def agent(self, name: str, run: int | None) -> None:
+        if name in self.defined or name in agent_names():
+            return
+        if is_factory_spec(name):
             try:
-                gym.make(env_id, trajectory=trajectory).close()
+                factory_of(name)
             except ValueError as error:
-                raise ValueError(f"reference {name!r} on {task}: {error}") from None
+                raise self.fail(run, str(error), name) from None
+            return
+        valid = [*agent_names(), *self.defined]
+        raise self.fail(run, f"unknown agent {name!r}; valid: {valid}, or module:callable", name)
+
+    def plan(self, sha256: str) -> Plan:
+        data = self.data
+        self.keys(data, PLAN_KEYS, None, "the plan")
+        for module in self.strings(data.get("packages", []), None, "packages"):
+            try:
+                importlib.import_module(module)
+            except ImportError as error:
+                raise self.fail(
+                    None, f"package {module!r} does not import: {error}", module
+                ) from None
+        for k, entry in enumerate(self.typed(data.get("agent", []), list, None, "agent")):
+            self.keys(entry, AGENT_KEYS, None, f"[[agent]] {k + 1}")
+            name = self.typed(entry.get("name"), str, None, "name")
+            if name in agent_names() or name in self.defined:
+                raise self.fail(None, f"[[agent]] {name!r} is defined already", name)
+            factory = self.typed(entry.get("factory"), str, None, "factory")
+            self.agent(factory, None)
+            self.defined[name] = (
+                factory,
+                dict(self.typed(entry.get("params", {}), dict, None, "params")),
+            )
+        seeds = data.get("seeds", [0, 1, 2, 3, 4])
+        quick = data.get("quick", {})
+        self.keys(quick, frozenset({"seeds"}), None, "the plan's quick")
+        specs = self.typed(data.get("run"), list, None, "run")
+        if not specs:
+            raise self.fail(None, "the plan has no [[run]] table")
+        return Plan(
+            name=self.typed(data.get("name", Path(self.src.name).stem), str, None, "name"),
+            path=self.src.name,
+            sha256=sha256,
+            description=self.typed(data.get("description", ""), str, None, "description"),
+            agents=self.agent_list(data.get("agents", list(STUDY_AGENTS)), None, "agents"),
+            seeds=self.seeds(seeds, "seeds"),
+            quick_seeds=self.seeds(quick.get("seeds", seeds[:1]), "seeds"),
+            env_kwargs=dict(self.typed(data.get("env_kwargs", {}), dict, None, "env_kwargs")),
+            defined=self.defined,
+            specs=[self.run(k, spec) for k, spec in enumerate(specs)],
+        )
+
+    def seeds(self, value: Any, key: str) -> list[int]:
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
+            or len(set(value)) != len(value)
+        ):
+            raise self.fail(None, f"{key} must be distinct integers >= 0, got {value!r}", key)
+        return value
+
+    def env(self, table: dict[str, Any], run: int, inherited: dict[str, Any]) -> _Env:
+        env_id = self.typed(table.get("env_id"), str, run, "env_id")
+        try:
+            gym.spec(env_id)
+        except gym.error.Error as error:
+            raise self.fail(
+                run,
+                f"env ID {env_id!r} is not registered ({error}); import the package that "
+                "registers it with packages = [...], or write it as 'module:ID'",
+                env_id,
+            ) from None
+        except ModuleNotFoundError as error:
+            raise self.fail(run, f"env ID {env_id!r}: {error}", env_id) from None
+        kind = table.get("kind", inherited.get("kind"))
+        if kind not in KINDS:
+            raise self.fail(run, f"kind must be one of {list(KINDS)}, got {kind!r}", "kind")
+        steps = table.get("max_episode_steps", inherited.get("max_episode_steps"))
+        if steps is not None:
+            self.positive(steps, run, "max_episode_steps")
+        kwargs = {
+            **self.typed(inherited.get("env_kwargs", {}), dict, run, "env_kwargs"),
+            **self.typed(table.get("env_kwargs", {}), dict, run, "env_kwargs"),
+        }
+        return _Env(env_id, kind, kwargs, steps)
+
+    def positive(self, value: Any, run: int, key: str) -> int:
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise self.fail(run, f"{key} must be an integer >= 1, got {value!r}", key)
+        return value
+
+    def references(self, value: Any, run: int, key: str) -> list[Reference]:
+        out: list[Reference] = []
+        for ref in self.typed(value, list, run, key):
+            try:
+                if isinstance(ref, str):
+                    if ref not in PATHS:
+                        raise ValueError(
+                            f"reference {ref!r} is not one of {', '.join(PATHS)}; give "
+                            "waypoints as {{ name = ..., waypoints = [[x, y], ...] }}"
+                        )
+                    out.append((ref, ref))
+                    continue
+                self.keys(ref, frozenset({"name", "waypoints"}), run, f"a reference of {key}")
+                name = self.typed(ref.get("name"), str, run, "name")
+                if name in PATHS:
+                    raise ValueError(f"reference {name!r}: that name is a named reference's")
+                out.append(_waypoints(name, ref.get("waypoints"), ref.get("waypoints")))
+            except ValueError as error:
+                if isinstance(error, PlanError):
+                    raise
+                raise self.fail(run, str(error), key) from None
+        names = [name for name, _ in out]
+        if not out or len(set(names)) != len(names):
+            raise self.fail(run, f"{key} must be distinct references, got {names}", key)
+        return out
+
+    def vary(self, value: Any, run: int, key: str) -> dict[str, list[Any]]:
+        vary = self.typed(value, dict, run, key)
+        for name, values in vary.items():
+            if not isinstance(values, list) or not values:
+                raise self.fail(run, f"{key}.{name} must be a non-empty list", name)
+        return vary
+
+    def run(self, index: int, spec: Any) -> _RunSpec:
+        self.keys(spec, RUN_KEYS, index, "[[run]]")
+        task = self.typed(spec.get("task"), str, index, "task")
+        if "envs" in spec:
+            shared = ENV_KEYS - {"env_id"}
+            if "env_id" in spec:
+                raise self.fail(index, "give env_id or envs, not both", "envs")
+            envs = []
+            for table in self.typed(spec["envs"], list, index, "envs"):
+                self.keys(table, ENV_KEYS, index, "an entry of envs")
+                envs.append(self.env(table, index, {k: spec[k] for k in shared if k in spec}))
+            if not envs:
+                raise self.fail(index, "envs must not be empty", "envs")
+        else:
+            envs = [self.env(spec, index, {})]
+        conditions = None
+        if "conditions" in spec:
+            conditions = []
+            for table in self.typed(spec["conditions"], list, index, "conditions"):
+                self.keys(table, CONDITION_KEYS, index, "a condition")
+                name = self.typed(table.get("name"), str, index, "name")
+                only = table.get("only_agents")
+                conditions.append(
+                    (
+                        name,
+                        dict(self.typed(table.get("env_kwargs", {}), dict, index, "env_kwargs")),
+                        None if only is None else self.agent_list(only, index, "only_agents"),
+                    )
+                )
+            names = [c[0] for c in conditions]
+            if not names or len(set(names)) != len(names):
+                raise self.fail(
+                    index, f"conditions must have distinct names, got {names}", "conditions"
+                )
+        quick = spec.get("quick", {})
+        self.keys(quick, QUICK_KEYS, index, "quick")
+        checked: dict[str, Any] = {}
+        if "max_episode_steps" in quick:
+            checked["max_episode_steps"] = self.positive(
+                quick["max_episode_steps"], index, "max_episode_steps"
+            )
+        if "env_kwargs" in quick:
+            checked["env_kwargs"] = dict(self.typed(quick["env_kwargs"], dict, index, "env_kwargs"))
+        if "vary" in quick:
+            checked["vary"] = self.vary(quick["vary"], index, "vary")
+        references = None
+        if "references" in spec:
+            references = self.references(spec["references"], index, "references")
+        if "references" in quick:
+            if references is None:
+                raise self.fail(index, "quick.references needs the run's references", "references")
+            checked["references"] = self.references(quick["references"], index, "references")
+        if "conditions" in quick:
+            keep = self.strings(quick["conditions"], index, "conditions")
+            known = [c[0] for c in conditions or []]
+            for name in keep:
+                if name not in known:
+                    raise self.fail(
+                        index, f"quick: unknown condition {name!r}; valid: {known}", name
+                    )
+            checked["conditions"] = keep
+        thesis_key = spec.get("thesis_key", [])
+        thesis_key = [thesis_key] if isinstance(thesis_key, str) else thesis_key
+        self.strings(thesis_key, index, "thesis_key")
+        return _RunSpec(
+            index=index,
+            task=task,
+            envs=envs,
+            agents=None
+            if "agents" not in spec
+            else self.agent_list(spec["agents"], index, "agents"),
+            only_agents=None
+            if "only_agents" not in spec
+            else self.agent_list(spec["only_agents"], index, "only_agents"),
+            thesis_variants=self.typed(
+                spec.get("thesis_variants", False), bool, index, "thesis_variants"
+            ),
+            vary=self.vary(spec.get("vary", {}), index, "vary"),
+            references=references,
+            conditions=conditions,
+            thesis_key=thesis_key,
+            quick=checked,
+            origin=f"{self.src.name}:{self.src.line(index)}",
+        )
+
+
+# -- the default study -------------------------------------------------------------------------
+
+DEFAULT = load_plan()
+TASKS: tuple[str, ...] = DEFAULT.tasks
+TRAJECTORY_TABLES = {task: ids[0] for task, ids in DEFAULT.reference_tasks.items()}
+
+
+def check_references(
+    references: Sequence[Reference], tasks: Sequence[str], plan: Plan = DEFAULT
+) -> None:
+    """:meth:`Plan.check_references` of ``plan`` (default: the default study)."""
+    plan.check_references(references, tasks)
 
 
 def build_plan(
-    tasks: tuple[str, ...] = TASKS,
-    agents: tuple[str, ...] = STUDY_AGENTS,
-    features: str = "model",
+    tasks: Sequence[str] | None = None,
+    agents: Sequence[str] | None = None,
+    features: str | None = None,
     quick: bool = False,
     references: Sequence[Reference] | None = None,
+    plan: Plan = DEFAULT,
 ) -> list[Run]:
-    """The study's runs. ``quick``: one trajectory per family, a short step response and two
-    robustness conditions (for tests and a first look). On the trajectory tables each law in
+    """The runs of ``plan`` (default: the default study) for these arguments (:meth:`Plan.runs`;
+    None: the plan's tasks, agents and features).
+    ``quick``: each run's quick values (for the default study: one trajectory per family, a
+    short step response and two robustness conditions). On the trajectory tables each law in
     ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it.
     ``references`` (from :func:`parse_reference`) replace the trajectory tables' references
-    (default: square, circle, sine; quick: circle); the speed sweep keeps the circle.
-    ValueError for an unknown name, or a task that none of ``agents`` runs (an empty plan)."""
-    if not tasks or not agents:
-        raise ValueError(f"the plan needs a task and an agent, got tasks={tasks}, agents={agents}")
-    bad = [t for t in tasks if t not in TASKS]
-    if bad:
-        raise ValueError(f"unknown task(s) {bad}; valid: {list(TASKS)}")
-    bad = [a for a in agents if a not in AGENT_NAMES]
-    if bad:
-        raise ValueError(f"unknown agent(s) {bad}; valid: {list(AGENT_NAMES)}")
-    if references is None:
-        paths: Sequence[Reference] = [(p, p) for p in (("circle",) if quick else PATHS)]
-    else:
-        check_references(references, tasks)
-        paths = references
-    fast = {"n_p": 4.0} if quick else {}
-    base: dict[str, Any] = {"features": features, "terminate_on_success": False}
-    runs: list[Run] = []
-
-    def add(task: str, env_id: str, kwargs: dict[str, Any], kind: str, **more: Any) -> None:
-        names = list(agents)
-        if kind == "trajectory":
-            thesis = (THESIS_VARIANTS[a] for a in agents if a in THESIS_VARIANTS)
-            names += [v for v in thesis if v not in names]
-        for agent in names:
-            runs.append(Run(task, env_id, {**base, **kwargs}, agent, kind, **more))
-
-    if "shape-align" in tasks:
-        add(
-            "shape-align",
-            "uvs_gym/PA10ShapeAlign-v0",
-            {},
-            "align",
-            max_episode_steps=90 if quick else ALIGN_STEPS,
-        )
-    if "pa10-trajectory" in tasks:
-        for name, path in paths:
-            add(
-                "pa10-trajectory",
-                "uvs_gym/PA10Trajectory-v0",
-                {"trajectory": path, **fast},
-                "trajectory",
-                key=name,
-                reference=name,
-            )
-    if "micro-position" in tasks:
-        for zoom in ZOOMS:
-            add(
-                "micro-position",
-                "uvs_gym/MicroPosition-v0",
-                {"zoom": zoom},
-                "position",
-                key=zoom,
-                max_episode_steps=100 if quick else None,
-            )
-    if "micro-trajectory" in tasks:
-        for zoom in ZOOMS:
-            for name, path in paths:
-                add(
-                    "micro-trajectory",
-                    "uvs_gym/MicroTrajectory-v0",
-                    {"zoom": zoom, "trajectory": path, **fast},
-                    "trajectory",
-                    key=(zoom, name),
-                    reference=name,
-                )
-    if "zoom-change" in tasks:
-        add(
-            "zoom-change",
-            "uvs_gym/MicroPosition-v0",
-            {"zoom": 1.0, "zoom_schedule": [(ZOOM_CHANGE_S, 4.0)]},
-            "position",
-            condition=f"zoom 1X -> 4X at {ZOOM_CHANGE_S:g} s",
-            max_episode_steps=330,
-        )
-    if "camera-bump" in tasks:
-        time_s, turn, shift = CAMERA_BUMP
-        add(
-            "camera-bump",
-            "uvs_gym/PA10ShapeAlign-v0",
-            {"camera_bump": CAMERA_BUMP},
-            "align",
-            condition=f"camera turned {turn:g} deg, shifted {100 * shift:g} cm at {time_s:g} s",
-            max_episode_steps=ALIGN_STEPS,
-        )
-    if "robustness" in tasks:
-        conditions = CONDITIONS[1:3] if quick else CONDITIONS
-        steps: dict[str, int | None] = {"align": ALIGN_STEPS, "position": None}
-        for name, kwargs in conditions:
-            calibration = "calibration_error" in kwargs
-            for env_id, extra, kind in (
-                ("uvs_gym/PA10ShapeAlign-v0", {}, "align"),
-                ("uvs_gym/MicroPosition-v0", {"zoom": 1.0}, "position"),
-            ):
-                for agent in agents:
-                    if calibration and agent != "ibvs":  # the only agent that reads it
-                        continue
-                    runs.append(
-                        Run(
-                            "robustness",
-                            env_id,
-                            {**base, **extra, **kwargs},
-                            agent,
-                            kind,
-                            condition=name,
-                            max_episode_steps=90 if quick else steps[kind],
-                        )
-                    )
-    speed_agents = [a for a in SPEED_AGENTS if a in agents]
-    if "speed" in tasks:
-        for n_p in (1.0, 4.0) if quick else (0.5, 1.0, 2.0, 3.0, 4.0, 6.0):
-            for agent in speed_agents:
-                runs.append(
-                    Run(
-                        "speed",
-                        "uvs_gym/PA10Trajectory-v0",
-                        {**base, "trajectory": "circle", "n_p": n_p},
-                        agent,
-                        "trajectory",
-                        condition=f"v_mid {30 * n_p:g} px/s",
-                        key="circle",
-                    )
-                )
-    idle = [t for t in tasks if not any(r.task == t for r in runs)]
-    if idle:
-        takes = {t: sorted({r.agent for r in build_plan((t,), AGENT_NAMES)}) for t in idle}
-        raise ValueError(
-            f"no agent of {list(agents)} runs task(s) {idle}; "
-            + "; ".join(f"{t} runs {', '.join(a)}" for t, a in takes.items())
-        )
-    return runs
+    (default: square, circle, sine; quick: circle); the speed sweep keeps the circle."""
+    return plan.runs(tasks, agents, features, quick, references)

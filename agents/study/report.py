@@ -347,15 +347,78 @@ SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
 )
 
 
+def _setting(row: Row, varying: list[str]) -> str:
+    """The env kwargs that tell a row from the others of its task (a reference by name)."""
+    named = {**row["env_kwargs"], "trajectory": _reference(row)} if row.get("reference") else {}
+    values = {**row["env_kwargs"], **named}
+    return ", ".join(f"{k}={values[k]}" for k in varying if k in values) or "-"
+
+
+def task_table(rows: list[Row], task: str) -> str:
+    """A task of a user's plan, with no table of its own: one line per (env, setting: the
+    env kwargs that vary within a condition, condition, agent), the statistics of its
+    episode kind, and the thesis column."""
+    mine = _rows(rows, task, None)
+    keys = dict.fromkeys(k for r in mine for k in r["env_kwargs"])
+    conditions = {r["condition"] for r in mine}
+
+    def varies(k: str) -> bool:  # within one condition (the condition column names the rest)
+        return any(
+            len({repr(r["env_kwargs"].get(k)) for r in mine if r["condition"] == c}) > 1
+            for c in conditions
+        )
+
+    varying = [k for k in keys if varies(k)]
+    positioning = any(r["kind"] == "position" or r["settling_time_s"] is not None for r in mine)
+    lines = [
+        [
+            r["env_id"],
+            *([_setting(r, varying)] if varying else []),
+            r["condition"],
+            r["agent"],
+            _ok(r),
+            _cell(r, "final_true_error_px"),
+            _f(r["final_true_error_p95_px"]),
+            _cell(r, "accuracy_px"),
+            _cell(r, "precision_px"),
+            *([_cell(r, "settling_time_s")] if positioning else []),
+            _thesis(r, "accuracy"),
+        ]
+        for r in mine
+    ]
+    header = ["env", *(["setting"] if varying else []), "condition", "agent", "success"]
+    header += ["final px (median)"]
+    header += ["p95 final px", "acc px", "prec px"]
+    header += ["t_s s", "thesis acc"] if positioning else ["thesis acc"]
+    return _table(header, lines)
+
+
+def check_one_plan(rows: list[Row]) -> None:
+    """ValueError when ``rows`` come from different plan files (their ``plan`` hashes)."""
+    plans = sorted({r["plan"] for r in rows if r.get("plan")})
+    if len(plans) > 1:
+        short = ", ".join(p[:12] for p in plans)
+        raise ValueError(
+            f"the rows come from {len(plans)} different plans ({short}); "
+            "report each plan's rows apart"
+        )
+
+
 def tables(rows: list[Row]) -> list[tuple[str, str]]:
-    """(title, Markdown table) for every section with rows."""
-    present = {r["task"] for r in rows}
-    return [(title, make(rows)) for task, title, make in SECTIONS if task in present]
+    """(title, Markdown table) for every section with rows: the study's own tasks, then
+    each other task of the plan in its order. ValueError for rows of different plans."""
+    check_one_plan(rows)
+    present = list(dict.fromkeys(r["task"] for r in rows))
+    known = [task for task, _, _ in SECTIONS]
+    out = [(title, make(rows)) for task, title, make in SECTIONS if task in present]
+    return out + [(task, task_table(rows, task)) for task in present if task not in known]
 
 
 def realism(meta: dict[str, Any]) -> str:
     """The header's realism profile, as the run's ``meta`` says it ran."""
-    if meta["features"] == "model":
+    if meta["features"] is None:
+        features = "each env's features as the plan's env kwargs set them"
+    elif meta["features"] == "model":
         features = (
             "model features (the simulated points projected through the true camera, plus "
             f"Gaussian pixel noise of std {meta['noise_px']:g} px, clipped to the sensor)"
@@ -385,12 +448,18 @@ def quick_note(meta: dict[str, Any]) -> str:
     )
 
 
+def plan_note(plan: dict[str, str]) -> str:
+    """Which plan file the rows come from."""
+    return f"Plan: {plan['name']} (`{plan['path']}`, SHA-256 {plan['sha256'][:12]})."
+
+
 def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str]]) -> str:
     """The whole report: the realism profile, every table, the findings and the figures."""
     lines = [
         "# uvs_gym agent comparison" + (" (quick run)" if meta["quick"] else ""),
         "",
         *([quick_note(meta), ""] if meta["quick"] else []),
+        *([plan_note(meta["plan"]), ""] if meta.get("plan") else []),
         realism(meta),
         "",
         "Accuracy and precision are the mean and standard deviation of the true error norm "

@@ -151,6 +151,8 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
             for k, v in run.env_kwargs.items()
         },
         "agent": run.agent,
+        "kind": run.kind,
+        "plan": run.plan,  # the SHA-256 of the plan file the run came from
         "condition": run.condition,
         "reference": run.reference,  # the trajectory tables' reference, by name
         "seeds": [ep.seed for ep in episodes],
