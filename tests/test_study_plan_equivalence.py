@@ -46,6 +46,14 @@ CASES: dict[str, dict[str, Any]] = {
         "references": ("circle", TRIANGLE),
     },
     "quick references": {"references": (TRIANGLE,), "quick": True},
+    "recognition": {
+        "tasks": ("recognition", "shape-align"),
+        "agents": ("ibvs", "sb3", "rls-gauss-newton"),
+        "features": "pixels",
+    },
+    "quick recognition": {"tasks": ("recognition",), "features": "pixels", "quick": True},
+    "six dof": {"tasks": ("shape-align-6d", "micro-position"), "agents": ("rls-optimal", "ibvs")},
+    "quick six dof": {"tasks": ("shape-align-6d",), "quick": True},
 }
 
 
