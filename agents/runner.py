@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import Agent
+from uvs_gym.profile import servoing_profile
 
 FloatArray = NDArray[np.float64]
 
@@ -34,6 +35,7 @@ class Episode:
     valid: NDArray[np.bool_]  # (T,) features_valid
     on_trajectory: NDArray[np.bool_] | None  # (T,) for trajectory tasks
     jacobian_error: FloatArray | None  # (T,) ||J_est - J|| / ||J|| for estimating agents
+    s_true: FloatArray | None = None  # (T, m) the true features each observation shows (NaN: lost)
     terminated: bool = False
     truncated: bool = False
     features_lost: bool = False
@@ -59,6 +61,12 @@ def _estimate(agent: Agent) -> FloatArray | None:
         return None
 
 
+def _delayed(frames: list[FloatArray], latency: int) -> FloatArray:
+    """``frames`` as observations ``latency`` frames late show them (the reset's at first)."""
+    out = np.array(frames, dtype=float)
+    return np.concatenate([out[:1].repeat(min(latency, len(out)), 0), out[: len(out) - latency]])
+
+
 def run_episode(
     env: gym.Env,
     agent: Agent,
@@ -67,13 +75,17 @@ def run_episode(
     options: dict[str, Any] | None = None,
     max_steps: int | None = None,
     jacobian_error: bool = False,
+    true_features: bool = False,
 ) -> Episode:
     """Run one episode; an exception inside it is recorded in ``Episode.failed``, not raised.
 
     ``jacobian_error``: also record the relative Frobenius error of the agent's Jacobian
     estimate against ``env.unwrapped.true_jacobian()`` at every step (model-free agents).
+    ``true_features``: also record ``env.unwrapped.true_features()`` as each observation shows
+    them, ``latency_frames`` late (``Episode.s_true``; in pixel mode: did the vision find the
+    right features?).
     """
-    rows: dict[str, list[Any]] = {k: [] for k in ("t", "s", "g", "q", "e", "m", "v", "o", "j")}
+    rows: dict[str, list[Any]] = {k: [] for k in "tsgqemvojx"}
     actions: list[FloatArray] = []
     record = {"terminated": False, "truncated": False, "lost": False, "ok": False}
     failed = None
@@ -89,6 +101,9 @@ def run_episode(
         rows["o"].append(info.get("on_trajectory", False))
         record["lost"] = bool(info["features_lost"])
         record["ok"] = bool(info["is_success"])
+        if true_features:
+            truth = env.unwrapped.true_features()  # type: ignore[attr-defined]
+            rows["x"].append(np.full(len(obs["achieved_goal"]), np.nan) if truth is None else truth)
         if jacobian_error:
             estimate = _estimate(agent)
             truth = env.unwrapped.true_jacobian()  # type: ignore[attr-defined]
@@ -125,6 +140,7 @@ def run_episode(
         valid=np.array(rows["v"], dtype=bool),
         on_trajectory=np.array(rows["o"], dtype=bool) if any(rows["o"]) else None,
         jacobian_error=np.array(rows["j"], dtype=float) if jacobian_error else None,
+        s_true=_delayed(rows["x"], servoing_profile(env).latency_frames) if true_features else None,
         terminated=bool(record["terminated"]),
         truncated=bool(record["truncated"]),
         features_lost=bool(record["lost"]),

@@ -38,7 +38,13 @@ from agents.factory import AGENT_NAMES, STUDY_AGENTS
 from agents.jsonio import dumps
 from agents.study.execute import cannot_run, run_all
 from agents.study.figures import all_figures
-from agents.study.plan import TASKS, build_plan, check_references, parse_reference
+from agents.study.plan import (
+    TASKS,
+    build_plan,
+    check_references,
+    default_tasks,
+    parse_reference,
+)
 from agents.study.report import markdown, tables
 from agents.study.summary import summarize
 from uvs_gym.envs.base import ServoEnv
@@ -64,9 +70,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--tasks",
         nargs="+",
-        default=list(TASKS),
         metavar="TASK",
-        help=f"tasks, from {', '.join(TASKS)}",
+        help=f"tasks, from {', '.join(TASKS)} (default: all; recognition in pixel mode only)",
     )
     parser.add_argument("--features", choices=("model", "pixels"), default="model")
     parser.add_argument(
@@ -86,6 +91,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     add_ray_option(parser, "each (task, agent, seed, condition) episode")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
+    args.tasks = args.tasks or list(default_tasks(args.features))
     for name, given, valid in (("agent", args.agents, AGENT_NAMES), ("task", args.tasks, TASKS)):
         bad = [g for g in given if g not in valid]
         if bad:

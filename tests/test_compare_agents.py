@@ -152,7 +152,7 @@ def test_the_learned_baseline_runs_in_every_row_of_the_study() -> None:
     calibration only IBVS reads; a model is shipped for every registered ID."""
     import uvs_gym
     from agents.sb3 import shipped_env_ids
-    from agents.study.plan import TASKS, build_plan
+    from agents.study.plan import build_plan, default_tasks
 
     def key(run: object) -> str:
         return repr((run.task, run.env_id, sorted(run.env_kwargs.items()), run.condition))  # type: ignore[attr-defined]
@@ -160,7 +160,7 @@ def test_the_learned_baseline_runs_in_every_row_of_the_study() -> None:
     runs = build_plan()
     rows = {key(r) for r in runs if "calibration_error" not in r.env_kwargs}
     assert rows == {key(r) for r in runs if r.agent == "sb3"}
-    assert {r.task for r in runs if r.agent == "sb3"} == set(TASKS)
+    assert {r.task for r in runs if r.agent == "sb3"} == set(default_tasks("model"))
     # every ID but the 6-DOF one (no model trained for it yet: agents.make("sb3") says so)
     assert shipped_env_ids() == [i for i in uvs_gym.ENV_IDS if i != "uvs_gym/PA10ShapeAlign6D-v0"]
 
@@ -172,7 +172,7 @@ def test_every_figure_labels_its_axes_and_names_agents_and_seeds(
     assert {"shape_align.png", "micro_steps.png", "ellipses.png", "jacobian_error.png"} <= set(
         drawn
     )
-    assert "speed.png" in drawn
+    assert {"speed.png", "camera_bump.png"} <= set(drawn)
     for name, panels in drawn.items():
         for xlabel, ylabel, legend, artists in panels:
             assert "(" in xlabel and "(" in ylabel, (name, xlabel, ylabel)  # with units

@@ -58,7 +58,13 @@ def run_job(job: Job) -> tuple[int, Episode]:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     try:
         agent = make(run.agent, env, **run.agent_params)
-        return index, run_episode(env, agent, seed, jacobian_error=hasattr(agent, "estimator"))
+        return index, run_episode(
+            env,
+            agent,
+            seed,
+            jacobian_error=hasattr(agent, "estimator"),
+            true_features="distractors" in run.env_kwargs,  # recognition among look-alikes
+        )
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     finally:

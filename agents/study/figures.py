@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
+import cv2
 import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
@@ -21,6 +23,7 @@ import uvs_gym  # registers the ids
 from agents.factory import make
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
+from uvs_gym.vision import shape_contours
 
 gym.register_envs(uvs_gym)
 
@@ -53,6 +56,14 @@ def _references(results: Results, task: str) -> list[str]:
     thesis's square, circle, sine, or those given with ``--reference``)."""
     names = [r.reference for r, _ in results if r.task == task and r.condition == "default"]
     return list(dict.fromkeys(n for n in names if n is not None))
+
+
+def _kwargs(run: Run) -> dict[str, Any]:
+    """The run's env arguments, with its episode length."""
+    kwargs = dict(run.env_kwargs)
+    if run.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = run.max_episode_steps
+    return kwargs
 
 
 def _legend(ax: plt.Axes) -> None:
@@ -109,21 +120,24 @@ def _image_plane(ax: plt.Axes, ep: Episode, width: int, height: int, title: str)
     ax.set_ylabel("y (px)")
 
 
-def _align_runs(results: Results) -> list[tuple[Run, Episode]]:
-    """The first-seed shape-alignment episodes of IBVS (thesis 5.1.1 A) and RLS (B)."""
-    found = [_first(results, task="shape-align", agent=a) for a in ("ibvs", "rls-gauss-newton")]
+def _align_runs(results: Results, task: str = "shape-align") -> list[tuple[Run, Episode]]:
+    """The first-seed alignment episodes of IBVS (thesis 5.1.1 A) and RLS (B)."""
+    found = [_first(results, task=task, agent=a) for a in ("ibvs", "rls-gauss-newton")]
     return [f[0] for f in found if f]
 
 
-def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
-    """Figs. 5.4-5.5 and 5.8-5.9: feature trajectories, per-feature errors, error norms."""
-    runs = _align_runs(results)
+def _alignment(
+    results: Results, out: Path, figures: list[Figure], task: str, name: str, caption: str
+) -> None:
+    """An alignment task's feature paths in the image, errors per feature and error norm."""
+    runs = _align_runs(results, task)
     if not runs:
         return
     fig, axes = plt.subplots(3, len(runs), figsize=(5 * len(runs), 10), squeeze=False)
     for col, (run, ep) in enumerate(runs):
         who = f"{run.agent}, seed {ep.seed}"
-        _image_plane(axes[0, col], ep, 320, 240, f"{who}: bitangent midpoints s to s*")
+        what = "tangent points" if ep.s.shape[1] > 6 else "bitangent midpoints"
+        _image_plane(axes[0, col], ep, 320, 240, f"{who}: {what} s to s*")
         error = ep.s - ep.s_star
         for k in range(error.shape[1] // 2):
             for axis, style in ((0, "-"), (1, "--")):
@@ -133,20 +147,112 @@ def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
         axes[1, col].set_ylabel("s - s* (px)")
         axes[1, col].set_title(f"{who}: alignment errors per feature", fontsize=9)
         axes[1, col].legend(fontsize=6, ncol=3)
-        error_norm = np.maximum(ep.true_error_px, 1e-3)
-        axes[2, col].semilogy(ep.time_s, error_norm, label="true ||s - s*||")
-        axes[2, col].axhline(1.0, color="k", ls=":", lw=0.8, label="1 px (success)")
-        axes[2, col].set_title(f"{who}: error norm", fontsize=9)
-        axes[2, col].set_xlabel("t (s)")
-        axes[2, col].set_ylabel("true error norm (px)")
-        axes[2, col].legend(fontsize=7)
+        _error_norm(axes[2, col], ep, f"{who}: error norm")
+    _save(fig, out, name, caption, figures, [(run.agent, ep.seed) for run, ep in runs])
+
+
+def _error_norm(ax: plt.Axes, ep: Episode, title: str, label: str = "true ||s - s*||") -> None:
+    """The true error norm on a log scale, with the 1 px success line."""
+    ax.semilogy(ep.time_s, np.maximum(ep.true_error_px, 1e-3), lw=1, label=label)
+    ax.axhline(1.0, color="k", ls=":", lw=0.8, label=None if ax.lines[1:] else "1 px (success)")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("true error norm (px)")
+    ax.legend(fontsize=7)
+
+
+def shape_align(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Figs. 5.4-5.5 and 5.8-5.9: feature trajectories, per-feature errors, error norms."""
+    _alignment(
+        results,
+        out,
+        figures,
+        "shape-align",
+        "shape_align.png",
+        "Shape alignment: features, errors per feature and error norm (Figs. 5.4-5.5, 5.8-5.9)",
+    )
+
+
+def shape_align_6d(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Beyond the thesis: the six tangent points' paths in the image as the plate is aligned in
+    six degrees of freedom (perspective bends them), errors per feature and error norm."""
+    _alignment(
+        results,
+        out,
+        figures,
+        "shape-align-6d",
+        "shape_align_6d.png",
+        "Six-DOF shape alignment: tangent points in the image, errors per point and error norm",
+    )
+
+
+def camera_bump(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Beyond the thesis: each agent's true error around the camera bump (calibration stale)."""
+    runs = [
+        (r, eps[0]) for r, eps in results if r.task == "camera-bump" and eps and not eps[0].failed
+    ]
+    if not runs:
+        return
+    time_s = float(runs[0][0].env_kwargs["camera_bump"][0])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for run, ep in runs:
+        _error_norm(ax, ep, "PA10 camera bumped mid-alignment", label=run.agent)
+    ax.axvline(time_s, color="tab:red", lw=0.8, label=f"bump at {time_s:g} s")
+    ax.legend(fontsize=7)
     _save(
         fig,
         out,
-        "shape_align.png",
-        "Shape alignment: features, errors per feature and error norm (Figs. 5.4-5.5, 5.8-5.9)",
+        "camera_bump.png",
+        "Camera bump: true error against time; the calibration handed to agents is not updated",
         figures,
         [(run.agent, ep.seed) for run, ep in runs],
+    )
+
+
+def recognition(results: Results, out: Path, figures: list[Figure]) -> None:
+    """Beyond the thesis: the sensor image with the most look-alikes at the start and at the
+    end, every dark blob's outline, and the one whose tangent points the vision reported (the
+    recognised plate). The episode is run again from its seed to render it."""
+    found = [(r, e) for r, e in _first(results, task="recognition") if r.env_kwargs["distractors"]]
+    if not found:
+        return
+    run, ep = max(found, key=lambda pair: pair[0].env_kwargs["distractors"])
+    env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **_kwargs(run))
+    env.reset(seed=ep.seed)
+    start = env.render()
+    again = run_episode(env, make(run.agent, env, **run.agent_params), ep.seed)
+    end = env.render()
+    env.close()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, image, k, label in ((axes[0], start, 0, "initial"), (axes[1], end, -1, "final")):
+        ax.imshow(image)
+        seen = again.s[k].reshape(-1, 2)
+        for contour in shape_contours(np.asarray(image)):
+            closed = np.vstack([contour, contour[:1]])
+            inside = cv2.pointPolygonTest(contour.astype(np.float32), seen.mean(0), False) > 0
+            style = (
+                ("-", "tab:red", "recognised plate")
+                if inside
+                else ("--", "tab:orange", "look-alike")
+            )
+            ax.plot(*closed.T, style[0], color=style[1], lw=1.2, label=style[2])
+        ax.plot(*seen.T, "o", mfc="none", mec="tab:red", label="s")
+        ax.plot(again.s_star[k, 0::2], again.s_star[k, 1::2], "x", color="tab:cyan", label="s*")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles, strict=True))
+        ax.legend(unique.values(), unique.keys(), fontsize=7, loc="lower right")
+        who = f"{run.agent}, seed {ep.seed}"
+        ax.set_title(f"{who}: {label} image, {run.condition}", fontsize=9)
+        ax.set_xlabel("x (px)")
+        ax.set_ylabel("y (px)")
+    _save(
+        fig,
+        out,
+        "recognition.png",
+        "Recognition among look-alikes: the sensor image, the dark blobs and the plate the vision "
+        "recognised by its canonical curve",
+        figures,
+        [(run.agent, ep.seed)],
     )
 
 
@@ -199,10 +305,7 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
         return
     fig, axes = plt.subplots(len(runs), 2, figsize=(9, 3.6 * len(runs)), squeeze=False)
     for row, (run, ep) in enumerate(runs):
-        kwargs = dict(run.env_kwargs)
-        if run.max_episode_steps is not None:
-            kwargs["max_episode_steps"] = run.max_episode_steps
-        env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **kwargs)
+        env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **_kwargs(run))
         env.reset(seed=ep.seed)
         start = env.render()
         again = run_episode(env, make(run.agent, env, **run.agent_params), ep.seed)
@@ -442,6 +545,9 @@ def all_figures(results: Results, out: Path) -> list[Figure]:
         camera_images,
         shape_align,
         shape_align_controls,
+        shape_align_6d,
+        camera_bump,
+        recognition,
         lambda r, o, f: _trajectories(
             r,
             o,

@@ -18,9 +18,11 @@ TASKS = (
     "micro-trajectory",  # Tables 5.5-5.6
     "zoom-change",  # beyond the thesis: 1X -> 4X during the episode
     "camera-bump",  # beyond the thesis: the PA10's camera knocked 10 deg, 2 cm mid-episode
+    "recognition",  # beyond the thesis: the plate recognised among 0, 2 and 4 look-alikes
     "robustness",  # noise, dropouts, latency, calibration error
     "speed",  # PA10 circle accuracy against the target speed n_p x fps
 )
+PIXEL_TASKS = ("recognition",)  # what they measure needs the vision pipeline
 PATHS = ("square", "circle", "sine")
 TRAJECTORY_TABLES = {  # the trajectory tasks whose references can be chosen
     "pa10-trajectory": "uvs_gym/PA10Trajectory-v0",
@@ -33,6 +35,13 @@ ZOOM_CHANGE_S = 0.6  # during the step response, while the error is still large
 ALIGN_STEPS = 600  # 20 s: IBVS at the thesis's Lambda = 0.3/s needs about 16 s
 CAMERA_BUMP = (8.0, 10.0, 0.02)  # at 8 s (aligned by then) a 10 deg turn and a 2 cm shift
 SPEED_AGENTS = ("rls-gauss-newton", "sb3")  # the speed sweep's agents (of those asked for)
+DISTRACTORS = (0, 2, 4)  # look-alikes in view on the recognition rows
+RECOGNITION_AGENTS = ("rls-gauss-newton", "ibvs")  # the recognition rows' agents (ditto)
+
+
+def default_tasks(features: str) -> tuple[str, ...]:
+    """The study's tasks in a feature mode: every task, the pixel-only ones in pixel mode."""
+    return tuple(t for t in TASKS if features == "pixels" or t not in PIXEL_TASKS)
 
 
 @dataclass
@@ -110,7 +119,7 @@ def check_references(references: Sequence[Reference], tasks: Sequence[str]) -> N
 
 
 def build_plan(
-    tasks: tuple[str, ...] = TASKS,
+    tasks: tuple[str, ...] | None = None,
     agents: tuple[str, ...] = STUDY_AGENTS,
     features: str = "model",
     quick: bool = False,
@@ -121,7 +130,9 @@ def build_plan(
     ``agents`` that has a thesis-literal variant (``THESIS_VARIANTS``) runs beside it.
     ``references`` (from :func:`parse_reference`) replace the trajectory tables' references
     (default: square, circle, sine; quick: circle); the speed sweep keeps the circle.
-    ValueError for an unknown name, or a task that none of ``agents`` runs (an empty plan)."""
+    ``tasks`` default to :func:`default_tasks`. ValueError for an unknown name, a pixel-only
+    task in model mode, or a task that none of ``agents`` runs (an empty plan)."""
+    tasks = default_tasks(features) if tasks is None else tasks
     if not tasks or not agents:
         raise ValueError(f"the plan needs a task and an agent, got tasks={tasks}, agents={agents}")
     bad = [t for t in tasks if t not in TASKS]
@@ -130,6 +141,9 @@ def build_plan(
     bad = [a for a in agents if a not in AGENT_NAMES]
     if bad:
         raise ValueError(f"unknown agent(s) {bad}; valid: {list(AGENT_NAMES)}")
+    bad = [t for t in tasks if t in PIXEL_TASKS and features != "pixels"]
+    if bad:
+        raise ValueError(f"task(s) {bad} measure the vision pipeline: run them in pixel mode")
     if references is None:
         paths: Sequence[Reference] = [(p, p) for p in (("circle",) if quick else PATHS)]
     else:
@@ -205,6 +219,28 @@ def build_plan(
             condition=f"camera turned {turn:g} deg, shifted {100 * shift:g} cm at {time_s:g} s",
             max_episode_steps=ALIGN_STEPS,
         )
+    if "shape-align-6d" in tasks:
+        add(
+            "shape-align-6d",
+            "uvs_gym/PA10ShapeAlign6D-v0",
+            {},
+            "align",
+            max_episode_steps=90 if quick else ALIGN_STEPS,
+        )
+    if "recognition" in tasks:
+        for n in DISTRACTORS[:2] if quick else DISTRACTORS:
+            for agent in (a for a in RECOGNITION_AGENTS if a in agents):
+                runs.append(
+                    Run(
+                        "recognition",
+                        "uvs_gym/PA10ShapeAlign-v0",
+                        {**base, "distractors": n},
+                        agent,
+                        "align",
+                        condition=f"{n} look-alikes",
+                        max_episode_steps=90 if quick else ALIGN_STEPS,
+                    )
+                )
     if "robustness" in tasks:
         conditions = CONDITIONS[1:3] if quick else CONDITIONS
         steps: dict[str, int | None] = {"align": ALIGN_STEPS, "position": None}
@@ -245,7 +281,9 @@ def build_plan(
                 )
     idle = [t for t in tasks if not any(r.task == t for r in runs)]
     if idle:
-        takes = {t: sorted({r.agent for r in build_plan((t,), AGENT_NAMES)}) for t in idle}
+        takes = {
+            t: sorted({r.agent for r in build_plan((t,), AGENT_NAMES, features)}) for t in idle
+        }
         raise ValueError(
             f"no agent of {list(agents)} runs task(s) {idle}; "
             + "; ".join(f"{t} runs {', '.join(a)}" for t, a in takes.items())

@@ -56,7 +56,8 @@ def _ok(row: Row) -> str:
     return text + (" (failed)" if row["failures"] else "")
 
 
-def shape_align_table(rows: list[Row]) -> str:
+def _align_table(rows: list[Row], task: str, thesis: bool) -> str:
+    """Final error, last-second accuracy and success of an alignment task's rows."""
     lines = [
         [
             r["agent"],
@@ -65,19 +66,50 @@ def shape_align_table(rows: list[Row]) -> str:
             _f(r["final_true_error_m"], 2, 1e3),
             _cell(r, "accuracy_px"),
             _ok(r),
-            _thesis(r, "accuracy"),
         ]
-        for r in _rows(rows, "shape-align")
+        + ([_thesis(r, "accuracy")] if thesis else [])
+        for r in _rows(rows, task)
+    ]
+    header = [
+        "agent",
+        "final error px (median)",
+        "p95 px",
+        "final error mm",
+        "last-second accuracy px",
+        "success",
+    ]
+    return _table(header + (["thesis final error px"] if thesis else []), lines)
+
+
+def shape_align_table(rows: list[Row]) -> str:
+    return _align_table(rows, "shape-align", thesis=True)
+
+
+def shape_align_6d_table(rows: list[Row]) -> str:
+    return _align_table(rows, "shape-align-6d", thesis=False)
+
+
+def recognition_table(rows: list[Row]) -> str:
+    """Alignment among look-alikes, and how often the vision took the tool plate's features."""
+    lines = [
+        [
+            r["condition"],
+            r["agent"],
+            _cell(r, "right_features_rate", 1, 100),
+            _ok(r),
+            _cell(r, "final_true_error_px"),
+            _f(r["final_true_error_p95_px"]),
+        ]
+        for r in _rows(rows, "recognition", None)
     ]
     return _table(
         [
+            "look-alikes in view",
             "agent",
-            "final error px (median)",
-            "p95 px",
-            "final error mm",
-            "last-second accuracy px",
+            "frames with the right plate %",
             "success",
-            "thesis final error px",
+            "final px (median)",
+            "final px (p95)",
         ],
         lines,
     )
@@ -341,6 +373,18 @@ SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
         "PA10 camera bumped 10 deg, 2 cm mid-alignment, calibration not updated (beyond the "
         "thesis)",
         camera_bump_table,
+    ),
+    (
+        "shape-align-6d",
+        "Shape alignment in six degrees of freedom, tilted up to 25 deg and turned up to 90 deg "
+        "(beyond the thesis)",
+        shape_align_6d_table,
+    ),
+    (
+        "recognition",
+        "Shape alignment among look-alike plates, recognised by their canonical curves (beyond "
+        "the thesis)",
+        recognition_table,
     ),
     ("robustness", "Robustness (beyond the thesis)", robustness_table),
     ("speed", "PA10 circle: accuracy against target speed v_mid = n_p x 30 Hz", speed_table),

@@ -9,6 +9,9 @@ Per episode, by task kind (thesis 5.1-5.2 definitions, ``uvs_gym.metrics``):
   (probing included; the probing time, the leading frames without a Jacobian estimate, is
   reported apart); accuracy and precision of the true error after settling (over the last
   second if it never settles); success = settled and final error below 1 px;
+- where the episode recorded the true features (pixel-mode recognition among look-alikes):
+  the fraction of valid frames whose observed features are within ``RIGHT_PX`` rms of the
+  true ones, i.e. the vision picked the tool plate and ordered its points right;
 - trajectory: accuracy and precision of the tracking error over the lap's frames; success =
   the lap completed with the feature in view.
 
@@ -29,6 +32,7 @@ from agents.study.thesis import thesis_entry
 from uvs_gym.metrics import accuracy_precision, settling_time
 
 SUCCESS_PX = 1.0
+RIGHT_PX = 3.0  # a frame's features are the right ones within this rms of the true ones
 # per-seed values kept in each row (besides success and the final error), for intervals
 PER_SEED = (
     "accuracy_px",
@@ -37,6 +41,7 @@ PER_SEED = (
     "precision_m",
     "settling_time_s",
     "probing_time_s",
+    "right_features_rate",
 )
 
 
@@ -82,7 +87,20 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
         "settling_time_s": settle,
         "final_true_error_px": float(e[-1]),
         "final_true_error_m": float(ep.error_m[-1]),
+        "right_features_rate": _right_features_rate(ep),
     }
+
+
+def _right_features_rate(ep: Episode) -> float | None:
+    """The fraction of valid frames whose features are within RIGHT_PX rms of the true ones
+    (None unless the episode recorded them)."""
+    if ep.s_true is None:
+        return None
+    frames = ep.valid & np.isfinite(ep.s_true).all(axis=1)
+    if not frames.any():
+        return 0.0
+    rms = np.sqrt(np.mean((ep.s[frames] - ep.s_true[frames]) ** 2, axis=1))
+    return float(np.mean(rms < RIGHT_PX))
 
 
 def _probing_time(ep: Episode) -> float | None:
@@ -169,6 +187,7 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         "final_true_error_m": _median([p.get("final_true_error_m") for p in per]),
         "failures": [p["failed"] for p in per if p.get("failed")],
         "probing_time_s": _median([p.get("probing_time_s") for p in per]),
+        "right_features_rate": _mean([p.get("right_features_rate") for p in per]),
         "per_seed": {  # in the order of "seeds", for intervals and paired comparisons
             "success": [bool(p["success"]) for p in per],
             "final_true_error_px": finals,

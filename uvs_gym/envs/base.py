@@ -478,6 +478,13 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         if self._window is not None:
             self._window.show(self.view(self.render_camera, self.render_overlay))
 
+    def true_features(self) -> FloatArray | None:
+        """The noise-free features of the current state, projected through the true camera
+        (an oracle, like ``info["true_error_px"]``); None when they are out of view."""
+        self._kinematics()
+        true = self.task.true_features(self.data)
+        return None if true is None else true.copy()
+
     def true_jacobian(self) -> FloatArray:
         """The true composite Jacobian ds/dq at the current state (an oracle, eq. 3.4)."""
         self._kinematics()
