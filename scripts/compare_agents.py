@@ -75,7 +75,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--tasks",
         nargs="+",
         metavar="TASK",
-        help=f"tasks of the plan (default: all; the default study's: {', '.join(TASKS)})",
+        help=f"tasks of the plan (default: all but those it marks optional, and those it runs in "
+        f"pixel mode only unless --features pixels; the default study's: {', '.join(TASKS)})",
     )
     parser.add_argument(
         "--features",
@@ -104,7 +105,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     except PlanError as error:
         parser.error(str(error))
     plan = args.plan
-    args.tasks = args.tasks or list(plan.tasks)
+    args.tasks = args.tasks or list(plan.default_tasks(args.features))
     args.agents = args.agents or list(plan.agents)
     bad = [t for t in args.tasks if t not in plan.tasks]
     if bad:

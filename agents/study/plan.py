@@ -92,6 +92,8 @@ RUN_KEYS = ENV_KEYS | {
     "conditions",
     "thesis_key",
     "quick",
+    "pixels_only",
+    "optional",
 }
 CONDITION_KEYS = frozenset({"name", "env_kwargs", "only_agents"})
 QUICK_KEYS = frozenset({"max_episode_steps", "env_kwargs", "references", "conditions", "vary"})
@@ -155,6 +157,8 @@ class _RunSpec:
     thesis_key: list[str]
     quick: dict[str, Any]
     origin: str
+    pixels_only: bool  # it measures the vision pipeline: features = "pixels" only
+    optional: bool  # not among the default tasks: run when asked for by name
 
 
 @dataclass
@@ -176,6 +180,23 @@ class Plan:
     def tasks(self) -> tuple[str, ...]:
         """The plan's tasks, in file order."""
         return tuple(dict.fromkeys(spec.task for spec in self.specs))
+
+    def default_tasks(self, features: str | None = None) -> tuple[str, ...]:
+        """The tasks that run when none are named: all but the optional ones, and those that
+        run in pixel mode only unless ``features`` (None: the plan's) is ``"pixels"``."""
+        return tuple(
+            dict.fromkeys(
+                spec.task
+                for spec in self.specs
+                if not spec.optional
+                and (not spec.pixels_only or self._features(spec, features) == "pixels")
+            )
+        )
+
+    def _features(self, spec: _RunSpec, features: str | None) -> Any:
+        """The ``features`` env kwarg of a run's first env (``features`` where it has one)."""
+        given = {**self.env_kwargs, **spec.envs[0].env_kwargs}.get("features")
+        return features if features is not None and given is not None else given
 
     @property
     def reference_tasks(self) -> dict[str, list[str]]:
@@ -207,7 +228,7 @@ class Plan:
         the runs whose env kwargs have one, each run's ``quick`` values, and ``references``
         (:func:`parse_reference`) in place of the runs' references. ValueError for an unknown
         task or agent, or a task none of ``agents`` runs."""
-        chosen = self.tasks if tasks is None else tuple(tasks)
+        chosen = self.default_tasks(features) if tasks is None else tuple(tasks)
         if not chosen or (agents is not None and not agents):
             raise ValueError(
                 f"the plan needs a task and an agent, got tasks={tuple(chosen)}, agents={agents}"
@@ -220,6 +241,18 @@ class Plan:
             raise ValueError(
                 f"unknown agent(s) {bad}; valid: {[*agent_names(), *self.defined]}, or "
                 "module:callable"
+            )
+        bad = [
+            spec.task
+            for spec in self.specs
+            if spec.task in chosen
+            and spec.pixels_only
+            and self._features(spec, features) != "pixels"
+        ]
+        if bad:
+            raise ValueError(
+                f"task(s) {list(dict.fromkeys(bad))} measure the vision pipeline: run them in "
+                "pixel mode"
             )
         if references is not None:
             self.check_references(references, chosen)
@@ -622,14 +655,24 @@ class _Checker:
             thesis_key=thesis_key,
             quick=checked,
             origin=f"{self.src.name}:{self.src.line(index)}",
+            pixels_only=self.typed(spec.get("pixels_only", False), bool, index, "pixels_only"),
+            optional=self.typed(spec.get("optional", False), bool, index, "optional"),
         )
 
 
 # -- the default study -------------------------------------------------------------------------
 
 DEFAULT = load_plan()
-TASKS: tuple[str, ...] = DEFAULT.tasks
+TASKS: tuple[str, ...] = DEFAULT.default_tasks("pixels")  # all but the optional ones
 TRAJECTORY_TABLES = {task: ids[0] for task, ids in DEFAULT.reference_tasks.items()}
+_RECOGNITION = next(spec for spec in DEFAULT.specs if spec.task == "recognition")
+DISTRACTORS = tuple(c[1]["distractors"] for c in _RECOGNITION.conditions or [])
+RECOGNITION_AGENTS = tuple(_RECOGNITION.only_agents or ())
+
+
+def default_tasks(features: str | None = None, plan: Plan | None = None) -> tuple[str, ...]:
+    """:meth:`Plan.default_tasks` of ``plan`` (default: the default study)."""
+    return (plan or DEFAULT).default_tasks(features)
 
 
 def check_references(
