@@ -165,6 +165,8 @@ def test_a_module_callable_agent_runs_beside_the_baselines(tmp_path: Path) -> No
         assert same[0]["per_seed"] == same[1]["per_seed"]
     report = (tmp_path / "report.md").read_text()
     assert f"| 1X | {spec} |" in report and f"| 4X | {spec} |" in report
+    steps = "### Micropositioning step responses and control signals (Figs. 5.17-5.18)"
+    assert f"{steps}; agents ibvs, {spec}; seed 0" in report  # the figure draws it too
 
 
 def _plan(tmp_path: Path, text: str) -> Path:
@@ -226,6 +228,63 @@ def test_a_bad_plan_is_refused_naming_the_line(
         load_plan(path)
     assert str(error.value).startswith(str(path)) and message in str(error.value)
     assert message in _refused(["--plan", str(path)], capsys, tmp_path)
+
+
+def test_a_plans_own_agents_are_factories_with_parameters(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from agents.study.execute import cannot_run
+
+    own = """
+    [[agent]]
+    name = "rls-slow"
+    factory = "rls-gauss-newton"
+    params = { forgetting = 0.99 }
+    """
+    text = GOOD.replace('["ibvs"]', '["ibvs", "rls-slow"]').replace(
+        "\n\n[[run]]", own + "\n[[run]]"
+    )
+    runs = load_plan(_plan(tmp_path, text)).runs()
+    assert [(r.agent, r.builds, r.agent_params) for r in runs] == [
+        ("ibvs", "ibvs", {}),
+        ("rls-slow", "rls-gauss-newton", {"forgetting": 0.99}),
+    ]
+    assert cannot_run(runs) == []
+    bad = _plan(tmp_path, text.replace("forgetting", "forgeting"))
+    err = _refused(["--plan", str(bad)], capsys, tmp_path)
+    assert (
+        "rls-slow (noise 1 px): ValueError: agent 'rls-gauss-newton' got unknown parameter" in err
+    )
+    again = _plan(tmp_path, text.replace('name = "rls-slow"', 'name = "ibvs"'))
+    with pytest.raises(
+        PlanError, match=r"plan.toml:4: \[\[agent\]\] 1: agent 'ibvs' is defined already"
+    ):
+        load_plan(again)
+
+
+def test_optional_and_pixel_only_runs_are_left_out_of_the_default_tasks(tmp_path: Path) -> None:
+    more = """
+    [[run]]
+    task = "extra"
+    env_id = "uvs_gym/MicroPosition-v0"
+    kind = "position"
+    optional = true
+
+    [[run]]
+    task = "vision"
+    env_id = "uvs_gym/MicroPosition-v0"
+    kind = "position"
+    env_kwargs = { features = "model" }
+    pixels_only = true
+    """
+    plan = load_plan(_plan(tmp_path, GOOD + textwrap.dedent(more)))
+    assert plan.tasks == ("step", "extra", "vision")
+    assert plan.default_tasks() == ("step",)
+    assert plan.default_tasks("pixels") == ("step", "vision")
+    assert [r.task for r in plan.runs(features="pixels")] == ["step", "vision"]
+    assert [r.task for r in plan.runs(["extra"])] == ["extra"]
+    with pytest.raises(ValueError, match=r"\['vision'\] measure the vision pipeline"):
+        plan.runs(["vision"])
 
 
 def test_a_run_of_a_plan_that_cannot_start_names_its_line(
@@ -300,13 +359,20 @@ def test_the_default_plan_is_package_data() -> None:
 EXAMPLES = ROOT / "docs" / "examples"
 
 
-def test_the_worked_example_gives_the_tables_of_its_guide(
-    registry: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+@pytest.fixture
+def examples(registry: dict[str, Any], monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """docs/examples on sys.path; its agent module (which registers "pbvs" when imported)
+    imported afresh, and forgotten after the test."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    sys.modules.pop("pbvs_agent", None)
+    yield
+    sys.modules.pop("pbvs_agent", None)
+
+
+@pytest.mark.usefixtures("examples")
+def test_the_worked_example_gives_the_tables_of_its_guide(tmp_path: Path) -> None:
     """docs/extending.md end to end: its agent (a file outside the package) and its plan,
     run as the guide says; the guide shows the tables the run prints."""
-    monkeypatch.syspath_prepend(str(EXAMPLES))
-    monkeypatch.delitem(sys.modules, "pbvs_agent", raising=False)  # registers on import
     out = tmp_path / "out"
     plan = EXAMPLES / "pbvs_plan.toml"
     argv = ["--plan", str(plan), "--workers", "1", "--out", str(out)]
@@ -323,4 +389,24 @@ def test_the_worked_example_gives_the_tables_of_its_guide(
 
     for title, table in tables(rows):
         assert f"{title}\n{table}\n" in guide, title
-    monkeypatch.delitem(sys.modules, "pbvs_agent", raising=False)
+    report = (out / "report.md").read_text()
+    assert "a plan's conditions vary" in report and "robustness table" not in report
+    caption = "### pa10-trajectory: trajectories and tracking error, pbvs; agent pbvs; seed 0"
+    assert caption in report
+    assert (out / "pa10_trajectory_pbvs.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_an_episode_imports_its_plans_packages_where_it_runs(
+    registry: dict[str, Any], examples: None
+) -> None:
+    """A Ray worker has imported nothing of the plan: the episode imports its packages, which
+    register the agent."""
+    from agents.study.execute import run_job
+
+    plan = load_plan(EXAMPLES / "pbvs_plan.toml")
+    (run,) = [r for r in plan.runs(quick=True) if r.agent == "pbvs" and r.task == "fast-triangle"]
+    assert run.packages == ("pbvs_agent",)
+    registry.clear()  # as in a fresh worker
+    del sys.modules["pbvs_agent"]
+    _, episode = run_job((0, run, 0))
+    assert episode.failed is None and episode.truncated

@@ -1,6 +1,8 @@
 """The agent comparison study of ``scripts/compare_agents.py``: thesis chapter 5, and beyond.
 
-``plan`` says which episodes run, ``thesis`` holds the thesis's numbers (data, with their
-tables), ``summary`` turns episodes into table rows, ``report`` writes the Markdown report,
-the figures and ``summary.json``.
+``plan`` loads and checks plan files (TOML) that say which episodes run (the default study is
+``default_plan.toml``; docs/extending.md), ``execute`` runs them, ``thesis`` holds the
+thesis's numbers (data, with their tables), ``summary`` turns episodes into table rows,
+``report`` writes the Markdown report, ``figures`` the figures, and the script
+``summary.json``.
 """

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -24,6 +25,10 @@ Job = tuple[int, Run, int]  # (run index, run, seed)
 
 
 def _env(run: Run) -> gym.Env[Any, Any]:
+    """The run's env, after its plan's packages (which may register its ID and its agent:
+    a Ray worker has not imported them)."""
+    for module in run.packages:
+        importlib.import_module(module)
     kwargs = dict(run.env_kwargs)
     if run.max_episode_steps is not None:
         kwargs["max_episode_steps"] = run.max_episode_steps

@@ -6,6 +6,7 @@ names the agents and seeds drawn.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ import numpy as np
 from matplotlib.patches import Ellipse
 
 import uvs_gym  # registers the ids
-from agents.factory import make
+from agents.factory import AGENT_NAMES, make
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
 from uvs_gym.vision import shape_contours
@@ -120,9 +121,18 @@ def _image_plane(ax: plt.Axes, ep: Episode, width: int, height: int, title: str)
     ax.set_ylabel("y (px)")
 
 
+def added_agents(results: Results, task: str) -> list[str]:
+    """The agents from outside the project (not in ``AGENT_NAMES``) that ran ``task``, in
+    plan order: the figures draw them beside the thesis's agents."""
+    ran = (run.agent for run, _ in results if run.task == task)
+    return list(dict.fromkeys(a for a in ran if a not in AGENT_NAMES))
+
+
 def _align_runs(results: Results, task: str = "shape-align") -> list[tuple[Run, Episode]]:
-    """The first-seed alignment episodes of IBVS (thesis 5.1.1 A) and RLS (B)."""
-    found = [_first(results, task=task, agent=a) for a in ("ibvs", "rls-gauss-newton")]
+    """The first-seed alignment episodes of IBVS (thesis 5.1.1 A), RLS (B) and of the agents
+    from outside the project."""
+    names = ("ibvs", "rls-gauss-newton", *added_agents(results, task))
+    found = [_first(results, task=task, agent=a) for a in names]
     return [f[0] for f in found if f]
 
 
@@ -365,12 +375,14 @@ def _trajectories(
 
 
 def micro_steps(results: Results, out: Path, figures: list[Figure]) -> None:
-    """Figs. 5.17-5.18: step responses and control signals at 1X and 4X."""
+    """Figs. 5.17-5.18: step responses and control signals at 1X and 4X (the thesis's agents
+    and those from outside the project)."""
+    added = added_agents(results, "micro-position")
     panels = [
         (z, p)
         for z in (1.0, 4.0)
         for p in _first(results, task="micro-position", zoom=z)
-        if p[0].agent in ("rls-gauss-newton", "rls-optimal", "ibvs")
+        if p[0].agent in ("rls-gauss-newton", "rls-optimal", "ibvs", *added)
     ]
     if not panels:
         return
@@ -576,4 +588,13 @@ def all_figures(results: Results, out: Path) -> list[Figure]:
     ]
     for draw in makers:
         draw(results, out, figures)
+    for task, size, match in (
+        ("pa10-trajectory", (320, 240), {}),
+        ("micro-trajectory", (640, 480), {"zoom": 1.0}),
+    ):
+        for agent in added_agents(results, task):
+            slug = re.sub(r"[^A-Za-z0-9]+", "_", agent).strip("_")
+            name = f"{task.replace('-', '_')}_{slug}.png"
+            caption = f"{task}: trajectories and tracking error, {agent}"
+            _trajectories(results, out, figures, task, agent, size, name, caption, **match)
     return figures

@@ -58,6 +58,7 @@ class Run:
     factory: str | None = None  # what ``agents.make`` builds, when not ``agent`` itself
     origin: str | None = None  # "file:line" of the plan's [[run]] table
     plan: str | None = None  # the plan file's SHA-256
+    packages: tuple[str, ...] = ()  # the plan's packages, imported where the episode runs
 
     @property
     def label(self) -> str:
@@ -99,28 +100,36 @@ CONDITION_KEYS = frozenset({"name", "env_kwargs", "only_agents"})
 QUICK_KEYS = frozenset({"max_episode_steps", "env_kwargs", "references", "conditions", "vary"})
 
 
+Where = int | tuple[str, int] | None  # a [[run]] by index, ("agent", k): an [[agent]], None: top
+
+
 class _Source:
-    """Line numbers in a plan's text (``tomllib`` gives none for values): a ``[[run]]`` table
-    spans from its header to the next table header of the same level."""
+    """Line numbers in a plan's text (``tomllib`` gives none for values): the k-th
+    ``[[name]]`` table spans from its header to the next header that is not one of its
+    subtables (``[name.sub]``)."""
 
     def __init__(self, name: str, text: str) -> None:
         self.name = name
         self.lines = text.splitlines()
-        self.runs = [
-            i for i, line in enumerate(self.lines) if re.match(r"\s*\[\[\s*run\s*\]\]", line)
+        header = re.compile(r"\s*\[\[?\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]")
+        self.headers = [
+            (i, m.group(1)) for i, line in enumerate(self.lines) if (m := header.match(line))
         ]
-        headers = [i for i, line in enumerate(self.lines) if re.match(r"\s*\[", line)]
-        self.top_end = headers[0] if headers else len(self.lines)
 
-    def line(self, run: int | None, *needles: str) -> int:
+    def span(self, where: Where) -> tuple[int, int]:
+        """The lines (start, end) of a table: the top of the file (None), or a table."""
+        if where is None:
+            return 0, self.headers[0][0] if self.headers else len(self.lines)
+        kind, index = ("run", where) if isinstance(where, int) else where
+        starts = [i for i, name in self.headers if name == kind]
+        start = starts[index]
+        after = [i for i, name in self.headers if i > start and not name.startswith(kind + ".")]
+        return start, after[0] if after else len(self.lines)
+
+    def line(self, where: Where, *needles: str) -> int:
         """The 1-based line of the first of ``needles`` (a key ``k=`` or a quoted value
-        ``"v"``) inside run ``run``'s table (None: the top of the file, else anywhere), or of
-        the table's header."""
-        if run is None:
-            start, end = 0, self.top_end
-        else:
-            start = self.runs[run]
-            end = self.runs[run + 1] if run + 1 < len(self.runs) else len(self.lines)
+        ``"v"``) in the table ``where``, else anywhere, or of the table's header."""
+        start, end = self.span(where)
         for needle in needles:
             pattern = re.compile(rf"(^|[\s{{,.]){re.escape(needle)}\s*=|\"{re.escape(needle)}\"")
             for span in ((start, end), (0, len(self.lines))):
@@ -129,8 +138,8 @@ class _Source:
                         return i + 1
         return start + 1
 
-    def error(self, run: int | None, message: str, *needles: str) -> PlanError:
-        return PlanError(f"{self.name}:{self.line(run, *needles)}: {message}")
+    def error(self, where: Where, message: str, *needles: str) -> PlanError:
+        return PlanError(f"{self.name}:{self.line(where, *needles)}: {message}")
 
 
 @dataclass(frozen=True)
@@ -175,6 +184,7 @@ class Plan:
     env_kwargs: dict[str, Any]
     defined: dict[str, tuple[str, dict[str, Any]]]  # plan agent name -> (factory, params)
     specs: list[_RunSpec]
+    packages: tuple[str, ...] = ()
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -223,11 +233,12 @@ class Plan:
         quick: bool = False,
         references: Sequence[Reference] | None = None,
     ) -> list[Run]:
-        """The plan's runs: only ``tasks`` (default: all, in plan order), with ``agents`` in
-        place of the plan's (a run's ``only_agents`` still restricts them), ``features`` for
-        the runs whose env kwargs have one, each run's ``quick`` values, and ``references``
-        (:func:`parse_reference`) in place of the runs' references. ValueError for an unknown
-        task or agent, or a task none of ``agents`` runs."""
+        """The plan's runs, in plan order: only ``tasks`` (default: :meth:`default_tasks`),
+        with ``agents`` in place of the plan's (a run's ``only_agents`` still restricts them),
+        ``features`` for the runs whose env kwargs have one, each run's ``quick`` values, and
+        ``references`` (:func:`parse_reference`) in place of the runs' references. ValueError
+        for an unknown task or agent, a pixel-only task out of pixel mode, or a task none of
+        ``agents`` runs."""
         chosen = self.default_tasks(features) if tasks is None else tuple(tasks)
         if not chosen or (agents is not None and not agents):
             raise ValueError(
@@ -264,7 +275,7 @@ class Plan:
         ]
         idle = [t for t in chosen if not any(r.task == t for r in runs)]
         if idle:
-            every = [*AGENT_NAMES, *self.defined]
+            every = list(dict.fromkeys([*AGENT_NAMES, *self.defined, *self.agents]))
             takes = {
                 t: sorted({r.agent for r in self.runs((t,), every, features, quick)}) for t in idle
             }
@@ -346,6 +357,7 @@ class Plan:
                     factory=factory,
                     origin=spec.origin,
                     plan=self.sha256,
+                    packages=self.packages,
                 )
 
 
@@ -414,11 +426,12 @@ class _Checker:
         self.data = data
         self.defined: dict[str, tuple[str, dict[str, Any]]] = {}
 
-    def fail(self, run: int | None, message: str, *needles: str) -> PlanError:
-        where = "" if run is None else f"[[run]] {run + 1}: "
-        return self.src.error(run, where + message, *needles)
+    def fail(self, run: Where, message: str, *needles: str) -> PlanError:
+        kind, index = ("run", run) if isinstance(run, int) else run or ("", -1)
+        table = f"[[{kind}]] {index + 1}: " if kind else ""
+        return self.src.error(run, table + message, *needles)
 
-    def keys(self, table: Any, allowed: frozenset[str], run: int | None, what: str) -> None:
+    def keys(self, table: Any, allowed: frozenset[str], run: Where, what: str) -> None:
         if not isinstance(table, dict):
             raise self.fail(run, f"{what} must be a table, got {table!r}")
         unknown = sorted(set(table) - allowed)
@@ -427,7 +440,7 @@ class _Checker:
                 run, f"unknown key {unknown[0]!r} in {what}; valid: {sorted(allowed)}", *unknown
             )
 
-    def typed(self, value: Any, kind: type | tuple[type, ...], run: int | None, key: str) -> Any:
+    def typed(self, value: Any, kind: type | tuple[type, ...], run: Where, key: str) -> Any:
         ok = isinstance(value, kind) and not (isinstance(value, bool) and kind is int)
         if not ok:
             names = (
@@ -436,18 +449,18 @@ class _Checker:
             raise self.fail(run, f"{key} must be a {names}, got {value!r}", key)
         return value
 
-    def strings(self, value: Any, run: int | None, key: str) -> list[str]:
+    def strings(self, value: Any, run: Where, key: str) -> list[str]:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise self.fail(run, f"{key} must be a list of strings, got {value!r}", key)
         return value
 
-    def agent_list(self, value: Any, run: int | None, key: str) -> list[str]:
+    def agent_list(self, value: Any, run: Where, key: str) -> list[str]:
         names = self.strings(value, run, key)
         for name in names:
             self.agent(name, run)
         return names
 
-    def agent(self, name: str, run: int | None) -> None:
+    def agent(self, name: str, run: Where) -> None:
         if name in self.defined or name in agent_names():
             return
         if is_factory_spec(name):
@@ -462,7 +475,8 @@ class _Checker:
     def plan(self, sha256: str) -> Plan:
         data = self.data
         self.keys(data, PLAN_KEYS, None, "the plan")
-        for module in self.strings(data.get("packages", []), None, "packages"):
+        packages = self.strings(data.get("packages", []), None, "packages")
+        for module in packages:
             try:
                 importlib.import_module(module)
             except ImportError as error:
@@ -470,15 +484,16 @@ class _Checker:
                     None, f"package {module!r} does not import: {error}", module
                 ) from None
         for k, entry in enumerate(self.typed(data.get("agent", []), list, None, "agent")):
-            self.keys(entry, AGENT_KEYS, None, f"[[agent]] {k + 1}")
-            name = self.typed(entry.get("name"), str, None, "name")
+            at = ("agent", k)
+            self.keys(entry, AGENT_KEYS, at, "[[agent]]")
+            name = self.typed(entry.get("name"), str, at, "name")
             if name in agent_names() or name in self.defined:
-                raise self.fail(None, f"[[agent]] {name!r} is defined already", name)
-            factory = self.typed(entry.get("factory"), str, None, "factory")
-            self.agent(factory, None)
+                raise self.fail(at, f"agent {name!r} is defined already", "name")
+            factory = self.typed(entry.get("factory"), str, at, "factory")
+            self.agent(factory, at)
             self.defined[name] = (
                 factory,
-                dict(self.typed(entry.get("params", {}), dict, None, "params")),
+                dict(self.typed(entry.get("params", {}), dict, at, "params")),
             )
         seeds = data.get("seeds", [0, 1, 2, 3, 4])
         quick = data.get("quick", {})
@@ -497,6 +512,7 @@ class _Checker:
             env_kwargs=dict(self.typed(data.get("env_kwargs", {}), dict, None, "env_kwargs")),
             defined=self.defined,
             specs=[self.run(k, spec) for k, spec in enumerate(specs)],
+            packages=tuple(packages),
         )
 
     def seeds(self, value: Any, key: str) -> list[int]:

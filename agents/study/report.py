@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from agents.study.plan import DEFAULT
 from agents.study.stats import excludes_zero, mean_interval, paired_difference
 
 Row = dict[str, Any]
@@ -473,21 +474,36 @@ def realism(meta: dict[str, Any]) -> str:
             "of the shape, window tracking of points; no noise is added, the error is the "
             "vision's, so the robustness table's noise rows repeat the noise-free one)"
         )
+    varies = (
+        "; the robustness table varies noise, dropouts, latency and calibration error row by row"
+        if _default_study(meta)
+        else "; a plan's conditions vary the env kwargs row by row"
+    )
     return (
         f"Simulation, not the thesis's hardware. Realism profile: {features}, latency "
         f"{meta['latency_frames']} frame(s), joint/stage velocity servos with lag and "
-        "saturation, camera 30 Hz (PA10) and 33 Hz (micro); the robustness table varies noise, "
-        f"dropouts, latency and calibration error row by row. Seeds: {meta['seeds']}. Thesis "
-        "values come from the thesis's tables (source column in summary.json); '-' where the "
-        "thesis reports none."
+        f"saturation, camera 30 Hz (PA10) and 33 Hz (micro){varies}. Seeds: {meta['seeds']}. "
+        "Thesis values come from the thesis's tables (source column in summary.json); '-' "
+        "where the thesis reports none."
     )
+
+
+def _default_study(meta: dict[str, Any]) -> bool:
+    """Whether the rows are the default study's (or no plan is named)."""
+    plan = meta.get("plan")
+    return plan is None or plan["sha256"] == DEFAULT.sha256
 
 
 def quick_note(meta: dict[str, Any]) -> str:
     """What a ``--quick`` run leaves out."""
+    left_out = (
+        "shorter episodes, the circle reference only with a faster target, two robustness "
+        "conditions"
+        if _default_study(meta)
+        else "the plan's quick values (shorter episodes, fewer references or conditions)"
+    )
     return (
-        f"**Quick run** (`--quick`, seeds {meta['seeds']}): shorter episodes, the circle "
-        "reference only with a faster target, two robustness conditions. It checks that "
+        f"**Quick run** (`--quick`, seeds {meta['seeds']}): {left_out}. It checks that "
         "everything runs; its numbers are not the study's."
     )
 
