@@ -287,3 +287,20 @@ def test_image_size_keeps_the_field_and_scales_the_pixels(env_id: str) -> None:
     assert u.task.camera.pixel_size == pytest.approx(2 * 6.18e-6 / 2.0)  # 4 mm over 320 px
     assert u.calibration.K[0, 0] == pytest.approx(1.0 / u.task.camera.pixel_size)
     env.close()
+
+
+def test_stage_encoders_round_half_to_even_like_numpy() -> None:
+    """The encoders quantise to 50 nm exactly as ``(q / step).round() * step`` does, halves
+    included (round half to even), bit for bit."""
+    from uvs_gym.sim.stage import ENCODER_STEP
+
+    env = gym.make(POSITION)
+    env.reset(seed=0)
+    u = env.unwrapped
+    rng = np.random.default_rng(4)
+    halves = (np.arange(-6, 6) + 0.5) * ENCODER_STEP  # ties: 0.5 -> 0, 1.5 -> 2, ...
+    for q in [*rng.uniform(-1e-3, 1e-3, (50, 2)), *halves.reshape(-1, 2)]:
+        u.data.qpos[u.robot.qpos_adr[:2]] = q
+        reading = u.robot.encoders(u.data)
+        expected = (q / ENCODER_STEP).round() * ENCODER_STEP
+        assert reading.dtype == np.float64 and reading.tobytes() == expected.tobytes(), q

@@ -40,10 +40,19 @@ class TrackedPoint:
         self.body = body
         self.local = np.asarray(local, dtype=float).reshape(1, 3)
         self.tracker = WindowTracker(window=WINDOW_PX, search=search)
+        self._views: tuple[mujoco.MjData, FloatArray, FloatArray] | None = None
+
+    def _pose(self, data: mujoco.MjData) -> tuple[FloatArray, FloatArray]:
+        """Views of the body's position and of its rotation's transpose in ``data`` (made once
+        per ``data``: the hot path reads them every frame)."""
+        if self._views is None or self._views[0] is not data:
+            self._views = (data, data.xpos[self.body], data.xmat[self.body].reshape(3, 3).T)
+        return self._views[1], self._views[2]
 
     def _world(self, data: mujoco.MjData) -> FloatArray:
         """The point in the world frame, (1, 3)."""
-        return data.xpos[self.body] + self.local @ data.xmat[self.body].reshape(3, 3).T
+        position, rotation_t = self._pose(data)
+        return position + self.local @ rotation_t
 
     def world(self, data: mujoco.MjData) -> FloatArray:
         """The point in the world frame, (3,)."""

@@ -121,4 +121,10 @@ class Stage(ServoAxes):
 
     def encoders(self, data: mujoco.MjData) -> FloatArray:
         """Actuated axis positions in m, quantised to the 50 nm encoder step."""
-        return (super().encoders(data) / ENCODER_STEP).round() * ENCODER_STEP
+        # on Python floats, to the bit numpy's round-half-even gives (two values: cheaper)
+        return np.array(
+            [
+                round(v / ENCODER_STEP, 0) * ENCODER_STEP  # a float: -0.0 stays -0.0
+                for v in data.qpos[self._qpos_actuated].tolist()
+            ]
+        )
