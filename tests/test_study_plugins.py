@@ -410,3 +410,17 @@ def test_an_episode_imports_its_plans_packages_where_it_runs(
     del sys.modules["pbvs_agent"]
     _, episode = run_job((0, run, 0))
     assert episode.failed is None and episode.truncated
+
+
+@pytest.mark.usefixtures("examples")
+def test_the_command_line_filters_and_overrides_a_plan(tmp_path: Path) -> None:
+    plan = EXAMPLES / "pbvs_plan.toml"
+    argv = ["--plan", str(plan), "--tasks", "fast-triangle", "--agents", "ibvs", "pbvs"]
+    argv += ["--seeds", "3", "--quick", "--workers", "1", "--out", str(tmp_path)]
+    assert load_script("compare_agents").main(argv) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [(r["task"], r["condition"], r["agent"], r["seeds"]) for r in summary["rows"]] == [
+        ("fast-triangle", "noise 1 px", "ibvs", [3]),
+        ("fast-triangle", "noise 1 px", "pbvs", [3]),
+    ]
+    assert summary["meta"]["tasks"] == ["fast-triangle"] and summary["meta"]["seeds"] == [3]
