@@ -52,6 +52,9 @@ MICRO_CAMERA_FPS = 33.0  # camera rate (thesis 5.2)
 # A plate is drawn from its outline thinned to within 10 um (about 0.005 px at the PA10's
 # 1.9 m): 4x fewer triangles for the software rasteriser.
 DRAWN_TOLERANCE_M = 1e-5
+# The look-alikes, whose outlines only recognition reads, within 0.3 mm (0.1 px at 3.1 m):
+# 5x fewer triangles again: 0.2 ms instead of 1.1 ms per look-alike to render.
+FIXED_TOLERANCE_M = 3e-4
 HIDDEN_GROUP = 3  # geoms in it are simulated but not drawn (mjvOption shows groups 0-2)
 VIEW_GROUP = 4  # geoms only the scene view draws (the sensor camera's housing, the microscope)
 SCENE_CAMERA = "scene"  # the third-person camera of ``render_camera="scene"``
@@ -296,7 +299,7 @@ def build_pa10_scene(
         )
     for i, f in enumerate(fixed):
         mesh = f"fixed{i}_{f.plate.shape.name}"
-        verts, faces = f.plate.shape.mesh(DRAWN_TOLERANCE_M)
+        verts, faces = f.plate.shape.mesh(FIXED_TOLERANCE_M)
         spec.add_mesh(name=mesh, uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
         fixed_quat = np.zeros(4)
         mujoco.mju_mat2Quat(fixed_quat, np.ascontiguousarray(f.axes).ravel())
