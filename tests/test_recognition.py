@@ -113,3 +113,39 @@ def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
         match_shape([square], "taught")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="shape"):
         match_shape([np.zeros((5, 3))], taught)
+
+
+def test_shape_contours_remembers_still_blobs_and_refines_changed_ones() -> None:
+    """With a memo, every frame's contours equal those refined afresh: a blob that shows
+    exactly as before is looked up, one whose surroundings changed is refined again."""
+    from uvs_gym.vision import shape_contours
+
+    rng = np.random.default_rng(5)
+    image = np.full((240, 320), 230, np.uint8)
+    still = (three_concavity_shape().outline * 300 + [70, 70]).astype(np.int32)
+    cv2.fillPoly(image, [still], 30)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    for step in range(6):
+        frame = image.copy()
+        moving = (look_alike_shapes(1)[0].outline * 250 + [230 + 3 * step, 150]).astype(np.int32)
+        cv2.fillPoly(frame, [moving], 30)
+        frame[rng.integers(0, 240), rng.integers(0, 320)] = 200  # a speck anywhere
+        fresh = shape_contours(frame)
+        seen = shape_contours(frame, memo)
+        assert len(seen) == len(fresh) == 2
+        for a, b in zip(seen, fresh, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert 2 <= len(memo) <= 1 + 6  # the still plate once (unless a speck fell on it)
+    # the light side of the still plate's edge brightened: the same edge pixels and level,
+    # other sub-pixel positions, which the memo must not hand back
+    near = frame.copy()
+    ramp = (near >= 150) & (near < 229)
+    ramp[:, 200:] = False  # the still plate's side only
+    near[ramp] += 12
+    level = cv2.threshold(frame, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0]
+    assert cv2.threshold(near, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0] == level
+    again = shape_contours(near, memo)
+    assert np.abs(again[0] - seen[0]).max() > 0.05  # it moved
+    for a, b in zip(again, shape_contours(near), strict=True):
+        np.testing.assert_array_equal(a, b)

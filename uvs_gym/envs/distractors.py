@@ -98,6 +98,7 @@ class Distractors:
         self._near = cv2.dilate(mask, disc).astype(bool)  # the look-alikes, grown by the clearance
         self.taught: ShapeSignature | None = None
         self._shown = np.zeros((0, 2))  # the tool plate's outline at the taught pose
+        self._refined: dict[bytes, FloatArray | None] = {}  # the still look-alikes' contours
 
     def __len__(self) -> int:
         return len(self.fixed)
@@ -146,6 +147,6 @@ class Distractors:
         """The contour that ``match_shape`` takes for the taught plate, None if none scores
         MIN_SCORE (the plate is hidden or merged with a look-alike)."""
         assert self.taught is not None
-        contours = shape_contours(image)
+        contours = shape_contours(image, self._refined)
         index, score = match_shape(contours, self.taught)
         return contours[index] if index >= 0 and score >= MIN_SCORE else None

@@ -21,6 +21,7 @@ _PROFILE_STEP = 0.5  # px
 _MIN_GRADIENT = 8.0  # Sobel (3x3) magnitude below which an edge pixel is left unchanged
 _MIN_CONTOUR_POINTS = 8
 _MIN_CONTOUR_AREA = 16.0  # px^2
+_MEMO_SIZE = 16  # refined blobs `shape_contours` remembers (the look-alikes, a few frames)
 
 
 def _as_contour(contour: ArrayLike) -> FloatArray:
@@ -214,6 +215,16 @@ def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
     return np.ascontiguousarray(img)
 
 
+def _reach(pts: NDArray[np.int64], w: int, h: int) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): the part of a w x h image `subpixel_contour` reads for the edge
+    pixels ``pts`` (their bounding box grown by the profile's half length and the Sobel
+    kernel)."""
+    m = int(np.ceil(_PROFILE_HALF_LENGTH)) + 2
+    x0, y0 = max(int(pts[:, 0].min()) - m, 0), max(int(pts[:, 1].min()) - m, 0)
+    x1, y1 = min(int(pts[:, 0].max()) + m + 1, w), min(int(pts[:, 1].max()) + m + 1, h)
+    return x0, y0, x1, y1
+
+
 def subpixel_contour(
     gray: ArrayLike, contour: ArrayLike, dark_below: float | None = None
 ) -> FloatArray:
@@ -241,9 +252,7 @@ def subpixel_contour(
     inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
     if not np.all(inside):
         raise ValueError("contour points must lie inside the image")
-    m = int(np.ceil(_PROFILE_HALF_LENGTH)) + 2
-    x0, y0 = max(int(pts[:, 0].min()) - m, 0), max(int(pts[:, 1].min()) - m, 0)
-    x1, y1 = min(int(pts[:, 0].max()) + m + 1, w), min(int(pts[:, 1].max()) + m + 1, h)
+    x0, y0, x1, y1 = _reach(pts, w, h)
     roi = g[y0:y1, x0:x1].astype(np.float32)
     px, py = pts[:, 0] - x0, pts[:, 1] - y0
     fx, fy = px.astype(np.float32), py.astype(np.float32)
@@ -301,13 +310,33 @@ def _dark_blobs(image: ArrayLike) -> Blobs | None:
 
 
 def _refined(
-    g: NDArray[np.uint8], level: float, contour: NDArray[np.int32], area: float
+    g: NDArray[np.uint8],
+    level: float,
+    contour: NDArray[np.int32],
+    area: float,
+    memo: dict[bytes, FloatArray | None] | None = None,
 ) -> FloatArray | None:
-    """`subpixel_contour` of one blob's edge, or None when it is too small (8 points, 16 px^2)."""
+    """`subpixel_contour` of one blob's edge, or None when it is too small (8 points, 16 px^2).
+
+    With ``memo``, a blob whose edge pixels, level and the image they read are those of one
+    refined before gets that result back (a fixed object in a still part of the view)."""
     if len(contour) < _MIN_CONTOUR_POINTS or area < _MIN_CONTOUR_AREA:
         return None
+    key = b""
+    if memo is not None:
+        pts = contour.reshape(-1, 2)
+        x0, y0, x1, y1 = _reach(pts.astype(np.int64), g.shape[1], g.shape[0])
+        key = pts.tobytes() + np.float64(level).tobytes() + g[y0:y1, x0:x1].tobytes()
+        if key in memo:
+            hit = memo[key]
+            return None if hit is None else hit.copy()
     refined = subpixel_contour(g, contour, dark_below=level)
-    return refined if len(refined) >= _MIN_CONTOUR_POINTS else None
+    out = refined if len(refined) >= _MIN_CONTOUR_POINTS else None
+    if memo is not None:
+        if len(memo) >= _MEMO_SIZE:
+            memo.pop(next(iter(memo)))  # the oldest
+        memo[key] = out
+    return out
 
 
 def shape_contour(image: ArrayLike) -> FloatArray | None:
@@ -326,17 +355,23 @@ def shape_contour(image: ArrayLike) -> FloatArray | None:
     return _refined(g, level, contours[best], areas[best])
 
 
-def shape_contours(image: ArrayLike) -> list[FloatArray]:
+def shape_contours(
+    image: ArrayLike, memo: dict[bytes, FloatArray | None] | None = None
+) -> list[FloatArray]:
     """Refined (N, 2) outer contours of every dark blob in the image, largest first: the
     pipeline of `shape_contour` keeping all blobs of at least 8 points and 16 px^2 (the
-    candidates `match_shape` chooses from when several plates are in view)."""
+    candidates `match_shape` chooses from when several plates are in view).
+
+    ``memo``: a dict kept between the frames of one view, in which a blob that shows exactly
+    as in an earlier frame (the same edge pixels, level and surrounding image) finds its
+    refined contour instead of being refined again; the results are the same."""
     blobs = _dark_blobs(image)
     if blobs is None:
         return []
     g, level, contours, areas = blobs
     out = []
     for i in np.argsort(areas, kind="stable")[::-1]:
-        refined = _refined(g, level, contours[i], areas[i])
+        refined = _refined(g, level, contours[i], areas[i], memo)
         if refined is not None:
             out.append(refined)
     return out
