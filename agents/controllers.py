@@ -70,6 +70,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.base import Agent
 from agents.estimators import JacobianEstimator
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
+from agents.subgoal import turn_limited_goal
 
 FloatArray = NDArray[np.float64]
 
@@ -174,6 +175,9 @@ class ModelFreeAgent(Agent):
         rcond: pseudo-inverse cut-off.
         jump_px, jump_ratio: thresholds of the discontinuity handling (module docstring);
             ``jump_px=None`` turns it off.
+        max_turn_deg: for point features (x, y pairs) and a static target, servo on the
+            goal turned so that at most this much of the in-plane turn is left
+            (``agents.subgoal``); None (default): on s* itself.
     """
 
     def __init__(
@@ -195,6 +199,7 @@ class ModelFreeAgent(Agent):
         rcond: float = RCOND,
         jump_px: float | None = JUMP_PX,
         jump_ratio: float = JUMP_RATIO,
+        max_turn_deg: float | None = None,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(estimator, JacobianEstimator):
@@ -244,6 +249,11 @@ class ModelFreeAgent(Agent):
         self.min_step_px = None if min_step_px is None else float(min_step_px)
         self.jump_px = None if jump_px is None else float(jump_px)
         self.jump_ratio = float(jump_ratio)
+        if max_turn_deg is not None and not (np.isfinite(max_turn_deg) and max_turn_deg > 0):
+            raise ValueError(
+                f"max_turn_deg must be a finite angle > 0 or None, got {max_turn_deg!r}"
+            )
+        self.max_turn = None if max_turn_deg is None else float(np.deg2rad(max_turn_deg))
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -351,6 +361,9 @@ class ModelFreeAgent(Agent):
         if self.ki:
             state.integral = state.integral + e * self.dt
             e = e + self.ki * state.integral
+        if self.max_turn is not None and de_dt is None and e.size % 2 == 0:
+            goal = turn_limited_goal(e + sd, sd, self.max_turn)  # agents.subgoal
+            e, sd = e + sd - goal, goal
         return self._law(J, e, sd, de_dt, state)
 
     def _q_seen(self, state: ServoState) -> FloatArray:

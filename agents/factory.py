@@ -174,8 +174,21 @@ _PA10 = {
 # Six joints (PA10ShapeAlign6D): IBVS takes the interaction matrix at the mean of s and s*
 # (Malis's choice): with J_I at the current s the points head straight for their goals under
 # a large in-plane turn, the plate's image shrinks and leaves the view (3 of seeds 100-119
-# lost, measured; the mean: none).
-_PA10_6DOF = {"interaction": "mean"}
+# lost, measured; the mean: none). The model-free laws servo on a turn-limited sub-goal
+# (``agents.subgoal``, at most 20 deg of the turn left to the law: with the true Jacobian at
+# every frame the straight feature paths tilted the plate by up to 84 deg under a 90 deg
+# turn and it ended at the mirrored tilt or lost the shape, 12 of seeds 0-19 aligned; with the
+# sub-goal 18), at Kp = 1.5/s (the weak tilt directions converge at Kp times the ratio of the
+# true to the estimated singular value, often below 1/2), RLS forgetting 0.98 and Broyden
+# alpha 0.5 (the 12 x 6 estimate drifts in the weakly excited tilts at 0.96 and at alpha = 1).
+# Measured on tuning seeds: RLS below 1 px on 23 of seeds 0-39, Broyden on 9 of 0-19.
+_PA10_6DOF = {
+    "interaction": "mean",
+    "max_turn_deg": 20.0,
+    "kp": 1.5,
+    "forgetting": 0.98,
+    "alpha": 0.5,
+}
 _MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
     1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},
     4: {"kp": 2.0, "q": 0.6, "l": 0.4, "gain": 2.0},

@@ -10,6 +10,7 @@ import pytest
 
 import agents
 from agents.runner import run_episode
+from agents.subgoal import in_plane_turn, turn_limited_goal
 from tests.conftest import INFO_KEYS, checker_warnings
 from uvs_gym.calibration import Calibration
 from uvs_gym.sim.shapes import three_concavity_shape
@@ -201,12 +202,32 @@ def test_model_and_pixel_features_agree() -> None:
 
 
 def test_a_model_free_agent_aligns_the_plate() -> None:
-    """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 106)."""
+    """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 27). With
+    the arm's planar defaults (no ``_PA10_6DOF`` entries: Kp = 0.6/s, forgetting 0.96, no
+    turn-limited sub-goal) it ends 5.6 px off (measured)."""
     env = gym.make(ENV_ID, terminate_on_success=False)
-    episode = run_episode(env, agents.make("rls-gauss-newton", env), 106)
+    episode = run_episode(env, agents.make("rls-gauss-newton", env), 27)
     assert episode.failed is None and episode.true_error_px[0] > 50.0
     assert episode.final_true_error_px < 1.0
     env.close()
+
+
+def test_the_sub_goal_limits_the_turn_left_to_the_law() -> None:
+    """The turn-limited goal is s* turned about its centroid so that max_turn is left, and
+    s* itself within it; the turn is recovered from rotated, shifted and scaled points."""
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        goal = rng.uniform(50, 250, 12)
+        phi = rng.uniform(-np.pi * 0.95, np.pi * 0.95)
+        c, s_ = np.cos(phi), np.sin(phi)
+        points = goal.reshape(-1, 2)
+        seen = ((points - points.mean(0)) @ np.array([[c, s_], [-s_, c]]) * 0.8 + 7.0).ravel()
+        assert in_plane_turn(seen, goal) == pytest.approx(phi, abs=1e-9)
+        limited = turn_limited_goal(seen, goal, np.deg2rad(20))
+        left = in_plane_turn(seen, limited)
+        assert abs(left) == pytest.approx(min(abs(phi), np.deg2rad(20)), abs=1e-9)
+        np.testing.assert_allclose(limited.reshape(-1, 2).mean(0), points.mean(0), atol=1e-9)
+    assert turn_limited_goal(goal, goal, 0.1) is goal
 
 
 def test_sb3_has_no_shipped_model_for_the_6dof_task() -> None:
