@@ -69,6 +69,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.base import Agent
 from agents.estimators import JacobianEstimator
+from agents.flip import TiltFlip
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
 from agents.subgoal import turn_limited_goal
 
@@ -141,6 +142,7 @@ class ServoState:
     integral: Any = 0.0  # the integral of the (predicted) error, px s
     noise_px: float = 0.0  # the pixel noise measured before probing
     jump_px: float | None = None  # the innovation's jump threshold for this episode
+    flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``)
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""
@@ -178,6 +180,9 @@ class ModelFreeAgent(Agent):
         max_turn_deg: for point features (x, y pairs) and a static target, servo on the
             goal turned so that at most this much of the in-plane turn is left
             (``agents.subgoal``); None (default): on s* itself.
+        flip_px: for point features and a static target, sweep the tilt once through the
+            frontal view when the error stalls above this many px, mostly non-affine (the
+            mirrored tilt of a plate, ``agents.flip``); None (default): never.
     """
 
     def __init__(
@@ -200,6 +205,7 @@ class ModelFreeAgent(Agent):
         jump_px: float | None = JUMP_PX,
         jump_ratio: float = JUMP_RATIO,
         max_turn_deg: float | None = None,
+        flip_px: float | None = None,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(estimator, JacobianEstimator):
@@ -254,6 +260,9 @@ class ModelFreeAgent(Agent):
                 f"max_turn_deg must be a finite angle > 0 or None, got {max_turn_deg!r}"
             )
         self.max_turn = None if max_turn_deg is None else float(np.deg2rad(max_turn_deg))
+        if flip_px is not None and not (np.isfinite(flip_px) and flip_px > 0):
+            raise ValueError(f"flip_px must be a finite number > 0 or None, got {flip_px!r}")
+        self.flip_px = None if flip_px is None else float(flip_px)
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -281,6 +290,8 @@ class ModelFreeAgent(Agent):
             )
         state = ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
         state.jump_px = self.jump_px
+        if self.flip_px is not None:
+            state.flip = TiltFlip(self.flip_px)
         if self.J0 is not None:
             self._set_thresholds(state, self.J0)
         return state
@@ -364,6 +375,15 @@ class ModelFreeAgent(Agent):
         if self.max_turn is not None and de_dt is None and e.size % 2 == 0:
             goal = turn_limited_goal(e + sd, sd, self.max_turn)  # agents.subgoal
             e, sd = e + sd - goal, goal
+        flip = state.flip
+        if flip is not None and de_dt is None and e.size % 2 == 0:
+            if flip.stalled(e + sd, e):
+                flip.begin(q, e + sd, e, J)
+            if flip.phase == "sweep":
+                gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s
+                u = flip.command(q, e + sd, e, J, gain)
+                if u is not None:
+                    return u
         return self._law(J, e, sd, de_dt, state)
 
     def _q_seen(self, state: ServoState) -> FloatArray:

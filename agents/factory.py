@@ -182,12 +182,17 @@ _PA10 = {
 # true to the estimated singular value, often below 1/2), RLS forgetting 0.98 and Broyden
 # alpha 0.5 (the 12 x 6 estimate drifts in the weakly excited tilts at 0.96 and at alpha = 1).
 # Measured on tuning seeds: RLS below 1 px on 23 of seeds 0-39, Broyden on 9 of 0-19.
+# A stall of 2 px or more, mostly non-affine, is taken for the mirrored tilt and swept once
+# (``agents.flip``; RLS on seeds 0-39: 23 -> 27 of 40 below 1 px, on 40-79: 24 -> 27; Broyden
+# unchanged, 16 of 0-39). At 1.5 px it also swept pixel-mode stalls of the right tilt (the
+# pipeline's 1-2 px floor) and lost them.
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
     "kp": 1.5,
     "forgetting": 0.98,
     "alpha": 0.5,
+    "flip_px": 2.0,
 }
 _MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
     1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import agents
+from agents.flip import displacement_basis, outside, tilt_direction
 from agents.runner import run_episode
 from agents.subgoal import in_plane_turn, turn_limited_goal
 from tests.conftest import INFO_KEYS, checker_warnings
@@ -234,3 +235,49 @@ def test_sb3_has_no_shipped_model_for_the_6dof_task() -> None:
     env = gym.make(ENV_ID)
     with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
         agents.make("sb3", env)
+
+
+def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
+    """Seed 23 (model mode): without the sweep RLS Gauss-Newton stalls about 2 px off, its
+    plate's normal about twice the taught tilt away (the mirror); with it, below 1 px."""
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    u = env.unwrapped
+    body = u.task.scene.plate_body
+    finals, normals_off = [], []
+    for flip_px in (None, 2.0):
+        agent = agents.make("rls-gauss-newton", env, flip_px=flip_px)
+        episode = run_episode(env, agent, 23)
+        goal = u.robot.pose(u.task.taught_q, body)[1][:, 2]
+        start = u.robot.pose(u.task.start, body)[1][:, 2]
+        end = u.robot.pose(episode.q[-1], body)[1][:, 2]
+        finals.append(episode.final_true_error_px)
+        normals_off.append((np.arccos(end @ goal), np.arccos(start @ goal)))
+    (off, tilt), _ = normals_off
+    assert finals[0] > 1.5 and off > 1.5 * tilt  # stalled at the mirror
+    assert finals[1] < 1.0 and agent._state.flip.phase == "done"
+    env.close()
+
+
+def test_displacements_of_similarities_affinities_and_the_tilt_direction() -> None:
+    """A similarity's point motion lies in the 4-D basis, a stretch only in the affine one, a
+    projective (perspective) motion in neither; the tilt direction moves no similarity."""
+    rng = np.random.default_rng(5)
+    points = rng.uniform(50, 250, (6, 2))
+    s = points.ravel()
+    sim, aff = displacement_basis(s, False), displacement_basis(s, True)
+    c = points - points.mean(0)
+    turn = np.column_stack([-c[:, 1], c[:, 0]]).ravel() + 3.0
+    stretch = (c * [1.3, 1.0]).ravel()
+    H = np.array([[1.0, 0, 0], [0, 1, 0], [2e-3, 1e-3, 1]])
+    h = np.column_stack([points, np.ones(6)]) @ H.T
+    perspective = (h[:, :2] / h[:, 2:] - points).ravel()
+    assert np.linalg.norm(outside(sim, turn)) < 1e-9
+    assert np.linalg.norm(outside(sim, stretch)) > 1.0 > 1e6 * np.linalg.norm(outside(aff, stretch))
+    assert np.linalg.norm(outside(aff, perspective)) > 1.0  # px
+    J = np.column_stack([sim @ rng.normal(size=4) for _ in range(4)] + [stretch, perspective])
+    v = tilt_direction(sim, J)
+    assert np.linalg.norm(sim.T @ J @ v) < 1e-9 and abs(np.linalg.norm(v) - 1) < 1e-12
+    null = np.linalg.svd(sim.T @ J)[2][4:].T  # the other directions that move no similarity
+    others = null @ rng.normal(size=(2, 20))
+    seen = np.linalg.norm(outside(sim, J @ others), axis=0) / np.linalg.norm(others, axis=0)
+    assert np.linalg.norm(outside(sim, J @ v)) >= seen.max() - 1e-9
