@@ -180,9 +180,9 @@ class ModelFreeAgent(Agent):
         max_turn_deg: for point features (x, y pairs) and a static target, servo on the
             goal turned so that at most this much of the in-plane turn is left
             (``agents.subgoal``); None (default): on s* itself.
-        flip_px: for point features and a static target, sweep the tilt once through the
-            frontal view when the error stalls above this many px, mostly non-affine (the
-            mirrored tilt of a plate, ``agents.flip``); None (default): never.
+        flip_px: for point features and a static target, sweep the tilt once to the other
+            side when the error's non-affine part stays above this many px and half the
+            error (the mirrored tilt of a plate, ``agents.flip``); None (default): never.
     """
 
     def __init__(
@@ -377,7 +377,7 @@ class ModelFreeAgent(Agent):
             e, sd = e + sd - goal, goal
         flip = state.flip
         if flip is not None and de_dt is None and e.size % 2 == 0:
-            if flip.stalled(e + sd, e):
+            if flip.mirrored(e + sd, e):
                 flip.begin(q, e + sd, e, J)
             if flip.phase == "sweep":
                 gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s

@@ -181,18 +181,20 @@ _PA10 = {
 # sub-goal 18), at Kp = 1.5/s (the weak tilt directions converge at Kp times the ratio of the
 # true to the estimated singular value, often below 1/2), RLS forgetting 0.98 and Broyden
 # alpha 0.5 (the 12 x 6 estimate drifts in the weakly excited tilts at 0.96 and at alpha = 1).
-# Measured on tuning seeds: RLS below 1 px on 23 of seeds 0-39, Broyden on 9 of 0-19.
-# A stall of 2 px or more, mostly non-affine, is taken for the mirrored tilt and swept once
-# (``agents.flip``; RLS on seeds 0-39: 23 -> 27 of 40 below 1 px, on 40-79: 24 -> 27; Broyden
-# unchanged, 16 of 0-39). At 1.5 px it also swept pixel-mode stalls of the right tilt (the
-# pipeline's 1-2 px floor) and lost them.
+# Measured on tuning seeds, before the sweep below: RLS below 1 px on 23 of seeds 0-39,
+# Broyden on 9 of 0-19.
+# The mirrored tilt (``agents.flip``): every agent sweeps the tilt once to the other side when
+# the error's non-affine part stays above 1.5 px and half the error, and IBVS takes 0.6/s so
+# that the sweep and the convergence after it fit in the 20 s (tuning seeds 0-79, model mode,
+# below 1 px: RLS 47 -> 58 of 80, IBVS 66 -> 79 of 80).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
     "kp": 1.5,
     "forgetting": 0.98,
     "alpha": 0.5,
-    "flip_px": 2.0,
+    "flip_px": 1.5,
+    "gain": 0.6,
 }
 _MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
     1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},

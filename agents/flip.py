@@ -2,26 +2,25 @@
 
 A plate tilted by +theta or -theta about an axis in its plane shows the same affine image
 (the foreshortening is even in theta); only perspective, a projective and not an affine
-deformation, tells them apart, by a few px. A Gauss-Newton law (eq. 3.39) whose tilt takes
-the wrong sign on the way ends at the mirrored tilt: a local minimum of ||e|| a few px above
-zero, where J^T e = 0 (eq. 3.34 without S) and it stalls. On PA10ShapeAlign6D about half the
-model-free agents' failures end there (plate normal about twice the taught tilt off), and
-some with the true Jacobian at every frame.
+deformation, tells them apart, by a few px. A law (eq. 3.26, 3.39) whose tilt takes the wrong
+sign on the way heads for the mirrored tilt: a local minimum of ||e|| a few px above zero,
+where J^T e = 0 (eq. 3.34 without S) and it stalls. On PA10ShapeAlign6D that is where most
+failures of every agent ended (the plate's normal about twice the taught tilt off), IBVS's
+too, and some with the true Jacobian at every frame.
 
-Once the error has stalled (its mean fell by less than ``STALL_RATIO`` over ``STALL_FRAMES``)
-between ``flip_px`` and ``MIRROR_RATIO x flip_px``, and at least ``PERSPECTIVE_SHARE`` of it
-is non-affine (what no affine map of the points explains: the mirror's perspective mismatch;
-a slow but right convergence leaves mostly affine error), the agent sweeps the tilt once, from
-the image and its estimate alone:
+The sign shows early in the image: the non-affine part of the error (what no affine map of
+the points explains: the perspective mismatch) stays at a few px while the rest converges.
+Once its mean over ``AVERAGE_FRAMES`` is above ``flip_px`` and above ``PERSPECTIVE_SHARE`` of
+the error, the agent sweeps the tilt once, from the image and its Jacobian alone:
 
 - direction: among the joint directions that move no similarity of the points (translation,
-  scale, in-plane turn; the null space of ``P_sim J``, i.e. the two tilts), the one whose
-  image motion the estimate sees most, recomputed every frame along the sweep;
+  scale, in-plane turn; the null space of ``P_sim J``: the two tilts), the one along which
+  ``J`` reduces the non-affine error fastest (its gradient, which at the mirror the affine
+  part balances); kept in the current tilts' span along the sweep;
 - meanwhile the similarity part of the error (``P_sim e``) is servoed with the other joints,
   so the plate stays put in the image;
-- sign: after ``CHECK_RAD`` the robot holds still and the non-affine error is averaged; if it
-  grew, the sweep turns round (from the mirror, the right side undoes the perspective
-  mismatch);
+- sign check: after ``CHECK_RAD`` the robot holds still and the non-affine error is averaged;
+  if it grew, the sweep turns round;
 - end: where the non-similarity error, having risen over the frontal view, falls back below
   its start, or after ``MAX_SWEEP_RAD``; the law takes over from there.
 """
@@ -35,15 +34,12 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-STALL_FRAMES = 45  # the error has stalled: its mean over the last AVERAGE_FRAMES fell by
-STALL_RATIO = 0.05  # less than STALL_RATIO from its mean STALL_FRAMES earlier
-AVERAGE_FRAMES = 15
-PERSPECTIVE_SHARE = 0.5  # ... and at least this part of it is non-affine
+AVERAGE_FRAMES = 15  # the trigger looks at means over this many frames
+PERSPECTIVE_SHARE = 0.5  # ... of a non-affine error at least this part of the error
 SWEEP_RATE = 0.4  # joint-space speed of the sweep, rad/s
 CHECK_RAD = 0.15  # the sweep's sign is checked after this much of it, held still for
 CHECK_FRAMES = 12  # this many frames (the second half averaged)
 MAX_SWEEP_RAD = 1.2  # the sweep ends after this much on either side
-MIRROR_RATIO = 4.0  # a stall above this many flip_px is not a mirrored tilt's few px
 
 
 def displacement_basis(s: FloatArray, affine: bool) -> FloatArray:
@@ -64,18 +60,26 @@ def outside(B: FloatArray, v: FloatArray) -> FloatArray:
     return np.asarray(v - B @ (B.T @ v))
 
 
-def tilt_direction(sim: FloatArray, J: FloatArray) -> FloatArray:
-    """Among the joint directions that move no similarity of the points (the null space of
-    ``sim^T J``, ``sim`` from :func:`displacement_basis`), the unit one whose image motion
-    ``J`` makes largest: the tilt whose foreshortening the estimate sees."""
+def tilts(sim: FloatArray, J: FloatArray) -> FloatArray:
+    """The joint directions that move no similarity of the points (orthonormal columns, the
+    null space of ``sim^T J``; ``sim`` from :func:`displacement_basis`): the two tilts."""
     _, sv, Vt = np.linalg.svd(sim.T @ J)
-    tilts = Vt[sv.size :].T  # (n, n - 4)
-    return np.asarray(tilts @ np.linalg.svd(outside(sim, J @ tilts))[2][0])
+    return np.asarray(Vt[sv.size :].T)
+
+
+def tilt_direction(sim: FloatArray, aff: FloatArray, J: FloatArray, e: FloatArray) -> FloatArray:
+    """The unit tilt (in :func:`tilts`) that most reduces the non-affine part of the error
+    ``e`` (the perspective mismatch of the mirrored tilt) by ``J``'s linear model; the
+    gradient of ``||(I - P_aff) e||^2``, which at the mirror the affine part balances in
+    ``J^T e = 0``."""
+    T = tilts(sim, J)
+    c = -(outside(aff, J @ T)).T @ outside(aff, e)
+    return np.asarray(T @ (c / max(float(np.linalg.norm(c)), 1e-300)))
 
 
 @dataclass
 class TiltFlip:
-    """The stall watch and the sweep of one episode (module docstring)."""
+    """The watch and the sweep of one episode (module docstring)."""
 
     flip_px: float
     errors: list[float] = field(default_factory=list)  # ||e|| per frame
@@ -91,28 +95,22 @@ class TiltFlip:
     start_ns: float = 0.0  # non-similarity error at the start
     peak_ns: float = 0.0
 
-    def stalled(self, s: FloatArray, e: FloatArray) -> bool:
-        """Record the error ``e`` at features ``s``; True once its norm (the mean of the last
-        ``AVERAGE_FRAMES``) is above ``flip_px``, fell by less than ``STALL_RATIO`` over the
-        last ``STALL_FRAMES`` frames, and is mostly (``PERSPECTIVE_SHARE``) non-affine, as at
-        the mirrored tilt."""
+    def mirrored(self, s: FloatArray, e: FloatArray) -> bool:
+        """Record the error ``e`` at features ``s``; True (while watching) once the mean of
+        its non-affine part is above ``flip_px`` and ``PERSPECTIVE_SHARE`` of its norm's."""
         error = float(np.linalg.norm(e))
         self.errors.append(error)
         self.na.append(float(np.linalg.norm(outside(displacement_basis(s, True), e))))
-        if self.phase != "watch" or len(self.errors) < STALL_FRAMES + AVERAGE_FRAMES:
+        if self.phase != "watch" or len(self.errors) < AVERAGE_FRAMES:
             return False
         now = float(np.mean(self.errors[-AVERAGE_FRAMES:]))  # the means: noise averages out
-        then = float(np.mean(self.errors[-STALL_FRAMES - AVERAGE_FRAMES : -STALL_FRAMES]))
-        if not self.flip_px < now < MIRROR_RATIO * self.flip_px:
-            return False
-        if now <= (1.0 - STALL_RATIO) * then:
-            return False
-        return float(np.mean(self.na[-AVERAGE_FRAMES:])) > PERSPECTIVE_SHARE * now
+        na = float(np.mean(self.na[-AVERAGE_FRAMES:]))
+        return na > self.flip_px and na > PERSPECTIVE_SHARE * now
 
     def begin(self, q: FloatArray, s: FloatArray, e: FloatArray, J: FloatArray) -> None:
         """Start the sweep at encoders ``q``, features ``s``, error ``e``, estimate ``J``."""
-        sim = displacement_basis(s, False)
-        self.v = tilt_direction(sim, J)
+        sim, aff = displacement_basis(s, False), displacement_basis(s, True)
+        self.v = tilt_direction(sim, aff, J, e)
         self.last_q, self.phase = q.copy(), "sweep"
         self.start_na = float(np.mean(self.na[-AVERAGE_FRAMES:]))
         self.start_ns = self.peak_ns = float(np.linalg.norm(outside(sim, e)))
@@ -126,8 +124,9 @@ class TiltFlip:
         self.alpha += self.sign * float(self.v @ (q - self.last_q))  # how far along the sweep
         self.last_q = q.copy()
         alpha = self.alpha
-        v = tilt_direction(sim, J)
-        self.v = v if float(v @ self.v) >= 0 else -v  # followed along the sweep
+        T = tilts(sim, J)
+        v = T @ (T.T @ self.v)  # followed along the sweep, in the tilts of the current pose
+        self.v = v / max(float(np.linalg.norm(v)), 1e-300)
         ns = float(np.linalg.norm(outside(sim, e)))
         na = float(np.linalg.norm(outside(aff, e)))
         if alpha > 0:  # the peak on the side being swept

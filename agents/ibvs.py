@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from agents.base import Agent
 from agents.controllers import JUMP_PX, target_jump
+from agents.flip import TiltFlip
 from uvs_gym.calibration import Calibration
 from uvs_gym.vision import point_interaction_matrix, velocity_transform
 
@@ -56,6 +57,10 @@ class IBVSAgent(Agent):
     the calibrated feed-forward of the target's motion. A target step that differs from the
     last smooth one by more than ``jump_px`` (a zoom change, ``agents.controllers``) is not
     fed forward.
+
+    ``flip_px``: for a static target, sweep the tilt once to the other side when the error
+    is mostly non-affine above this many px (the mirrored tilt of a plate, ``agents.flip``);
+    None (default): never.
     """
 
     def __init__(
@@ -69,6 +74,7 @@ class IBVSAgent(Agent):
         feedforward: bool = False,
         dt: float | None = None,
         jump_px: float | None = JUMP_PX,
+        flip_px: float | None = None,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(feedforward, bool | np.bool_):
@@ -92,9 +98,13 @@ class IBVSAgent(Agent):
         self.dt = None if dt is None else float(dt)
         self.jump_px = jump_px
         self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
+        if flip_px is not None and not (np.isfinite(flip_px) and flip_px > 0):
+            raise ValueError(f"flip_px must be a finite number > 0 or None, got {flip_px!r}")
+        self.flip_px = None if flip_px is None else float(flip_px)
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
-        return _Target()  # the target's last position and step, for the feed-forward
+        flip = None if self.flip_px is None else TiltFlip(self.flip_px)
+        return _Target(flip=flip)  # the target's last position and step, for the feed-forward
 
     def image_jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """J_I T (2N x 6) at joint angles ``q``: feature motion per robot-frame screw
@@ -132,6 +142,14 @@ class IBVSAgent(Agent):
         J_pinv = np.linalg.pinv(J, rcond=self.rcond)
         u = -gain @ J_pinv @ (s - s_star)  # eq. 3.26
         step = state.step(s_star)
+        flip = state.flip
+        if flip is not None and (step is None or not np.any(step)):  # a static target
+            if flip.mirrored(s, s - s_star):
+                flip.begin(q, s, s - s_star, J)
+            if flip.phase == "sweep":
+                sweep = flip.command(q, s, s - s_star, J, gain)
+                if sweep is not None:
+                    return sweep
         if self.feedforward and step is not None and not target_jump(step, state, self.jump_px):
             assert self.dt is not None
             u = u - J_pinv @ (-step / self.dt)  # -J^+ de/dt, de/dt = -(s*_k - s*_{k-1}) / T
@@ -144,6 +162,7 @@ class _Target:
 
     last: FloatArray | None = None
     prev_step: FloatArray | None = None
+    flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``, agents.flip)
 
     def step(self, s_star: FloatArray) -> FloatArray | None:
         """s*_k - s*_{k-1} (None on the first frame); remembers s*_k."""

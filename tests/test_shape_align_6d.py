@@ -244,7 +244,7 @@ def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
     u = env.unwrapped
     body = u.task.scene.plate_body
     finals, normals_off = [], []
-    for flip_px in (None, 2.0):
+    for flip_px in (None, 1.5):
         agent = agents.make("rls-gauss-newton", env, flip_px=flip_px)
         episode = run_episode(env, agent, 23)
         goal = u.robot.pose(u.task.taught_q, body)[1][:, 2]
@@ -260,7 +260,8 @@ def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
 
 def test_displacements_of_similarities_affinities_and_the_tilt_direction() -> None:
     """A similarity's point motion lies in the 4-D basis, a stretch only in the affine one, a
-    projective (perspective) motion in neither; the tilt direction moves no similarity."""
+    projective (perspective) motion in neither; the sweep's direction moves no similarity and
+    is, among those directions, the one that cuts the non-affine error fastest."""
     rng = np.random.default_rng(5)
     points = rng.uniform(50, 250, (6, 2))
     s = points.ravel()
@@ -275,9 +276,11 @@ def test_displacements_of_similarities_affinities_and_the_tilt_direction() -> No
     assert np.linalg.norm(outside(sim, stretch)) > 1.0 > 1e6 * np.linalg.norm(outside(aff, stretch))
     assert np.linalg.norm(outside(aff, perspective)) > 1.0  # px
     J = np.column_stack([sim @ rng.normal(size=4) for _ in range(4)] + [stretch, perspective])
-    v = tilt_direction(sim, J)
+    e = 0.01 * perspective + sim @ rng.normal(size=4)
+    v = tilt_direction(sim, aff, J, e)
     assert np.linalg.norm(sim.T @ J @ v) < 1e-9 and abs(np.linalg.norm(v) - 1) < 1e-12
-    null = np.linalg.svd(sim.T @ J)[2][4:].T  # the other directions that move no similarity
+    null = np.linalg.svd(sim.T @ J)[2][4:].T  # every direction that moves no similarity
     others = null @ rng.normal(size=(2, 20))
-    seen = np.linalg.norm(outside(sim, J @ others), axis=0) / np.linalg.norm(others, axis=0)
-    assert np.linalg.norm(outside(sim, J @ v)) >= seen.max() - 1e-9
+    others /= np.linalg.norm(others, axis=0)
+    rate = outside(aff, J @ others).T @ outside(aff, e)  # d/dt of ||non-affine e||^2 / 2
+    assert outside(aff, J @ v) @ outside(aff, e) <= rate.min() + 1e-9 < 0.0
