@@ -69,7 +69,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.base import Agent
 from agents.estimators import JacobianEstimator
-from agents.flip import TiltFlip
+from agents.flip import TiltFlip, check_flip_px
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
 from agents.subgoal import turn_limited_goal
 
@@ -260,9 +260,7 @@ class ModelFreeAgent(Agent):
                 f"max_turn_deg must be a finite angle > 0 or None, got {max_turn_deg!r}"
             )
         self.max_turn = None if max_turn_deg is None else float(np.deg2rad(max_turn_deg))
-        if flip_px is not None and not (np.isfinite(flip_px) and flip_px > 0):
-            raise ValueError(f"flip_px must be a finite number > 0 or None, got {flip_px!r}")
-        self.flip_px = None if flip_px is None else float(flip_px)
+        self.flip_px = check_flip_px(flip_px)
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -375,15 +373,11 @@ class ModelFreeAgent(Agent):
         if self.max_turn is not None and de_dt is None and e.size % 2 == 0:
             goal = turn_limited_goal(e + sd, sd, self.max_turn)  # agents.subgoal
             e, sd = e + sd - goal, goal
-        flip = state.flip
-        if flip is not None and de_dt is None and e.size % 2 == 0:
-            if flip.mirrored(e + sd, e):
-                flip.begin(q, e + sd, e, J)
-            if flip.phase == "sweep":
-                gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s
-                u = flip.command(q, e + sd, e, J, gain)
-                if u is not None:
-                    return u
+        if state.flip is not None and de_dt is None and e.size % 2 == 0:
+            gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s
+            sweep = state.flip.step(q, e + sd, e, J, gain)  # agents.flip
+            if sweep is not None:
+                return sweep
         return self._law(J, e, sd, de_dt, state)
 
     def _q_seen(self, state: ServoState) -> FloatArray:

@@ -77,6 +77,13 @@ def tilt_direction(sim: FloatArray, aff: FloatArray, J: FloatArray, e: FloatArra
     return np.asarray(T @ (c / max(float(np.linalg.norm(c)), 1e-300)))
 
 
+def check_flip_px(flip_px: float | None) -> float | None:
+    """``flip_px`` as a float (None stays None); ValueError unless finite and > 0."""
+    if flip_px is not None and not (np.isfinite(flip_px) and flip_px > 0):
+        raise ValueError(f"flip_px must be a finite number > 0 or None, got {flip_px!r}")
+    return None if flip_px is None else float(flip_px)
+
+
 @dataclass
 class TiltFlip:
     """The watch and the sweep of one episode (module docstring)."""
@@ -146,3 +153,11 @@ class TiltFlip:
         others = np.eye(len(q)) - np.outer(self.v, self.v)
         hold = -kp @ np.linalg.pinv(sim @ (sim.T @ J) @ others, rcond=1e-6) @ (sim @ (sim.T @ e))
         return np.asarray(self.sign * SWEEP_RATE * self.v + hold)
+
+    def step(
+        self, q: FloatArray, s: FloatArray, e: FloatArray, J: FloatArray, kp: FloatArray
+    ) -> FloatArray | None:
+        """One frame at a static target: the sweep's command, or None for the agent's law."""
+        if self.mirrored(s, e):
+            self.begin(q, s, e, J)
+        return self.command(q, s, e, J, kp) if self.phase == "sweep" else None

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from agents.base import Agent
 from agents.controllers import JUMP_PX, target_jump
-from agents.flip import TiltFlip
+from agents.flip import TiltFlip, check_flip_px
 from uvs_gym.calibration import Calibration
 from uvs_gym.vision import point_interaction_matrix, velocity_transform
 
@@ -98,9 +98,7 @@ class IBVSAgent(Agent):
         self.dt = None if dt is None else float(dt)
         self.jump_px = jump_px
         self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
-        if flip_px is not None and not (np.isfinite(flip_px) and flip_px > 0):
-            raise ValueError(f"flip_px must be a finite number > 0 or None, got {flip_px!r}")
-        self.flip_px = None if flip_px is None else float(flip_px)
+        self.flip_px = check_flip_px(flip_px)
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         flip = None if self.flip_px is None else TiltFlip(self.flip_px)
@@ -142,14 +140,10 @@ class IBVSAgent(Agent):
         J_pinv = np.linalg.pinv(J, rcond=self.rcond)
         u = -gain @ J_pinv @ (s - s_star)  # eq. 3.26
         step = state.step(s_star)
-        flip = state.flip
-        if flip is not None and (step is None or not np.any(step)):  # a static target
-            if flip.mirrored(s, s - s_star):
-                flip.begin(q, s, s - s_star, J)
-            if flip.phase == "sweep":
-                sweep = flip.command(q, s, s - s_star, J, gain)
-                if sweep is not None:
-                    return sweep
+        if state.flip is not None and (step is None or not np.any(step)):  # a static target
+            sweep = state.flip.step(q, s, s - s_star, J, gain)  # agents.flip
+            if sweep is not None:
+                return sweep
         if self.feedforward and step is not None and not target_jump(step, state, self.jump_px):
             assert self.dt is not None
             u = u - J_pinv @ (-step / self.dt)  # -J^+ de/dt, de/dt = -(s*_k - s*_{k-1}) / T
