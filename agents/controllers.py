@@ -69,7 +69,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.base import Agent
 from agents.estimators import JacobianEstimator
+from agents.flip import TiltFlip, check_flip_px
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
+from agents.subgoal import turn_limited_goal
 
 FloatArray = NDArray[np.float64]
 
@@ -140,6 +142,7 @@ class ServoState:
     integral: Any = 0.0  # the integral of the (predicted) error, px s
     noise_px: float = 0.0  # the pixel noise measured before probing
     jump_px: float | None = None  # the innovation's jump threshold for this episode
+    flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``)
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""
@@ -174,6 +177,12 @@ class ModelFreeAgent(Agent):
         rcond: pseudo-inverse cut-off.
         jump_px, jump_ratio: thresholds of the discontinuity handling (module docstring);
             ``jump_px=None`` turns it off.
+        max_turn_deg: for point features (x, y pairs) and a static target, servo on the
+            goal turned so that at most this much of the in-plane turn is left
+            (``agents.subgoal``); None (default): on s* itself.
+        flip_px: for point features and a static target, sweep the tilt once to the other
+            side when the error's non-affine part stays above this many px and half the
+            error (the mirrored tilt of a plate, ``agents.flip``); None (default): never.
     """
 
     def __init__(
@@ -195,6 +204,8 @@ class ModelFreeAgent(Agent):
         rcond: float = RCOND,
         jump_px: float | None = JUMP_PX,
         jump_ratio: float = JUMP_RATIO,
+        max_turn_deg: float | None = None,
+        flip_px: float | None = None,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(estimator, JacobianEstimator):
@@ -244,6 +255,12 @@ class ModelFreeAgent(Agent):
         self.min_step_px = None if min_step_px is None else float(min_step_px)
         self.jump_px = None if jump_px is None else float(jump_px)
         self.jump_ratio = float(jump_ratio)
+        if max_turn_deg is not None and not (np.isfinite(max_turn_deg) and max_turn_deg > 0):
+            raise ValueError(
+                f"max_turn_deg must be a finite angle > 0 or None, got {max_turn_deg!r}"
+            )
+        self.max_turn = None if max_turn_deg is None else float(np.deg2rad(max_turn_deg))
+        self.flip_px = check_flip_px(flip_px)
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -271,6 +288,8 @@ class ModelFreeAgent(Agent):
             )
         state = ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
         state.jump_px = self.jump_px
+        if self.flip_px is not None:
+            state.flip = TiltFlip(self.flip_px)
         if self.J0 is not None:
             self._set_thresholds(state, self.J0)
         return state
@@ -351,6 +370,14 @@ class ModelFreeAgent(Agent):
         if self.ki:
             state.integral = state.integral + e * self.dt
             e = e + self.ki * state.integral
+        if self.max_turn is not None and de_dt is None and e.size % 2 == 0:
+            goal = turn_limited_goal(e + sd, sd, self.max_turn)  # agents.subgoal
+            e, sd = e + sd - goal, goal
+        if state.flip is not None and de_dt is None and e.size % 2 == 0:
+            gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s
+            sweep = state.flip.step(q, e + sd, e, J, gain)  # agents.flip
+            if sweep is not None:
+                return sweep
         return self._law(J, e, sd, de_dt, state)
 
     def _q_seen(self, state: ServoState) -> FloatArray:

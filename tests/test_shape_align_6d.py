@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 import agents
+from agents.flip import displacement_basis, outside, tilt_direction
 from agents.runner import run_episode
+from agents.subgoal import in_plane_turn, turn_limited_goal
 from tests.conftest import INFO_KEYS, checker_warnings
 from uvs_gym.calibration import Calibration
 from uvs_gym.sim.shapes import three_concavity_shape
@@ -201,15 +203,84 @@ def test_model_and_pixel_features_agree() -> None:
 
 
 def test_a_model_free_agent_aligns_the_plate() -> None:
-    """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 106)."""
+    """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 27). With
+    the arm's planar defaults (no ``_PA10_6DOF`` entries: Kp = 0.6/s, forgetting 0.96, no
+    turn-limited sub-goal) it ends 5.6 px off (measured)."""
     env = gym.make(ENV_ID, terminate_on_success=False)
-    episode = run_episode(env, agents.make("rls-gauss-newton", env), 106)
+    episode = run_episode(env, agents.make("rls-gauss-newton", env), 27)
     assert episode.failed is None and episode.true_error_px[0] > 50.0
     assert episode.final_true_error_px < 1.0
     env.close()
+
+
+def test_the_sub_goal_limits_the_turn_left_to_the_law() -> None:
+    """The turn-limited goal is s* turned about its centroid so that max_turn is left, and
+    s* itself within it; the turn is recovered from rotated, shifted and scaled points."""
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        goal = rng.uniform(50, 250, 12)
+        phi = rng.uniform(-np.pi * 0.95, np.pi * 0.95)
+        c, s_ = np.cos(phi), np.sin(phi)
+        points = goal.reshape(-1, 2)
+        seen = ((points - points.mean(0)) @ np.array([[c, s_], [-s_, c]]) * 0.8 + 7.0).ravel()
+        assert in_plane_turn(seen, goal) == pytest.approx(phi, abs=1e-9)
+        limited = turn_limited_goal(seen, goal, np.deg2rad(20))
+        left = in_plane_turn(seen, limited)
+        assert abs(left) == pytest.approx(min(abs(phi), np.deg2rad(20)), abs=1e-9)
+        np.testing.assert_allclose(limited.reshape(-1, 2).mean(0), points.mean(0), atol=1e-9)
+    assert turn_limited_goal(goal, goal, 0.1) is goal
 
 
 def test_sb3_has_no_shipped_model_for_the_6dof_task() -> None:
     env = gym.make(ENV_ID)
     with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
         agents.make("sb3", env)
+
+
+def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
+    """Seed 23 (model mode): without the sweep RLS Gauss-Newton stalls about 2 px off, its
+    plate's normal about twice the taught tilt away (the mirror); with it, below 1 px."""
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    u = env.unwrapped
+    body = u.task.scene.plate_body
+    finals, normals_off = [], []
+    for flip_px in (None, 1.5):
+        agent = agents.make("rls-gauss-newton", env, flip_px=flip_px)
+        episode = run_episode(env, agent, 23)
+        goal = u.robot.pose(u.task.taught_q, body)[1][:, 2]
+        start = u.robot.pose(u.task.start, body)[1][:, 2]
+        end = u.robot.pose(episode.q[-1], body)[1][:, 2]
+        finals.append(episode.final_true_error_px)
+        normals_off.append((np.arccos(end @ goal), np.arccos(start @ goal)))
+    (off, tilt), _ = normals_off
+    assert finals[0] > 1.5 and off > 1.5 * tilt  # stalled at the mirror
+    assert finals[1] < 1.0 and agent._state.flip.phase == "done"
+    env.close()
+
+
+def test_displacements_of_similarities_affinities_and_the_tilt_direction() -> None:
+    """A similarity's point motion lies in the 4-D basis, a stretch only in the affine one, a
+    projective (perspective) motion in neither; the sweep's direction moves no similarity and
+    is, among those directions, the one that cuts the non-affine error fastest."""
+    rng = np.random.default_rng(5)
+    points = rng.uniform(50, 250, (6, 2))
+    s = points.ravel()
+    sim, aff = displacement_basis(s, False), displacement_basis(s, True)
+    c = points - points.mean(0)
+    turn = np.column_stack([-c[:, 1], c[:, 0]]).ravel() + 3.0
+    stretch = (c * [1.3, 1.0]).ravel()
+    H = np.array([[1.0, 0, 0], [0, 1, 0], [2e-3, 1e-3, 1]])
+    h = np.column_stack([points, np.ones(6)]) @ H.T
+    perspective = (h[:, :2] / h[:, 2:] - points).ravel()
+    assert np.linalg.norm(outside(sim, turn)) < 1e-9
+    assert np.linalg.norm(outside(sim, stretch)) > 1.0 > 1e6 * np.linalg.norm(outside(aff, stretch))
+    assert np.linalg.norm(outside(aff, perspective)) > 1.0  # px
+    J = np.column_stack([sim @ rng.normal(size=4) for _ in range(4)] + [stretch, perspective])
+    e = 0.01 * perspective + sim @ rng.normal(size=4)
+    v = tilt_direction(sim, aff, J, e)
+    assert np.linalg.norm(sim.T @ J @ v) < 1e-9 and abs(np.linalg.norm(v) - 1) < 1e-12
+    null = np.linalg.svd(sim.T @ J)[2][4:].T  # every direction that moves no similarity
+    others = null @ rng.normal(size=(2, 20))
+    others /= np.linalg.norm(others, axis=0)
+    rate = outside(aff, J @ others).T @ outside(aff, e)  # d/dt of ||non-affine e||^2 / 2
+    assert outside(aff, J @ v) @ outside(aff, e) <= rate.min() + 1e-9 < 0.0
