@@ -64,6 +64,7 @@ def test_quick_study_writes_a_valid_summary(quick: tuple[int, Path, Any]) -> Non
         "micro-trajectory",
         "zoom-change",
         "camera-bump",
+        "shape-align-6d",
         "robustness",
         "speed",
     }
@@ -161,8 +162,7 @@ def test_the_learned_baseline_runs_in_every_row_of_the_study() -> None:
     rows = {key(r) for r in runs if "calibration_error" not in r.env_kwargs}
     assert rows == {key(r) for r in runs if r.agent == "sb3"}
     assert {r.task for r in runs if r.agent == "sb3"} == set(default_tasks("model"))
-    # every ID but the 6-DOF one (no model trained for it yet: agents.make("sb3") says so)
-    assert shipped_env_ids() == [i for i in uvs_gym.ENV_IDS if i != "uvs_gym/PA10ShapeAlign6D-v0"]
+    assert shipped_env_ids() == list(uvs_gym.ENV_IDS)
 
 
 def test_every_figure_labels_its_axes_and_names_agents_and_seeds(

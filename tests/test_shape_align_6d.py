@@ -231,10 +231,13 @@ def test_the_sub_goal_limits_the_turn_left_to_the_law() -> None:
     assert turn_limited_goal(goal, goal, 0.1) is goal
 
 
-def test_sb3_has_no_shipped_model_for_the_6dof_task() -> None:
-    env = gym.make(ENV_ID)
-    with pytest.raises(ValueError, match="no trained SB3 model is shipped"):
-        agents.make("sb3", env)
+def test_sb3_runs_its_shipped_model_on_the_6dof_task() -> None:
+    """The shipped 6-DOF policy brings the six tangent points most of the way: from about
+    200 px to below 10 % of the start error in 5 s (it does not reach 1 px)."""
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=150)
+    episode = run_episode(env, agents.make("sb3", env), seed=1)
+    assert episode.failed is None and not episode.features_lost
+    assert episode.true_error_px[-1] < 0.1 * episode.true_error_px[0]
 
 
 def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import agents
+from agents.factory import STUDY_AGENTS
 from agents.runner import Episode, run_episode
 from agents.study.execute import run_all
 from agents.study.figures import all_figures
@@ -24,6 +25,10 @@ def test_recognition_runs_in_pixel_mode_only_and_by_default_there() -> None:
     with pytest.raises(ValueError, match=r"\['recognition'\] measure the vision pipeline"):
         build_plan(("recognition",), ("ibvs",))
     assert "recognition" not in {r.task for r in build_plan()}  # model mode: left out
+    six = [r for r in build_plan() if r.task == "shape-align-6d"]
+    assert {r.agent for r in six} == set(STUDY_AGENTS)  # every agent, sb3 with its model
+    assert {r.env_id for r in six} == {"uvs_gym/PA10ShapeAlign6D-v0"}
+    assert all(r.kind == "align" and r.max_episode_steps == 600 for r in six)
     runs = [r for r in build_plan(features="pixels") if r.task == "recognition"]
     assert {r.task for r in build_plan(features="pixels")} == set(TASKS)
     assert sorted((r.env_kwargs["distractors"], r.agent) for r in runs) == sorted(
