@@ -6,7 +6,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: compare demo test lint clean
+.PHONY: compare demo test lint mutation clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,5 +27,10 @@ test: $(BIN)/.installed
 lint: $(BIN)/.installed
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy
 
+# Not part of CI: about an hour on 2 cores; scores and equivalent mutants in docs/testing.md
+mutation: $(BIN)/.installed
+	$(BIN)/pip install --quiet -e ".[mutation]"
+	$(BIN)/python scripts/mutation.py
+
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results build mutants
