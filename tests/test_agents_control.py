@@ -16,6 +16,7 @@ from gymnasium.wrappers import TimeLimit
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
 from agents.estimators import BroydenEstimator, KalmanEstimator
+from agents.ibvs import INTERACTIONS
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
 from uvs_gym.profile import ServoingProfile
@@ -169,6 +170,67 @@ def test_ibvs_perspective_jacobian_matches_finite_differences() -> None:
     moved = robot_pts + h * (screw[:3] + robot_pts @ skew(screw[3:]).T)  # V + Omega x p
     s_moved = project_points(moved @ R.T + t, K).ravel()
     np.testing.assert_allclose((s_moved - s) / h, J @ screw, rtol=1e-4, atol=1e-3)
+
+
+def _perspective_scene(depth_scale: float = 1.0) -> tuple[Calibration, np.ndarray, np.ndarray]:
+    """A fixed camera (K, R, t) watching three points (robot frame) on the end effector, whose
+    joint velocities are its screw (J_R = I); the calibration's per-point depths are the true
+    ones of the points where they are now, times ``depth_scale``. Returns (calibration, the
+    points (3, 3), which the calibration's depths follow, and the goal features s*)."""
+    rng = np.random.default_rng(4)
+    K = np.array([[900.0, 0, 320], [0, 950.0, 240], [0, 0, 1]])
+    R, t = _random_rotation(rng), np.array([0.1, -0.2, 1.5])
+    cam = np.column_stack([rng.uniform(-0.2, 0.2, (3, 2)), rng.uniform(1.3, 1.7, 3)])
+    points = (cam - t) @ R  # p = R^T (p_cam - t)
+    goal = project_points(cam + [0.02, -0.015, 0.05], K).ravel()
+    calib = Calibration(
+        K=K,
+        R=R,
+        t=t,
+        depth_m=1.5,
+        robot_jacobian=lambda q: np.eye(6),
+        point_depths=lambda q, p: depth_scale * (points @ R.T + t)[:, 2],
+    )
+    return calib, points, goal
+
+
+def test_ibvs_mean_interaction_is_the_mean_of_current_and_desired() -> None:
+    """``interaction="mean"``: J_I = (J_I(s) + J_I(s*)) / 2 (thesis 3.1), for s != s*."""
+    calib, points, goal = _perspective_scene()
+    s = project_points(points @ calib.R.T + calib.t, calib.K).ravel()
+    J = {i: IBVSAgent(calib, interaction=i).jacobian(np.zeros(6), s, goal) for i in INTERACTIONS}
+    assert np.linalg.norm(J["current"] - J["desired"]) > 0.01 * np.linalg.norm(J["current"])
+    np.testing.assert_allclose(J["mean"], 0.5 * (J["current"] + J["desired"]), rtol=1e-12)
+    np.testing.assert_allclose(J["current"], IBVSAgent(calib).jacobian(np.zeros(6), s, s))
+    np.testing.assert_allclose(J["desired"], IBVSAgent(calib).jacobian(np.zeros(6), goal, goal))
+
+
+def _ibvs_error_after(depth_scale: float, frames: int, gain: float, T: float) -> float:
+    """||s - s*|| / ||s_0 - s*|| after ``frames`` of IBVS on the perspective scene."""
+    calib, points, goal = _perspective_scene(depth_scale)
+    agent = IBVSAgent(calib, gain=gain)
+    errors = []
+    for k in range(frames + 1):
+        s = project_points(points @ calib.R.T + calib.t, calib.K).ravel()
+        errors.append(np.linalg.norm(s - goal))
+        obs = {"observation": np.zeros(6), "achieved_goal": s, "desired_goal": goal}
+        if k == 0:
+            agent.reset(obs)
+        u = agent.act(obs)  # the screw (V, Omega) of the points, robot frame
+        points += T * (u[:3] + np.cross(u[3:], points))  # p_dot = V + Omega x p (eq. 3.6)
+    return float(errors[-1] / errors[0])
+
+
+def test_ibvs_with_the_right_depths_decays_at_the_gain_and_wrong_ones_slower() -> None:
+    """Three points, six axes: with the true depths J_I is exact and the error decays as
+    e_dot = -Lambda e (eq. 3.26); with the depths halved its translational columns are twice
+    too large, the commanded translation half too small, and the error measurably slower."""
+    gain, T, frames = 2.0, 1 / 30, 30
+    expected = (1 - gain * T) ** frames  # exp(-Lambda t) per frame, 0.13 after 1 s
+    right = _ibvs_error_after(1.0, frames, gain, T)
+    wrong = _ibvs_error_after(0.5, frames, gain, T)
+    assert right == pytest.approx(expected, rel=0.05), (right, expected)
+    assert wrong > 1.5 * right, (right, wrong)
 
 
 def test_ibvs_orthographic_microscope_model_and_convergence() -> None:
