@@ -46,6 +46,33 @@ def test_rls_equals_weighted_least_squares_in_closed_form() -> None:
         np.testing.assert_allclose(est.P, np.linalg.inv(A), rtol=1e-9, atol=1e-12)
 
 
+def test_rls_started_from_a_probe_equals_a_batch_fit_of_probe_and_updates() -> None:
+    """Started from a probe (``start``: J0 = DS DQ^+, P0 = (DQ^T DQ)^-1, eq. 3.55 with
+    lambda = 1), RLS is the exponentially weighted least-squares fit of all the data, the
+    probe's moves included (eq. 3.51): solved here as one weighted lstsq on the stacked rows,
+    with P = (H^T W H)^-1 from the singular values of the weighted rows."""
+    rng = np.random.default_rng(7)
+    lam = 0.9
+    J_true = rng.normal(size=(M, N))
+    DQ = rng.normal(size=(N + 2, N))  # five probe moves
+    DS = DQ @ J_true.T + 0.1 * rng.normal(size=(N + 2, M))
+    est = RLSEstimator(forgetting=lam, min_step=1e-12)
+    est.start(probe_jacobian(DQ, DS), probe_covariance(DQ, floor=0.0))
+    H, Y = list(DQ), list(DS)
+    for k in range(1, 41):
+        h = rng.normal(size=N) * rng.uniform(0.1, 3.0)
+        y = J_true @ h + rng.normal(size=M)  # noisy: no J fits every row
+        est.update(h, y)
+        H.append(h)
+        Y.append(y)
+        w = np.sqrt(lam ** np.r_[np.full(len(DQ), k), k - 1 - np.arange(k)])[:, None]
+        J_batch = np.linalg.lstsq(w * np.array(H), w * np.array(Y), rcond=None)[0].T
+        _, sv, Vt = np.linalg.svd(w * np.array(H), full_matrices=False)
+        np.testing.assert_allclose(est.J, J_batch, rtol=1e-8, atol=1e-10)
+        assert est.P is not None
+        np.testing.assert_allclose(est.P, (Vt.T / sv**2) @ Vt, rtol=1e-8, atol=1e-12)
+
+
 def test_broyden_satisfies_the_secant_equation_after_each_update() -> None:
     rng = np.random.default_rng(1)
     est = BroydenEstimator(alpha=1.0, min_step=1e-9)
