@@ -177,6 +177,61 @@ def test_the_step_reward_is_compute_reward_to_the_bit(env_id: str) -> None:
     env.close()
 
 
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_sparse_reward_and_success_agree_at_the_boundary(env_id: str) -> None:
+    """Success is a true error below ``success_px`` (strictly), and the sparse reward is 0
+    exactly then: replayed with ``success_px`` set to a step's own error, that step is no
+    success and earns -1; with the next float above it, a success earning 0."""
+    exact = {"noise_px": 0.0, "latency_frames": 0, "reward_type": "sparse"}  # s = true s
+
+    def last_step(success_px: float) -> tuple[float, dict]:
+        env = gym.make(env_id, terminate_on_success=False, success_px=success_px, **exact)
+        env.reset(seed=5)
+        rng = np.random.default_rng(5)
+        for _ in range(4):
+            _, reward, *_, info = env.step(0.05 * env.action_space.high * rng.uniform(-1, 1))
+        env.close()
+        return reward, info
+
+    _, info = last_step(1.0)
+    error = info["true_error_px"]
+    assert info["error_px"] == error > 0
+    reward, info = last_step(error)
+    assert info["true_error_px"] == error and (reward, info["is_success"]) == (-1.0, False)
+    reward, info = last_step(float(np.nextafter(error, np.inf)))
+    assert info["true_error_px"] == error and (reward, info["is_success"]) == (0.0, True)
+    env = gym.make(env_id, reward_type="sparse", success_px=2.0).unwrapped
+    goal = np.full((3, env.task.n_features), 100.0)
+    achieved = goal.copy()
+    achieved[:, 0] += [1.5, 2.0, 2.5]  # distances below, at and above the bound
+    np.testing.assert_array_equal(env.compute_reward(achieved, goal, {}), [0.0, -1.0, -1.0])
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_an_action_beyond_the_bounds_moves_exactly_as_the_clipped_one(env_id: str) -> None:
+    """The env clips each axis's speed into the action space: commanding 3x the bound (and
+    -3x) sends the actuators the bound itself and gives, to the bit, its motion, flagged
+    ``action_clipped`` (the actuators' own ctrlrange would clamp the motion alone, not the
+    command)."""
+    env = gym.make(env_id, terminate_on_success=False)
+    high = env.action_space.high.astype(np.float64)
+    q0 = env.reset(seed=2)[0]["observation"]
+    signs = np.resize([3.0, -3.0, 0.5], high.shape)  # beyond +, beyond -, inside
+    runs = []
+    for action in (signs * high, np.clip(signs, -1, 1) * high):
+        env.reset(seed=2)
+        runs.append([(*env.step(action), env.unwrapped.data.ctrl.copy()) for _ in range(3)])
+    env.close()
+    for (obs, r, *_, info, ctrl), (obs_c, r_c, *_, info_c, ctrl_c) in zip(*runs, strict=True):
+        assert info["action_clipped"] and not info_c["action_clipped"]
+        np.testing.assert_array_equal(ctrl, ctrl_c)
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], obs_c[key])
+        assert r == r_c and info["true_error_px"] == info_c["true_error_px"]
+    assert np.any(runs[1][-1][0]["observation"] != q0)  # the bound did move the axes
+
+
 def test_the_feature_distance_matches_numpy_for_every_length() -> None:
     from uvs_gym.envs.base import _distance
 

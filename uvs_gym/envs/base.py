@@ -416,7 +416,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             "desired_goal": desired.copy(),
         }
         info = {
-            "is_success": bool(true_error < self.success_px),
+            "is_success": bool(true_error < self.success_px),  # below; the sparse reward agrees
             "error_px": error_px,
             "true_error_px": true_error,
             "error_m": true_error * self.task.metres_per_pixel(self.data),
@@ -431,7 +431,8 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     def compute_reward(
         self, achieved_goal: FloatArray, desired_goal: FloatArray, info: Any
     ) -> FloatArray | float:
-        """Dense: -||s - s*|| in px; sparse: -(||s - s*|| > success_px). Works on batches."""
+        """Dense: -||s - s*|| in px; sparse: -(||s - s*|| >= success_px), 0 exactly where a
+        true error would count as ``is_success`` (below ``success_px``). Works on batches."""
         diff = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal)
         distance = np.sqrt((diff * diff).sum(axis=-1))
         return self._reward(distance)
@@ -439,7 +440,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     def _reward(self, distance: Any) -> Any:
         """Reward of a feature distance (scalar or array) in px."""
         if self.reward_type == "sparse":
-            return -np.asarray(distance > self.success_px, dtype=np.float64)
+            return -np.asarray(distance >= self.success_px, dtype=np.float64)
         return -distance
 
     def render(self) -> NDArray[Any] | None:

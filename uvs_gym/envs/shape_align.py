@@ -404,7 +404,7 @@ class PA10ShapeAlignEnv(ShapeEnv):
     (``info["error_px"]``):
 
     - ``reward_type="dense"`` (default): -e;
-    - ``reward_type="sparse"``: -1 while e > ``success_px``, 0 otherwise.
+    - ``reward_type="sparse"``: -1 until e is below ``success_px``, 0 once it is.
 
     ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
     batches (for hindsight relabelling).
