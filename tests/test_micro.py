@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -286,4 +287,52 @@ def test_image_size_keeps_the_field_and_scales_the_pixels(env_id: str) -> None:
     assert u.observation_space["desired_goal"].high[:2].tolist() == [480.0, 360.0]
     assert u.task.camera.pixel_size == pytest.approx(2 * 6.18e-6 / 2.0)  # 4 mm over 320 px
     assert u.calibration.K[0, 0] == pytest.approx(1.0 / u.task.camera.pixel_size)
+    env.close()
+
+
+SUPERSAMPLE = 8
+
+
+def _drawn_gripper(env: gym.Env, shape: tuple[int, int]) -> np.ndarray:
+    """The gripper's top faces (its box geoms) drawn where the microscope's projection puts
+    them: grey levels of their colours on the backlight's, area-sampled from an 8x image and
+    blurred by the optics' point-spread function, as the renderer's image is."""
+    u = env.unwrapped
+    model, data, camera = u.model, u.data, u.task.camera
+    h, w = shape
+    big = np.full((h * SUPERSAMPLE, w * SUPERSAMPLE), 0.86, np.float32)
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == u.task.scene.gripper_body]
+    for g in sorted(geoms, key=lambda g: data.geom_xpos[g][2] + model.geom_size[g][2]):
+        sx, sy, sz = model.geom_size[g]
+        face = np.array([[-sx, -sy, sz], [sx, -sy, sz], [sx, sy, sz], [-sx, sy, sz]])
+        world = data.geom_xpos[g] + face @ data.geom_xmat[g].reshape(3, 3).T
+        corners = (camera.project(world) + 0.5) * SUPERSAMPLE - 0.5  # pixel centres at k + 0.5
+        grey = float(model.geom_rgba[g][:3].mean())
+        cv2.fillPoly(big, [np.round(corners * 256).astype(np.int32)], grey, shift=8)
+    small = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(small, (0, 0), camera.psf_px)
+
+
+@pytest.mark.parametrize("zoom", [1.0, 4.0])
+def test_the_projected_tip_is_where_the_rendered_image_shows_it(zoom: float) -> None:
+    """Projection against rendering, with the stage turned (-16.6 deg for this seed): the
+    gripper drawn where ``MicroscopeCamera.project`` puts it and the rendered sensor image
+    agree, by phase correlation of a 96 px window around the tip, within 0.5 px. The tracker
+    cannot show a projection error (it starts from the projection); this compares absolute
+    positions."""
+    env = gym.make(POSITION, zoom=zoom)
+    env.reset(seed=3)
+    u = env.unwrapped
+    assert abs(np.rad2deg(u.task.camera.angle)) > 10.0
+    image = u.camera_image().mean(axis=2).astype(np.float64)
+    drawn = _drawn_gripper(env, image.shape).astype(np.float64)
+    tip = u.task.true_features(u.data)
+    r = 48
+    x, y = np.round(tip).astype(int)
+    assert r <= x <= image.shape[1] - r and r <= y <= image.shape[0] - r  # the window in view
+    window = cv2.createHanningWindow((2 * r, 2 * r), cv2.CV_64F)
+    crop = np.s_[y - r : y + r, x - r : x + r]
+    shift, peak = cv2.phaseCorrelate(drawn[crop], image[crop], window)
+    assert peak > 0.8  # the same picture, only shifted
+    assert np.hypot(*shift) < 0.5, shift  # the rendered tip minus the projected one, px
     env.close()
