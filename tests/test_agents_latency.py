@@ -87,12 +87,19 @@ AGENTS: dict[str, Callable[[int, bool], ModelFreeAgent]] = {
 }
 
 
+# every model-free agent of the factory: the four laws with prediction, and the thesis's
+# variants (the law as printed, ``predictor=False``) of the two RLS ones
+LAWS = [(name, True) for name in AGENTS] + [("rls-gauss-newton", False), ("rls-optimal", False)]
+
+
 @pytest.mark.parametrize("delay", [0, 1, 2, 3])
-@pytest.mark.parametrize("name", list(AGENTS))
-def test_estimate_converges_to_the_true_jacobian_under_latency(name: str, delay: int) -> None:
+@pytest.mark.parametrize(("name", "predictor"), LAWS)
+def test_estimate_converges_to_the_true_jacobian_under_latency(
+    name: str, predictor: bool, delay: int
+) -> None:
     """Each secant pairs the feature change with the joint step of the frames it came from:
-    with the right pairing the estimate is exact on a linear plant, for any latency."""
-    result = _run(AGENTS[name](delay, True), delay, 0.0)
+    with the right pairing the estimate is exact on a linear plant, for any latency (2 %)."""
+    result = _run(AGENTS[name](delay, predictor), delay, 0.0)
     assert result["jacobian"] < 0.02, result
 
 
