@@ -31,14 +31,26 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "mutation"
 
-# module (a file, or a package's folder) -> the tests that cover it
+# module (a file, or a package's folder) -> the pytest arguments selecting the tests that cover
+# it: the fast, focused ones (closed-loop episodes and the SB3 runs are left to the suite)
+FAST_AGENTS = "not closed_loop and not evaluate_policy and not pa10_circle"
 MODULES: dict[str, list[str]] = {
     "uvs_gym/metrics.py": ["tests/test_metrics.py"],
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
-    "agents/ibvs.py": ["tests/test_agents_control.py"],
-    "agents/estimators.py": ["tests/test_agents_estimators.py", "tests/test_agents_latency.py"],
-    "agents/controllers.py": ["tests/test_agents_control.py", "tests/test_agents_latency.py"],
+    "agents/ibvs.py": ["tests/test_agents_control.py", "-k", f"ibvs and {FAST_AGENTS}"],
+    "agents/estimators.py": [
+        "tests/test_agents_estimators.py",
+        "tests/test_agents_latency.py",
+        "-k",
+        "not dropped",
+    ],
     "uvs_gym/envs/base.py": ["tests/test_common.py", "tests/test_rollouts.py"],
+    "agents/controllers.py": [
+        "tests/test_agents_control.py",
+        "tests/test_agents_latency.py",
+        "-k",
+        FAST_AGENTS,
+    ],
     "uvs_gym/vision/": [
         "tests/test_vision.py",
         "tests/test_tracking.py",
@@ -66,8 +78,7 @@ def _write_config(workdir: Path, module: str) -> None:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]
     mutmut = dict(project.get("mutmut", {}))
     mutmut["only_mutate"] = [module + "*" if module.endswith("/") else module]
-    tests = [t for t in MODULES[module] if (ROOT / t).exists()]
-    mutmut["pytest_add_cli_args_test_selection"] = tests
+    mutmut["pytest_add_cli_args_test_selection"] = MODULES[module]
     lines = ["[tool.mutmut]"] + [f"{k} = {_toml_value(v)}" for k, v in mutmut.items()]
     lines += ["", "[tool.pytest.ini_options]"]
     lines += [f"{k} = {_toml_value(v)}" for k, v in project["pytest"]["ini_options"].items()]
