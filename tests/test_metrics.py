@@ -91,3 +91,29 @@ def test_settling_time_bad_inputs() -> None:
         settling_time(t, np.r_[y[:-1], np.nan])
     with pytest.raises(ValueError, match="step"):
         settling_time(t, np.ones(11))
+
+
+def test_settling_is_the_sample_after_the_last_one_outside_the_band() -> None:
+    """Within the band means |y - final| <= band x step: a sample exactly on its edge is in
+    (0.25 of a unit step, exact in floating point); a response in the band from its second
+    sample settles there; a single sample never settles."""
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    assert settling_time(t, [0.0, 0.75, 1.0, 1.0], band=0.25) == 1.0  # on the edge: in
+    assert settling_time(t, [0.0, 0.74, 1.0, 1.0], band=0.25) == 2.0  # just outside
+    assert settling_time(t, [0.0, 1.0, 1.0, 1.0]) == 1.0
+    assert settling_time([0.0], [1.0], final=0.0) is None
+    with pytest.raises(ValueError, match="t must"):
+        settling_time([], [])
+
+
+def test_metrics_compute_in_double_precision() -> None:
+    """float32 errors are cast to float64 first: the same numbers as their float64 copy."""
+    errors = np.random.default_rng(0).uniform(0.0, 10.0, (1000, 2)).astype(np.float32)
+    assert accuracy_precision(errors) == accuracy_precision(errors.astype(np.float64))
+
+
+def test_errors_name_the_argument() -> None:
+    with pytest.raises(ValueError, match="^errors must be finite"):
+        accuracy_precision([1.0, np.inf])
+    with np.errstate(over="ignore"), pytest.raises(ValueError, match="^y - final must be finite"):
+        settling_time([0.0, 1.0], [-1e308, 0.0], final=1e308)  # overflows to inf

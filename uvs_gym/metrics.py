@@ -60,8 +60,6 @@ def settling_time(
     step = float(np.linalg.norm(f - ya[0]))
     if step == 0.0:
         raise ValueError("the step |final - y[0]| is zero: settling time is undefined")
-    outside = np.flatnonzero(dev > band * step)
-    if len(outside) == 0:
-        return float(ta[0])
+    outside = np.flatnonzero(dev > band * step)  # never empty: y[0] is a whole step away
     k = int(outside[-1]) + 1
     return float(ta[k]) if k < len(ta) else None
