@@ -113,7 +113,7 @@ def test_metrics_compute_in_double_precision() -> None:
 
 
 def test_errors_name_the_argument() -> None:
-    with pytest.raises(ValueError, match="^errors must be finite"):
+    with pytest.raises(ValueError, match=r"^errors must be finite"):
         accuracy_precision([1.0, np.inf])
-    with np.errstate(over="ignore"), pytest.raises(ValueError, match="^y - final must be finite"):
+    with np.errstate(over="ignore"), pytest.raises(ValueError, match=r"^y - final must be finite"):
         settling_time([0.0, 1.0], [-1e308, 0.0], final=1e308)  # overflows to inf
