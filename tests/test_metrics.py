@@ -110,6 +110,14 @@ def test_metrics_compute_in_double_precision() -> None:
     """float32 errors are cast to float64 first: the same numbers as their float64 copy."""
     errors = np.random.default_rng(0).uniform(0.0, 10.0, (1000, 2)).astype(np.float32)
     assert accuracy_precision(errors) == accuracy_precision(errors.astype(np.float64))
+    # a float32 response whose middle sample is just outside the 3 % band in float64 (in it,
+    # were its deviation computed in float32)
+    y = np.array(
+        [[0.4686945378780365, -8.22128677368164], [9.56859016418457, 1.034793734550476]]
+        + [[9.638854026794434, 1.4279119968414307]],
+        np.float32,
+    )
+    assert settling_time([0.0, 1.0, 2.0], y) == 2.0
 
 
 def test_errors_name_the_argument() -> None:
