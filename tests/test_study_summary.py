@@ -3,6 +3,7 @@ episodes whose settling time, accuracy and success are known in advance (thesis 
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -21,11 +22,14 @@ POSITION = Run(
 )
 
 
-def _episode(error: np.ndarray, seed: int = 0, **kwargs: Any) -> Episode:
-    """An episode with true error ``error`` (px) at FPS frames per second, M_PER_PX m/px."""
+def _episode(
+    error: np.ndarray, seed: int = 0, t0: float = 0.0, fps: float = FPS, **kwargs: Any
+) -> Episode:
+    """An episode with true error ``error`` (px) at ``fps`` frames per second from ``t0`` (s),
+    M_PER_PX m/px."""
     n = len(error)
     z = np.zeros((n, 2))
-    t = np.arange(n) / FPS
+    t = t0 + np.arange(n) / fps
     on = kwargs.pop("on_trajectory", None)
     jac = kwargs.pop("jacobian_error", None)
     return Episode(
@@ -46,7 +50,10 @@ def test_alignment_succeeds_on_the_final_error_not_on_the_first_dip() -> None:
     assert dipped["final_true_error_px"] == 2.0
     assert dipped["settling_time_s"] is None  # no settling time for alignment
     done = np.r_[error[:150], np.full(30, 0.99)]
-    assert episode_metrics(ALIGN, _episode(done))["success"]
+    ok = episode_metrics(ALIGN, _episode(done))
+    assert ok["success"] and ok["failed"] is None
+    assert ok["precision_m"] == pytest.approx(ok["precision_px"] * M_PER_PX, rel=1e-9)
+    assert not episode_metrics(ALIGN, _episode(np.r_[done, 1.5]))["success"]  # the last frame
     assert not episode_metrics(ALIGN, _episode(done, features_lost=True))["success"]
     at_bound = np.r_[error[:150], np.full(30, 1.0)]  # "below 1 px": 1 px is not a success
     assert not episode_metrics(ALIGN, _episode(at_bound))["success"]
@@ -82,7 +89,7 @@ def test_after_a_zoom_change_settling_is_once_the_error_stays_below_1_px() -> No
     run = Run(
         "zoom-change",
         "uvs_gym/MicroPosition-v0",
-        {"zoom_schedule": [(1.0, 2.0), (2.0, 4.0)]},
+        {"zoom_schedule": [(0.5, 1.5), (1.0, 2.0), (2.0, 4.0)]},
         "rls-gauss-newton",
         "position",
     )
@@ -97,6 +104,14 @@ def test_after_a_zoom_change_settling_is_once_the_error_stays_below_1_px() -> No
     assert episode_metrics(run, _episode(still_out))["settling_time_s"] is None
     bump = Run("camera-bump", "x", {"camera_bump": (2.0, 0.01)}, "rls-gauss-newton", "align")
     assert episode_metrics(bump, _episode(error))["settling_time_s"] == pytest.approx(0.5)
+    one_frame = np.r_[np.full(60, 0.3), 3.0, np.full(59, 0.4)]
+    assert episode_metrics(run, _episode(one_frame))["settling_time_s"] == pytest.approx(1 / FPS)
+    never_out = np.full(120, 0.3)  # below 1 px from the change on: settled at once
+    assert episode_metrics(run, _episode(never_out))["settling_time_s"] == 0.0
+    just_after = episode_metrics(run, _episode(np.full(61, 0.3)))  # one frame after the change
+    assert just_after["settling_time_s"] == 0.0 and just_after["success"]
+    before = episode_metrics(run, _episode(np.full(50, 0.3)))  # ended before the change
+    assert before["settling_time_s"] is None and not before["success"]
 
 
 def test_trajectory_metrics_are_over_the_lap_and_success_is_the_lap_completed() -> None:
@@ -112,56 +127,118 @@ def test_trajectory_metrics_are_over_the_lap_and_success_is_the_lap_completed() 
     assert not episode_metrics(run, _episode(error, on_trajectory=on))["success"]
     lost = _episode(error, on_trajectory=on, truncated=True, features_lost=True)
     assert not episode_metrics(run, lost)["success"]
+    everywhere = episode_metrics(run, _episode(error, truncated=True))  # no mask: every frame
+    assert everywhere["accuracy_px"] == pytest.approx(error.mean(), rel=1e-12)
+    off = episode_metrics(run, _episode(error, on_trajectory=np.zeros(120, bool), truncated=True))
+    assert off == {"success": False, "failed": None, "final_true_error_px": 3.0}  # no lap
 
 
 def test_probing_time_is_the_leading_frames_without_an_estimate() -> None:
     error = np.linspace(50.0, 0.1, 120)
     jac = np.r_[np.full(12, np.nan), np.full(108, 0.1)]
-    m = episode_metrics(ALIGN, _episode(error, jacobian_error=jac))
-    assert m["probing_time_s"] == pytest.approx(12 / FPS)
+    m = episode_metrics(ALIGN, _episode(error, t0=5.0, jacobian_error=jac))
+    assert m["probing_time_s"] == pytest.approx(12 / FPS)  # from the episode's start
     never = episode_metrics(ALIGN, _episode(error, jacobian_error=np.full(120, np.nan)))
     assert never["probing_time_s"] == pytest.approx(119 / FPS)  # the whole episode
+    empty = episode_metrics(ALIGN, _episode(error, jacobian_error=np.zeros(0)))
+    assert empty["probing_time_s"] is None  # an agent without an estimate
+
+
+def test_metres_per_pixel_is_the_median_over_the_frames_that_have_both() -> None:
+    """The scale of the metric values: the median of error_m / error_px over the frames with a
+    finite error_m and a non-zero error_px (a zoom change halves it for the last 20 frames)."""
+    error = np.r_[np.full(40, 3.0), np.full(80, 0.5)]
+    ep = _episode(error)
+    ep.error_m[40:] *= 0.5  # after the zoom change: half the metres per pixel
+    ep.error_m[:5] = np.inf
+    ep.true_error_px[-3:] = ep.error_m[-3:] = 0.0  # on the goal: 0 m / 0 px
+    m = episode_metrics(ALIGN, ep)
+    assert m["accuracy_m"] == pytest.approx(m["accuracy_px"] * M_PER_PX / 2, rel=1e-9)
+    ep.error_m[:] = np.nan  # no frame has both: no metric values, and no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isnan(episode_metrics(ALIGN, ep)["accuracy_m"])
 
 
 def test_failed_and_empty_episodes_are_failures() -> None:
     failed = episode_metrics(ALIGN, _episode(np.ones(10), failed="RuntimeError: boom"))
     assert failed == {"success": False, "failed": "RuntimeError: boom"}
     assert episode_metrics(ALIGN, _episode(np.ones(1))) == {"success": False, "failed": "no steps"}
+    two = episode_metrics(ALIGN, _episode(np.array([2.0, 0.5])))  # the shortest measured
+    assert two["success"] and two["accuracy_px"] == pytest.approx(1.25)
+    slow = episode_metrics(ALIGN, _episode(np.array([2.0, 0.5, 0.7]), fps=1.0))
+    assert slow["accuracy_px"] == 0.7  # at 1 frame per second, the last second is one frame
     lost = episode_metrics(ALIGN, _episode(np.r_[np.ones(40), np.inf]))
     assert not lost["success"] and lost["final_true_error_px"] == np.inf
 
 
 def test_a_row_aggregates_its_seeds() -> None:
-    """A row: success rate, mean accuracy and precision, median settling time, median and
-    95th percentile of the final error, per-seed values in seed order, the thesis's entry."""
+    """A row: success rate, mean accuracy and precision, median settling and probing time,
+    median and 95th percentile of the final error, per-seed values in seed order, the failed
+    episodes' errors, the thesis's entry."""
     t = np.arange(150) / FPS
     episodes, settles, finals = [], [], []
+    jac = np.r_[np.full(6, np.nan), np.full(144, 0.1)]
     for seed, tau in enumerate((0.3, 0.4, 0.5)):
         error = 50.0 * np.exp(-t / tau)
         if seed == 2:
             error = np.r_[error[:120], np.full(30, 2.0)]  # never settles, fails
-        episodes.append(_episode(error, seed=10 + seed))
+        episodes.append(_episode(error, seed=10 + seed, jacobian_error=jac * (seed + 1)))
         settles.append(np.ceil(tau * np.log(1 / 0.03) * FPS) / FPS if seed < 2 else None)
         finals.append(float(error[-1]))
+    episodes.append(_episode(np.ones(150), seed=13, failed="RuntimeError: boom"))
     row = summarize(POSITION, episodes)
-    per = [episode_metrics(POSITION, ep) for ep in episodes]
-    assert row["seeds"] == [10, 11, 12]
-    assert row["success_rate"] == pytest.approx(2 / 3)
-    assert row["per_seed"]["success"] == [True, True, False]
-    assert row["per_seed"]["final_true_error_px"] == finals
-    assert row["per_seed"]["settling_time_s"][2] is None
+    per = [episode_metrics(POSITION, ep) for ep in episodes[:3]]
+    assert row["seeds"] == [10, 11, 12, 13]
+    assert row["success_rate"] == pytest.approx(2 / 4)
+    assert row["per_seed"]["success"] == [True, True, False, False]
+    assert row["per_seed"]["final_true_error_px"] == [*finals, None]
+    assert row["per_seed"]["settling_time_s"][2:] == [None, None]
     np.testing.assert_allclose(row["per_seed"]["settling_time_s"][:2], settles[:2], atol=1e-9)
     assert row["settling_time_s"] == pytest.approx(np.mean(settles[:2]), abs=1e-9)  # median
-    assert row["accuracy_px"] == pytest.approx(np.mean([p["accuracy_px"] for p in per]))
-    assert row["precision_px"] == pytest.approx(np.mean([p["precision_px"] for p in per]))
-    assert row["accuracy_m"] == pytest.approx(row["accuracy_px"] * M_PER_PX, rel=1e-9)
+    for field in ("accuracy_px", "precision_px"):
+        assert row[field] == pytest.approx(np.mean([p[field] for p in per]))
+        assert row[field.replace("px", "m")] == pytest.approx(row[field] * M_PER_PX, rel=1e-9)
     assert row["final_true_error_px"] == pytest.approx(np.median(finals))
     assert row["final_true_error_p95_px"] == pytest.approx(np.percentile(finals, 95))
     assert row["final_true_error_m"] == pytest.approx(np.median(finals) * M_PER_PX)
+    assert row["probing_time_s"] == pytest.approx(6 / FPS)
+    assert row["failures"] == ["RuntimeError: boom"]
     assert row["thesis"] == thesis_entry("micro-position", "rls-gauss-newton", 1.0)
     assert row["thesis"]["source"] == "thesis Table 5.3"
-    assert row["failures"] == [] and row["probing_time_s"] is None
     other = Run("micro-position", "x", {}, "rls-gauss-newton", "position", "noise 2 px", 1.0)
     assert summarize(other, episodes)["thesis"] is None  # only the default condition
     align = summarize(ALIGN, episodes)
     assert align["settling_time_s"] is None  # no settling time for alignment rows
+
+
+def test_a_row_names_its_run_and_survives_no_episodes() -> None:
+    """A row carries its run's identity, its env kwargs as JSON lists; without episodes (or
+    with only failed ones) its numbers are None and its success rate 0."""
+    run = Run(
+        "zoom-change",
+        "uvs_gym/MicroPosition-v0",
+        {"zoom": 1.0, "zoom_schedule": ((1.0, 4.0),), "camera_bump": (2.0, 0.01)},
+        "rls-optimal",
+        "position",
+        condition="default",
+        reference="square",
+    )
+    for episodes in ([], [_episode(np.ones(10), failed="boom")]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no mean or percentile of nothing
+            row = summarize(run, episodes)
+        assert (row["task"], row["env_id"], row["agent"]) == (
+            "zoom-change",
+            "uvs_gym/MicroPosition-v0",
+            "rls-optimal",
+        )
+        assert (row["condition"], row["reference"]) == ("default", "square")
+        assert row["env_kwargs"] == {
+            "zoom": 1.0,
+            "zoom_schedule": [[1.0, 4.0]],
+            "camera_bump": [2.0, 0.01],
+        }
+        assert row["success_rate"] == 0.0
+        for field in ("accuracy_px", "precision_m", "settling_time_s", "final_true_error_p95_px"):
+            assert row[field] is None, field

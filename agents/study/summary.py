@@ -59,7 +59,7 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
         success = ep.truncated and not ep.features_lost
     else:
         window = e[last]
-        success = bool(np.isfinite(e[-1]) and e[-1] < SUCCESS_PX and not ep.features_lost)
+        success = bool(e[-1] < SUCCESS_PX and not ep.features_lost)  # inf, nan: no success
         if (run.kind == "position" or _change_time(run) is not None) and np.isfinite(e).all():
             start = _change_index(run, ep)
             settle = _settled_at(run, ep.time_s[start:], e[start:])
@@ -159,9 +159,7 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
         "precision_px": _mean([p.get("precision_px") for p in per]),
         "accuracy_m": _mean([p.get("accuracy_m") for p in per]),
         "precision_m": _mean([p.get("precision_m") for p in per]),
-        "settling_time_s": _median([p.get("settling_time_s") for p in per])
-        if run.kind == "position" or _change_time(run) is not None
-        else None,
+        "settling_time_s": _median([p.get("settling_time_s") for p in per]),  # None: no step
         "final_true_error_px": _median(finals),
         "final_true_error_p95_px": float(np.percentile(finite_finals, 95))
         if finite_finals
