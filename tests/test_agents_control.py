@@ -294,6 +294,74 @@ def test_ibvs_feed_forward_follows_a_moving_target() -> None:
         IBVSAgent(calib, feedforward=True)
 
 
+def _stage_calibration(jacobian: np.ndarray | None = None) -> Calibration:
+    """An orthographic microscope over x-y-z stages (translation only), 6.18 um per pixel."""
+    stage = np.vstack([np.eye(3), np.zeros((3, 3))]) if jacobian is None else jacobian
+    return Calibration(
+        K=np.eye(3),
+        R=np.eye(3),
+        t=np.zeros(3),
+        depth_m=0.1,
+        pixel_size_m=6.18e-6,
+        robot_jacobian=lambda q: stage,
+    )
+
+
+def test_ibvs_gain_is_the_thesis_lambda_a_matrix_or_refused() -> None:
+    """Default gain: the thesis's Lambda = 0.3/s (5.1.1). A matrix gain multiplies J^+ e as a
+    matrix; a gain <= 0, non-finite or of more than two dimensions is refused."""
+    calib = _stage_calibration()
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    agent = IBVSAgent(calib)
+    assert float(agent.gain) == 0.3
+    J = agent.jacobian(np.zeros(3), np.zeros(2), np.ones(2))
+    step = -np.linalg.pinv(J) @ (obs["achieved_goal"] - obs["desired_goal"])
+    agent.reset(obs)
+    np.testing.assert_allclose(agent.act(obs), 0.3 * step)
+    G = np.array([[1.0, 0.5, 0.0], [0.0, 2.0, 0.0], [0.3, 0.0, 1.0]])
+    matrix = IBVSAgent(calib, gain=G)
+    matrix.reset(obs)
+    np.testing.assert_allclose(matrix.act(obs), G @ step)
+    for bad in (0.0, -1.0, np.nan, np.inf, np.ones((3, 3, 3))):
+        with pytest.raises(ValueError, match="gain"):
+            IBVSAgent(calib, gain=bad)
+
+
+def test_ibvs_actions_are_clipped_and_tiny_singular_values_cut() -> None:
+    """The action space's bounds clip IBVS's velocities; a direction of J whose singular value
+    is below rcond (1e-6) x the largest is not inverted (no 1e8 x command along it)."""
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    space = spaces.Box(-1e-6, 1e-6, (3,), np.float64)
+    clipped = IBVSAgent(_stage_calibration(), gain=2.0, action_space=space)
+    clipped.reset(obs)
+    np.testing.assert_array_equal(np.abs(clipped.act(obs)[:2]), 1e-6)
+    nearly = np.vstack([np.diag([1.0, 1e-8, 1.0]), np.zeros((3, 3))])  # y barely moves
+    agent = IBVSAgent(_stage_calibration(nearly), gain=2.0)
+    agent.reset(obs)
+    u = agent.act(obs)
+    assert u[1] == 0.0 and u[0] != 0.0
+    with pytest.raises(ValueError, match="dt"):
+        IBVSAgent(_stage_calibration(), feedforward=True, dt=0.0)
+    with pytest.raises(ValueError, match="dt"):
+        IBVSAgent(_stage_calibration(), feedforward=True, dt=np.inf)
+
+
+def test_ibvs_feed_forward_skips_a_target_jump() -> None:
+    """A target step far off the last smooth one (a zoom change, ``jump_px``) is not fed
+    forward: on that frame IBVS acts as without feed-forward."""
+    calib, T = _stage_calibration(), 1 / 33
+    with_ff = IBVSAgent(calib, gain=2.0, feedforward=True, dt=T)
+    without = IBVSAgent(calib, gain=2.0)
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    for agent in (with_ff, without):
+        agent.reset(obs)
+        agent.act(obs)
+    jumped = {**obs, "desired_goal": np.array([60.0, 1.0])}  # 59 px in one frame
+    np.testing.assert_array_equal(with_ff.act(jumped), without.act(jumped))
+    smooth = {**jumped, "desired_goal": np.array([61.0, 1.0])}  # 1 px: fed forward
+    assert np.any(with_ff.act(smooth) != without.act(smooth))
+
+
 # -- model-free details ----------------------------------------------------------------------
 def _obs(q: np.ndarray, s: np.ndarray, sd: np.ndarray) -> dict[str, np.ndarray]:
     return {"observation": q, "achieved_goal": s, "desired_goal": sd}
