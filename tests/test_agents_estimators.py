@@ -272,3 +272,123 @@ def test_probe_measures_the_noise_and_moves_well_above_it(sigma: float) -> None:
     assert np.all(moved > 0.6 * needed), (moved, needed)
     J0, _ = probe.result()
     assert np.linalg.norm(J0 - J) / np.linalg.norm(J) < 0.35
+
+
+def test_kalman_equals_the_full_filter_on_vec_j() -> None:
+    """Kalman on x = vec(J) (row-major) with C = I_m (x) h^T, Q = q I, R = r I: the full
+    m n x m n filter, run here with Kronecker products, gives the same J and the block
+    covariance I_m (x) P."""
+    rng = np.random.default_rng(11)
+    q, r = 0.3, 0.05
+    J0 = rng.normal(size=(M, N))
+    est = KalmanEstimator(q=q, r=r, p0=2.0, min_step=1e-12)
+    est.reset(J0)
+    x, S = J0.ravel(), 2.0 * np.eye(M * N)
+    for _ in range(30):
+        h, y = rng.normal(size=N), rng.normal(size=M)
+        est.update(h, y)
+        C = np.kron(np.eye(M), h[None, :])
+        S = S + q * np.eye(M * N)
+        K = S @ C.T @ np.linalg.inv(C @ S @ C.T + r * np.eye(M))
+        x = x + K @ (y - C @ x)
+        S = (np.eye(M * N) - K @ C) @ S
+        np.testing.assert_allclose(est.J, x.reshape(M, N), rtol=1e-9, atol=1e-12)
+        assert est.P is not None
+        np.testing.assert_allclose(np.kron(np.eye(M), est.P), S, rtol=1e-9, atol=1e-12)
+
+
+def test_kalman_is_matched_to_the_probe_and_the_noise_unless_given() -> None:
+    """Defaults: q = 1, r = 0.08 px^2, P0 = 1e4 I. After probing: r = 2 sigma^2 from the
+    measured noise, q = (1 % of rms(J0))^2, P0 = r (DQ^T DQ)^-1; a given q or r is kept, and
+    ``p_max`` bounds the covariance."""
+    J0 = np.arange(1.0, M * N + 1).reshape(M, N)
+    default = KalmanEstimator()
+    assert (default.q, default.r) == (1.0, 0.08)
+    default.reset(J0)
+    np.testing.assert_array_equal(default.P, 1e4 * np.eye(N))
+    cov = probe_covariance(np.diag([2.0, 3.0, 4.0]))
+    matched = KalmanEstimator()
+    matched.match_noise(0.0)  # no noise measured: r unchanged
+    assert matched.r == 0.08
+    matched.match_noise(0.3)
+    matched.start(J0, cov)
+    assert matched.r == pytest.approx(2 * 0.3**2)
+    assert matched.q == pytest.approx((0.01 * np.sqrt(np.mean(J0**2))) ** 2)
+    np.testing.assert_allclose(matched.P, matched.r * cov, rtol=1e-12)
+    given = KalmanEstimator(q=2.0, r=0.5)
+    given.match_noise(0.3)
+    given.start(J0, None)
+    assert (given.q, given.r) == (2.0, 0.5)
+    np.testing.assert_array_equal(given.P, 1e4 * np.eye(N))
+    bounded = KalmanEstimator(p_max=5.0)
+    bounded.reset(J0)
+    assert np.linalg.eigvalsh(bounded.P)[-1] == pytest.approx(5.0)
+
+
+def test_broyden_step_is_relaxed_by_its_signal_to_noise_ratio() -> None:
+    """After ``match_noise(sigma)``: alpha_k = alpha ||J h||^2 / (||J h||^2 + 20 n^2), n^2 =
+    2 m sigma^2 the noise of a feature difference; without noise the step is eq. 3.50."""
+    rng = np.random.default_rng(12)
+    J0, h, y = rng.normal(size=(M, N)), rng.normal(size=N), rng.normal(size=M)
+    full = J0 + np.outer(y - J0 @ h, h) / (h @ h)  # eq. 3.50
+    for sigma in (0.0, 0.7):
+        est = BroydenEstimator(alpha=0.8, min_step=1e-12)
+        est.match_noise(sigma)
+        est.reset(J0)
+        motion = float(np.sum((J0 @ h) ** 2))
+        alpha = 0.8 * motion / (motion + 20 * 2 * M * sigma**2)
+        np.testing.assert_allclose(est.update(h, y), J0 + alpha * (full - J0), rtol=1e-12)
+        assert est.P is None
+    with pytest.raises(ValueError, match="alpha"):
+        BroydenEstimator(alpha=1.5)
+
+
+def test_restart_keeps_j_and_resets_the_covariance_and_the_pending_step() -> None:
+    """A sensor jump: J is kept, P goes back to P0 and a step too small to use is dropped."""
+    for est in (RLSEstimator(min_step=1.0), KalmanEstimator(q=1.0, r=1.0, min_step=1.0)):
+        with pytest.raises(RuntimeError):
+            est.restart()
+        J0 = np.eye(M, N)
+        est.start(J0, np.eye(N))
+        P0 = est.P
+        est.update(np.array([2.0, 0.0, 0.0]), np.ones(M))  # an update: J, P move
+        est.update(np.array([0.0, 0.5, 0.0]), 5 * np.ones(M))  # too small: pending
+        J = est.J
+        est.restart()
+        np.testing.assert_array_equal(est.J, J)
+        np.testing.assert_array_equal(est.P, P0)
+        est.update(np.array([0.0, 0.6, 0.0]), np.zeros(M))  # 0.6 < 1: the 0.5 is gone
+        assert est.n_updates == 1
+    broyden = BroydenEstimator()
+    broyden.start(np.eye(M, N), np.eye(N))  # Broyden has no covariance
+    assert broyden.P is None
+    broyden.restart()
+    np.testing.assert_array_equal(broyden.J, np.eye(M, N))
+
+
+def test_probe_covariance_of_an_axis_that_did_not_move_is_finite_and_huge() -> None:
+    """An axis the probe never moved: DQ^T DQ is singular; the floor (1e-12 x trace) keeps P
+    positive definite, its eigenvalue along that axis 1 / (1e-12 trace), on any scale."""
+    for scale in (1.0, 1e-5):  # radians on the arm, metres on the stage
+        dq = scale * np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1.0, 1.0, 0.0]])
+        P = probe_covariance(dq)
+        assert _spd(P)
+        trace = float(np.trace(dq.T @ dq))
+        assert np.linalg.eigvalsh(P)[-1] == pytest.approx(1 / (1e-12 * trace), rel=1e-6)
+
+
+def test_estimator_errors_name_the_argument() -> None:
+    bad = np.array([[1.0, np.nan]])
+    for call, name in (
+        (lambda: probe_jacobian(bad, np.ones((1, 2))), "dq"),
+        (lambda: probe_jacobian(np.ones((1, 2)), bad), "ds"),
+        (lambda: probe_covariance(bad), "dq"),
+        (lambda: KalmanEstimator(q=-1.0), "q"),
+        (lambda: KalmanEstimator(r=0.0), "r"),
+        (lambda: KalmanEstimator(p0=0.0), "p0"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            call()
+    for dq, ds in ((np.ones(3), np.ones((3, 2))), (np.ones((3, 2)), np.ones(3))):
+        with pytest.raises(ValueError, match="same k"):
+            probe_jacobian(dq, ds)
