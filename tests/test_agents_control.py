@@ -680,3 +680,48 @@ def test_pa10_circle_tracking_beats_the_thesis() -> None:
         assert not info["features_lost"] and len(lap) > 200
         means.append(float(np.mean(lap)))
     assert max(means) < 7.65, means
+
+
+def test_model_free_arguments_are_checked_and_named() -> None:
+    """Each bad argument of the model-free agents raises a ValueError naming it."""
+    J0, est = np.eye(2), RLSEstimator()
+    space = spaces.Box(-1.0, 1.0, (2,), np.float64)
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"dt": 0.0}, "dt"),
+        ({"dt": np.inf}, "dt"),
+        ({"probe_frames": 0}, "probe_frames"),
+        ({"probe_frames": True}, "probe_frames"),
+        ({"settle_frames": -1}, "settle_frames"),
+        ({"feature_delay": -1}, "feature_delay"),
+        ({"feature_delay": 1.5}, "feature_delay"),
+        ({"predictor": "yes"}, "predictor"),
+        ({"probe_px": -1.0}, "probe_px"),
+        ({"min_step_px": np.nan}, "min_step_px"),
+        ({"jump_px": -5.0}, "jump_px"),
+        ({"jump_ratio": np.inf}, "jump_ratio"),
+        ({"jump_ratio": True}, "jump_ratio"),
+        ({"J0": None, "probe_speed": [0.1, 0.0]}, "probe_speed"),
+        ({"J0": None, "probe_speed": [0.1, np.nan]}, "probe_speed"),
+        ({"J0": None}, "give J0, probe_speed or action_space"),
+    ]
+    for kwargs, name in cases:
+        with pytest.raises(ValueError, match=f"^{name}"):
+            GaussNewtonAgent(est, **{"J0": J0, **kwargs})
+    with pytest.raises(ValueError, match=r"^estimator must"):
+        GaussNewtonAgent("rls", J0=J0)  # type: ignore[arg-type]
+    for kp in (0.0, -1.0, np.nan, np.ones((2, 2, 2))):
+        with pytest.raises(ValueError, match=r"^kp must"):
+            GaussNewtonAgent(est, kp=kp, J0=J0)
+    with pytest.raises(ValueError, match=r"^feedforward must"):
+        GaussNewtonAgent(est, feedforward="no", J0=J0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^q must"):
+        OptimalAgent(est, q=0.0, J0=J0)
+    with pytest.raises(ValueError, match=r"^l must"):
+        OptimalAgent(est, l=-1.0, J0=J0)
+    OptimalAgent(est, l=0.0, J0=J0)  # L = 0 is allowed (no effort weight)
+    agent = GaussNewtonAgent(est, kp=np.ones(3), J0=J0)  # a (3,) gain for 2 axes
+    with pytest.raises(ValueError, match=r"^kp must be a finite scalar"):
+        agent.reset(_obs(np.zeros(2), np.zeros(2), np.ones(2)))
+        agent.act(_obs(np.zeros(2), np.zeros(2), np.ones(2)))
+    probing = GaussNewtonAgent(est, action_space=space)  # probes at 10 % of the bound
+    np.testing.assert_allclose(probing.probe_speed, [0.1, 0.1])
