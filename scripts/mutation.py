@@ -44,7 +44,13 @@ MODULES: dict[str, list[str]] = {
         "-k",
         "not dropped",
     ],
-    "uvs_gym/envs/base.py": ["tests/test_common.py", "tests/test_rollouts.py"],
+    "uvs_gym/envs/base.py": [
+        "tests/test_common.py",
+        "tests/test_rollouts.py",
+        "tests/test_views.py",
+        "-k",
+        "not record_writes",
+    ],
     "agents/controllers.py": [
         "tests/test_agents_control.py",
         "tests/test_agents_latency.py",
