@@ -240,3 +240,34 @@ def test_the_feature_distance_matches_numpy_for_every_length() -> None:
         for _ in range(200):
             a, b = rng.normal(0, 300, (2, n))
             assert _distance(a, b) == np.sqrt(((a - b) * (a - b)).sum())
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_features_lag_by_the_latency_and_carry_the_noise(env_id: str) -> None:
+    """``latency_frames`` = d: the features of step k are the true ones of step k - d (held at
+    the reset's before that); ``noise_px`` = sigma adds N(0, sigma) per coordinate."""
+    for d in (0, 2):
+        env = gym.make(env_id, latency_frames=d, noise_px=0.0, terminate_on_success=False)
+        obs, _ = env.reset(seed=4)
+        u = env.unwrapped
+        true = [u.task.true_features(u.data)]
+        rng = np.random.default_rng(4)
+        for k in range(1, 8):
+            obs, _, terminated, _, info = env.step(0.3 * env.action_space.high * rng.uniform(-1, 1))
+            assert not terminated
+            true.append(u.task.true_features(u.data))
+            np.testing.assert_array_equal(obs["achieved_goal"], true[max(k - d, 0)])
+            assert info["error_px"] == pytest.approx(
+                np.linalg.norm(true[max(k - d, 0)] - obs["desired_goal"]), rel=1e-12
+            )
+        env.close()
+    env = gym.make(env_id, latency_frames=0, noise_px=0.5, terminate_on_success=False)
+    env.reset(seed=4)
+    u = env.unwrapped
+    offsets = []
+    for _ in range(80):
+        obs, *_ = env.step(np.zeros(env.action_space.shape))
+        offsets.append(obs["achieved_goal"] - u.task.true_features(u.data))
+    offsets = np.ravel(offsets)
+    assert abs(offsets.mean()) < 0.05 and offsets.std() == pytest.approx(0.5, rel=0.1)
+    env.close()
