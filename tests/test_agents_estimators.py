@@ -386,6 +386,7 @@ def test_estimator_errors_name_the_argument() -> None:
         (lambda: KalmanEstimator(q=-1.0), "q"),
         (lambda: KalmanEstimator(r=0.0), "r"),
         (lambda: KalmanEstimator(p0=0.0), "p0"),
+        (lambda: KalmanEstimator().start(bad, None), "J0"),
     ):
         with pytest.raises(ValueError, match=f"^{name} must"):
             call()
