@@ -393,3 +393,23 @@ def test_estimator_errors_name_the_argument() -> None:
     for dq, ds in ((np.ones(3), np.ones((3, 2))), (np.ones((3, 2)), np.ones(3))):
         with pytest.raises(ValueError, match="same k"):
             probe_jacobian(dq, ds)
+
+
+def test_rls_defaults_bounds_and_forgetting_range() -> None:
+    """P0 = p0 I with p0 = 1e4 by default; the covariance is capped at 1e3 x the largest
+    eigenvalue of P0 (or ``p_max``) when the data excite one axis only; forgetting in (0, 1]."""
+    est = RLSEstimator()
+    est.reset(np.eye(M, N))
+    np.testing.assert_array_equal(est.P, 1e4 * np.eye(N))
+    for p_max, cap in ((None, 1e3 * 4.0), (50.0, 50.0)):
+        est = RLSEstimator(forgetting=0.5, p_max=p_max, min_step=1e-12)
+        est.reset(np.eye(M, N), np.diag([1.0, 2.0, 4.0]))
+        for _ in range(30):  # only the first axis moves: P winds up along the others
+            est.update(np.array([1.0, 0.0, 0.0]), np.ones(M))
+        assert np.linalg.eigvalsh(est.P)[-1] == pytest.approx(cap)
+    RLSEstimator(forgetting=1.0)  # no forgetting: allowed
+    for bad in (0.0, 1.01):
+        with pytest.raises(ValueError, match="forgetting"):
+            RLSEstimator(forgetting=bad)
+    with pytest.raises(ValueError, match=r"^p0 must"):
+        RLSEstimator(p0=0.0)
