@@ -725,3 +725,16 @@ def test_model_free_arguments_are_checked_and_named() -> None:
         agent.act(_obs(np.zeros(2), np.zeros(2), np.ones(2)))
     probing = GaussNewtonAgent(est, action_space=space)  # probes at 10 % of the bound
     np.testing.assert_allclose(probing.probe_speed, [0.1, 0.1])
+
+
+def test_integral_gain_adds_the_accumulated_error() -> None:
+    """``ki``: the law sees e + ki * integral(e dt) (the PI tracking gain of the arm); on a
+    plant that does not move, the command grows by ki e T per frame."""
+    J0, T, kp, ki = np.array([[2.0, 0.0], [0.0, 4.0]]), 1 / 30, 0.5, 3.0
+    agent = GaussNewtonAgent(RLSEstimator(), kp, J0=J0, dt=T, ki=ki)
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent.reset(_obs(q, s, sd))
+    e = s - sd
+    for k in range(1, 4):
+        expected = -kp * np.linalg.pinv(J0) @ (e + ki * k * T * e)
+        np.testing.assert_allclose(agent.act(_obs(q, s, sd)), expected, rtol=1e-12)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -271,3 +272,39 @@ def test_the_features_lag_by_the_latency_and_carry_the_noise(env_id: str) -> Non
     offsets = np.ravel(offsets)
     assert abs(offsets.mean()) < 0.05 and offsets.std() == pytest.approx(0.5, rel=0.1)
     env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_bad_calls_raise_and_the_true_jacobian_predicts_a_small_step(env_id: str) -> None:
+    """step before reset or after close, an action of the wrong shape or not finite, an
+    unknown argument: clear errors. ``true_jacobian`` maps a small joint step to the feature
+    step (first order, 5 %)."""
+    with pytest.raises(ValueError, match="unknown argument"):
+        gym.make(env_id, colour="red")
+    env = gym.make(env_id, noise_px=0.0, latency_frames=0, terminate_on_success=False).unwrapped
+    n = env.action_space.shape[0]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(n))
+    obs, _ = env.reset(seed=6)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(n + 1))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.full(n, np.nan))
+    J = env.true_jacobian()
+    moved, *_ = env.step(0.2 * env.action_space.high * np.resize([1.0, -1.0], n))
+    dq = moved["observation"] - obs["observation"]
+    ds = moved["achieved_goal"] - obs["achieved_goal"]
+    assert np.linalg.norm(ds) > 0
+    np.testing.assert_allclose(J @ dq, ds, rtol=0.05, atol=0.05 * np.linalg.norm(ds))
+    now = mujoco.MjData(env.model)  # the same state, every quantity computed afresh
+    now.qpos[:], now.qvel[:], now.act[:], now.ctrl[:] = (
+        env.data.qpos,
+        env.data.qvel,
+        env.data.act,
+        env.data.ctrl,
+    )
+    mujoco.mj_forward(env.model, now)
+    np.testing.assert_allclose(env.true_jacobian(), env.task.feature_jacobian(now), rtol=1e-12)
+    env.close()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(n))
