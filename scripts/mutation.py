@@ -10,6 +10,7 @@ per module and writes ``build/mutation/report.json``; the survivors, with their 
     python scripts/mutation.py                      # every module (about an hour on 2 cores)
     python scripts/mutation.py agents/ibvs.py       # one module
     python scripts/mutation.py --report             # the scores of the last run, no re-run
+    python scripts/mutation.py --survivors          # only the survivors, on the tests as now
 
 Not part of CI (``make mutation``). See docs/testing.md for the last run's figures and the
 equivalent mutants.
@@ -94,11 +95,13 @@ def _write_config(workdir: Path, module: str) -> None:
     (workdir / "pyproject.toml").write_text("\n".join(lines) + "\n")
 
 
-def _copy_repo(workdir: Path) -> None:
-    """The repository's files (tracked, and new ones not ignored) into a fresh ``workdir``."""
-    shutil.rmtree(workdir, ignore_errors=True)
+def _copy_repo(workdir: Path, under: str = "") -> None:
+    """The repository's files (tracked, and new ones not ignored) into ``workdir``: all of
+    them into a fresh one, or only those ``under`` a folder."""
+    if not under:
+        shutil.rmtree(workdir, ignore_errors=True)
     listed = subprocess.run(
-        ["git", "ls-files", "-co", "--exclude-standard"],
+        ["git", "ls-files", "-co", "--exclude-standard", under],
         cwd=ROOT,
         check=True,
         capture_output=True,
@@ -112,17 +115,26 @@ def _copy_repo(workdir: Path) -> None:
             shutil.copy2(src, dst)
 
 
-def run_module(module: str) -> float:
-    """Run mutmut on one module in its own copy; returns the wall time (s)."""
+def run_module(module: str, survivors: bool = False) -> float:
+    """Run mutmut on one module in its own copy; returns the wall time (s). ``survivors``:
+    re-run only the last run's mutants that were not killed, with the tests as they are now
+    (mutmut collects the new tests' coverage first)."""
     workdir = BUILD / _slug(module)
-    _copy_repo(workdir)
+    names: list[str] = []
+    if survivors:
+        names = [n for n, s in _statuses(module).items() if s not in KILLED]
+        _copy_repo(workdir, "tests")
+        if not names:
+            return 0.0
+    else:
+        _copy_repo(workdir)
     _write_config(workdir, module)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.setdefault("MUJOCO_GL", "egl")
     mutmut = Path(sys.executable).parent / "mutmut"
     start = time.monotonic()
-    print(f"== {module}: mutmut in {workdir}", flush=True)
-    subprocess.run([str(mutmut), "run", "--max-children", "1"], cwd=workdir, env=env)
+    print(f"== {module}: mutmut in {workdir} ({len(names) or 'all'} mutants)", flush=True)
+    subprocess.run([str(mutmut), "run", "--max-children", "1", *names], cwd=workdir, env=env)
     return time.monotonic() - start
 
 
@@ -179,6 +191,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("modules", nargs="*", help=f"default: all of {list(MODULES)}")
     parser.add_argument("--report", action="store_true", help="only report the last run")
+    parser.add_argument(
+        "--survivors", action="store_true", help="re-run only the last run's survivors"
+    )
     args = parser.parse_args()
     modules = args.modules or list(MODULES)
     unknown = sorted(set(modules) - set(MODULES))
@@ -187,7 +202,7 @@ def main() -> None:
     seconds: dict[str, float] = {}
     if not args.report:
         for module in modules:
-            seconds[module] = run_module(module)
+            seconds[module] = run_module(module, args.survivors)
             print(f"== {module}: {seconds[module]:.0f} s", flush=True)
     report(modules, seconds)
 
