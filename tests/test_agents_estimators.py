@@ -413,3 +413,12 @@ def test_rls_defaults_bounds_and_forgetting_range() -> None:
             RLSEstimator(forgetting=bad)
     with pytest.raises(ValueError, match=r"^p0 must"):
         RLSEstimator(p0=0.0)
+
+
+def test_condition_number_is_the_ratio_of_the_extreme_singular_values() -> None:
+    J = np.zeros((M, N))
+    J[:N, :N] = np.diag([2.0, 10.0, 0.5])
+    assert condition_number(J) == pytest.approx(20.0)
+    J[2, 2] = 0.0  # rank-deficient
+    assert condition_number(J) == np.inf
+    assert condition_number(np.zeros((M, N))) == np.inf
