@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -419,6 +421,8 @@ def test_condition_number_is_the_ratio_of_the_extreme_singular_values() -> None:
     J = np.zeros((M, N))
     J[:N, :N] = np.diag([2.0, 10.0, 0.5])
     assert condition_number(J) == pytest.approx(20.0)
-    J[2, 2] = 0.0  # rank-deficient
-    assert condition_number(J) == np.inf
-    assert condition_number(np.zeros((M, N))) == np.inf
+    J[2, 2] = 0.0  # rank-deficient: inf, without dividing by zero
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert condition_number(J) == np.inf
+        assert condition_number(np.zeros((M, N))) == np.inf
