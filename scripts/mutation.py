@@ -34,17 +34,12 @@ BUILD = ROOT / "build" / "mutation"
 
 # module (a file, or a package's folder) -> the pytest arguments selecting the tests that cover
 # it: the fast, focused ones (closed-loop episodes and the SB3 runs are left to the suite)
-FAST_AGENTS = "not closed_loop and not evaluate_policy and not pa10_circle"
+FAST_AGENTS = "not closed_loop and not evaluate_policy and not pa10_circle and not dropped"
 MODULES: dict[str, list[str]] = {
     "uvs_gym/metrics.py": ["tests/test_metrics.py"],
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
     "agents/ibvs.py": ["tests/test_agents_control.py", "-k", f"ibvs and {FAST_AGENTS}"],
-    "agents/estimators.py": [
-        "tests/test_agents_estimators.py",
-        "tests/test_agents_latency.py",
-        "-k",
-        "not dropped",
-    ],
+    "agents/estimators.py": ["tests/test_agents_estimators.py"],
     "uvs_gym/envs/base.py": [
         "tests/test_common.py",
         "tests/test_rollouts.py",
