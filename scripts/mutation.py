@@ -96,7 +96,7 @@ def _copy_repo(workdir: Path, under: str = "") -> None:
     if not under:
         shutil.rmtree(workdir, ignore_errors=True)
     listed = subprocess.run(
-        ["git", "ls-files", "-co", "--exclude-standard", under],
+        ["git", "ls-files", "-co", "--exclude-standard", *([under] if under else [])],
         cwd=ROOT,
         check=True,
         capture_output=True,
