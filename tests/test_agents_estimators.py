@@ -426,3 +426,35 @@ def test_condition_number_is_the_ratio_of_the_extreme_singular_values() -> None:
         warnings.simplefilter("error")
         assert condition_number(J) == np.inf
         assert condition_number(np.zeros((M, N))) == np.inf
+
+
+def test_update_checks_its_inputs_counts_and_guards_exactly() -> None:
+    """Wrong shapes or values raise naming the argument; ``n_updates`` counts the accepted
+    updates; a step of exactly ``min_step`` is used; a J of condition exactly ``max_cond`` is
+    kept; an overflowing update is refused without a warning; after an accumulated secant
+    the next step stands on its own."""
+    est = BroydenEstimator(min_step=1.0, max_cond=10.0)
+    est.reset(np.eye(M, N))
+    for args, name in (
+        ((np.ones(N + 1), np.ones(M)), "dq"),
+        ((np.ones(N), np.ones(M + 1)), "de"),
+        ((np.ones(N), np.ones(M), np.ones(M + 1), 0.1), "de_dt"),
+        ((np.ones(N), np.ones(M), np.ones(M), 0.0), "dt"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            est.update(*args)
+    with pytest.raises(ValueError, match=r"^J0 must"):
+        est.reset(np.full((M, N), np.nan))
+    h = np.array([1.0, 0.0, 0.0])  # exactly min_step
+    J = est.update(h, 10.0 * np.eye(M, N)[:, 0])  # J becomes diag(10, 1, 1): condition 10
+    assert est.n_updates == 1 and condition_number(J) == 10.0
+    e2 = np.eye(M, N)[:, 1]
+    est.update(np.array([0.0, 0.5, 0.0]), 0.5 * e2)  # pending
+    est.update(np.array([0.0, 0.6, 0.0]), 0.6 * e2)  # 1.1: one update over both
+    est.update(np.array([0.0, 0.0, 2.0]), 2.0 * np.eye(M, N)[:, 2])  # its own step only
+    assert est.n_updates == 3
+    np.testing.assert_allclose(est.J @ [0.0, 0.0, 2.0], 2.0 * np.eye(M, N)[:, 2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est.update(np.array([1e10, 0.0, 0.0]), np.full(M, 1.7e308))  # overflows: refused
+    assert est.n_rejected == 1 and est.n_updates == 3
