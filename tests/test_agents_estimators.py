@@ -458,3 +458,27 @@ def test_update_checks_its_inputs_counts_and_guards_exactly() -> None:
         warnings.simplefilter("error")
         est.update(np.array([1e10, 0.0, 0.0]), np.full(M, 1.7e308))  # overflows: refused
     assert est.n_rejected == 1 and est.n_updates == 3
+
+
+def test_reset_checks_j0_and_p0_and_starts_clean() -> None:
+    """Before ``reset`` there is no covariance and no count; J0 must be a non-empty matrix
+    (1 x 1 is one), P0 an n x n positive definite matrix (one eigenvalue <= 0 is refused);
+    integer input is taken as float; guard thresholds must be > 0, named in the error."""
+    est = RLSEstimator()
+    assert est.P is None and est.n_updates == 0 and est.n_rejected == 0
+    est.reset(np.eye(M, N, dtype=int))
+    assert est.J.dtype == np.float64
+    est.reset(np.ones((1, 1)))
+    for J0 in (np.ones(N), np.zeros((0, N))):
+        with pytest.raises(ValueError, match="J0"):
+            est.reset(J0)
+    for P0, match in (
+        (np.eye(N + 1), r"^P0 must have shape"),
+        (np.diag([-1.0, 1.0, 1.0]), "positive definite"),
+        (np.diag([0.0, 1.0, 1.0]), "positive definite"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            est.reset(np.eye(M, N), P0)
+    for name in ("min_step", "max_cond", "p_max"):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            RLSEstimator(**{name: 0.0})
