@@ -308,3 +308,49 @@ def test_bad_calls_raise_and_the_true_jacobian_predicts_a_small_step(env_id: str
     env.close()
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(n))
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_episodes_end_on_success_loss_or_the_tasks_end(env_id: str) -> None:
+    """terminated = features lost, or a success with ``terminate_on_success``; truncated =
+    the task's end (a trajectory's lap), never on a terminating step."""
+    for stop in (True, False):
+        env = gym.make(env_id, success_px=1e9, terminate_on_success=stop)  # always a success
+        env.reset(seed=0)
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        assert info["is_success"] and (terminated, truncated) == (stop, False)
+        env.close()
+
+
+def test_a_lost_feature_terminates_and_a_lap_truncates() -> None:
+    env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)
+    env.reset(seed=0)
+    for _ in range(400):  # full speed along x: the tip leaves the 4 mm field
+        _, _, terminated, truncated, info = env.step(env.action_space.high * [1.0, 0.0])
+        if terminated:
+            break
+    assert terminated and not truncated and info["features_lost"]
+    assert not info["features_valid"] and not info["is_success"]
+    env.close()
+    env = gym.make("uvs_gym/MicroTrajectory-v0", zoom=1.0, n_p=20.0)
+    env.reset(seed=0)
+    lap = env.unwrapped.task.schedule.lap_frames
+    for k in range(1, 33 + lap + 1):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2))
+        assert not terminated and truncated is (k == 33 + lap)
+    env.close()
+
+
+def test_a_vision_failure_with_the_feature_in_view_is_a_loss(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Pixel mode: when the vision pipeline finds no features although the true ones are in
+    view, the step is lost (terminated, ``features_lost``), not a dropped frame."""
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels", terminate_on_success=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    monkeypatch.setattr(u.task, "image_features", lambda image: None)
+    _, _, terminated, _, info = env.step(np.zeros(2))
+    assert u.task.true_features(u.data) is not None
+    assert terminated and info["features_lost"] and not info["features_valid"]
+    env.close()
