@@ -354,3 +354,25 @@ def test_a_vision_failure_with_the_feature_in_view_is_a_loss(
     assert u.task.true_features(u.data) is not None
     assert terminated and info["features_lost"] and not info["features_valid"]
     env.close()
+
+
+def test_a_read_of_several_frames_averages_the_noise_and_stops_at_a_failure(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The task's ``read(frames)`` (the taught goal of shape alignment): the mean of
+    ``frames`` noisy measurements, one deterministic one otherwise, and (None, true) as soon
+    as a measurement fails."""
+    env = gym.make("uvs_gym/MicroPosition-v0", noise_px=1.0)
+    env.reset(seed=0)
+    ctx = env.unwrapped._ctx
+    true = env.unwrapped.task.true_features(env.unwrapped.data)
+    means = np.array([ctx.read(25)[0] - true for _ in range(40)])
+    assert means.std() == pytest.approx(1.0 / 5.0, rel=0.2)  # sigma / sqrt(25)
+    env.close()
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels")
+    env.reset(seed=0)
+    u = env.unwrapped
+    monkeypatch.setattr(u.task, "image_features", lambda image: None)
+    measured, seen = u._ctx.read(3)
+    assert measured is None and seen is not None
+    env.close()
