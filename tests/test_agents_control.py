@@ -738,3 +738,29 @@ def test_integral_gain_adds_the_accumulated_error() -> None:
     for k in range(1, 4):
         expected = -kp * np.linalg.pinv(J0) @ (e + ki * k * T * e)
         np.testing.assert_allclose(agent.act(_obs(q, s, sd)), expected, rtol=1e-12)
+
+
+def test_optimal_law_defaults_weights_and_cut_off() -> None:
+    """Eq. 3.42 with the defaults Q = L = I; a weight of the wrong size is refused at the
+    first action, naming it; with L = 0 a direction of J below rcond x its largest singular
+    value gets no command (the least-squares solve and the feed-forward cut it alike)."""
+    J0, T = np.array([[2.0, 0.0], [0.0, 4.0]]), 1 / 30
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent = OptimalAgent(RLSEstimator(), J0=J0, dt=T)
+    assert (agent.q, agent.l) == (1.0, 1.0)
+    agent.reset(_obs(q, s, sd))
+    A = T * J0.T @ (T * J0) + np.eye(2)
+    np.testing.assert_allclose(agent.act(_obs(q, s, sd)), -np.linalg.solve(A, T * J0.T @ s))
+    for kwargs, name in (({"q": np.ones(3)}, "q"), ({"l": np.ones(3)}, "l")):
+        bad = OptimalAgent(RLSEstimator(), J0=J0, dt=T, **kwargs)
+        bad.reset(_obs(q, s, sd))
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            bad.act(_obs(q, s, sd))
+    # the second axis barely moves a feature: T J^T J + L (L = 0) is cut at 1e-10, and with
+    # L = I the feed-forward's J^+ at 1e-8 (numpy's default cut-offs would invert both)
+    for effort, tiny, step in ((0.0, 2e-5, np.zeros(2)), (1.0, 2e-8, np.array([0.0, 0.5]))):
+        agent = OptimalAgent(RLSEstimator(), l=effort, J0=np.diag([2.0, tiny]), dt=T)
+        agent.reset(_obs(q, s, sd))
+        agent.act(_obs(q, s, sd))
+        u = agent.act(_obs(q, s, sd + step))
+        assert abs(u[1]) < 1e-3 and abs(u[0]) > 1e-3, u
