@@ -15,6 +15,7 @@ from gymnasium.wrappers import TimeLimit
 
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
+from agents.controllers import MAX_GAP
 from agents.estimators import BroydenEstimator, KalmanEstimator
 from agents.ibvs import INTERACTIONS
 from uvs_gym.calibration import Calibration
@@ -764,3 +765,18 @@ def test_optimal_law_defaults_weights_and_cut_off() -> None:
         agent.act(_obs(q, s, sd))
         u = agent.act(_obs(q, s, sd + step))
         assert abs(u[1]) < 1e-3 and abs(u[0]) > 1e-3, u
+
+
+def test_a_long_dropout_predicts_from_the_oldest_encoders_kept() -> None:
+    """Features invalid for longer than the encoder history (feature_delay + MAX_GAP + 1
+    frames): the prediction s + J (theta_k - theta_seen) uses the oldest reading kept."""
+    J0, T, d = np.eye(2), 1 / 30, 1
+    agent = GaussNewtonAgent(RLSEstimator(), 1.0, J0=J0, dt=T, feature_delay=d)
+    s, sd = np.array([5.0, 5.0]), np.zeros(2)
+    qs = [np.array([0.01 * k, -0.02 * k]) for k in range(41)]
+    agent.reset(_obs(qs[0], s, sd), {"features_valid": True})
+    agent.act(_obs(qs[0], s, sd), {"features_valid": True})
+    for k in range(1, 41):
+        u = agent.act(_obs(qs[k], s, sd), {"features_valid": False})
+    oldest = qs[40 - (d + MAX_GAP)]  # the history holds the last d + MAX_GAP + 1 frames
+    np.testing.assert_allclose(u, -(s - sd + J0 @ (qs[40] - oldest)), rtol=1e-12)
