@@ -780,3 +780,42 @@ def test_a_long_dropout_predicts_from_the_oldest_encoders_kept() -> None:
         u = agent.act(_obs(qs[k], s, sd), {"features_valid": False})
     oldest = qs[40 - (d + MAX_GAP)]  # the history holds the last d + MAX_GAP + 1 frames
     np.testing.assert_allclose(u, -(s - sd + J0 @ (qs[40] - oldest)), rtol=1e-12)
+
+
+def _feature_jumps(agent: GaussNewtonAgent, frames: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    """Feed (encoders, features) frames with a static goal at 0; the feature jumps counted."""
+    agent.reset(_obs(frames[0][0], frames[0][1], np.zeros(2)))
+    for q, s in frames:
+        agent.act(_obs(q, s, np.zeros(2)))
+    return agent._state.n_feature_jumps
+
+
+def test_a_feature_jump_is_an_innovation_above_its_threshold() -> None:
+    """A jump of the features is an innovation ||Delta e - J h_theta|| above jump_px +
+    jump_ratio ||J h_theta|| (exactly on it is not one); the motion J predicts never counts,
+    however large; each jump counts once, and its update is skipped."""
+    J0 = np.array([[10.0, 0.0], [0.0, 10.0]])
+    moves = [(np.array([k, -k], float), J0 @ [k, -k] + 100.0) for k in range(6)]
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0, jump_px=1.0, jump_ratio=0.01)
+    assert _feature_jumps(agent, moves) == 0  # 14 px per frame, all predicted by J
+    q5, s5 = moves[-1]
+    on_edge = [*moves, (q5, s5 + [4.0, 0.0])]  # 4 px with no motion: exactly jump_px
+    assert _feature_jumps(GaussNewtonAgent(RLSEstimator(), J0=J0, jump_px=4.0), on_edge) == 0
+    two = [*moves, (q5, s5 + 20.0), (q5, s5 + 20.0), (q5, s5 + 40.0), (q5, s5 + 40.0)]
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0)
+    assert _feature_jumps(agent, two) == 2
+    np.testing.assert_array_equal(agent.estimator.J, J0)  # both updates skipped
+
+
+def test_gauss_newton_default_gain_and_cut_off() -> None:
+    """Kp = 0.6/s by default (the thesis's PA10 gain, 5.1.1); a direction of J below rcond x
+    its largest singular value gets no command."""
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent = GaussNewtonAgent(RLSEstimator(), J0=np.eye(2))
+    assert agent.kp == 0.6
+    agent.reset(_obs(q, s, sd))
+    np.testing.assert_allclose(agent.act(_obs(q, s, sd)), -0.6 * s)
+    cut = GaussNewtonAgent(RLSEstimator(), J0=np.diag([2.0, 2e-8]))
+    cut.reset(_obs(q, s, sd))
+    u = cut.act(_obs(q, s, sd))
+    assert u[1] == 0.0 and u[0] != 0.0
