@@ -780,6 +780,32 @@ def test_a_long_dropout_predicts_from_the_oldest_encoders_kept() -> None:
         u = agent.act(_obs(qs[k], s, sd), {"features_valid": False})
     oldest = qs[40 - (d + MAX_GAP)]  # the history holds the last d + MAX_GAP + 1 frames
     np.testing.assert_allclose(u, -(s - sd + J0 @ (qs[40] - oldest)), rtol=1e-12)
+    agent.act(_obs(qs[40], s + 1.0, sd), {"features_valid": True})  # no secant spans the gap
+    np.testing.assert_array_equal(agent.estimator.J, J0)
+    for gap in (MAX_GAP + d, MAX_GAP + d + 1):  # the last frame kept, and one beyond
+        agent.reset(_obs(qs[0], s, sd), {"features_valid": True})
+        agent.act(_obs(qs[0], s, sd), {"features_valid": True})
+        for k in range(1, gap):
+            agent.act(_obs(qs[k], s, sd), {"features_valid": False})
+        agent.act(_obs(qs[gap], s + 1.0, sd), {"features_valid": True})
+        updates = agent.estimator.n_updates
+        assert updates == (1 if gap <= MAX_GAP + d else 0), (gap, updates)
+
+
+def test_thresholds_follow_the_measured_noise() -> None:
+    """With a measured pixel noise sigma, a feature difference has noise n = sigma sqrt(2 m)
+    (m features): the jump threshold is at least 4 n, min_step the joint step moving the
+    features at least 3 n (or min_step_px) along J0's most sensitive axis."""
+    J0 = np.array([[20.0, 0.0], [0.0, 5.0], [1.0, 0.0], [0.0, 1.0]])  # m = 4, n = 2
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0, min_step_px=5.0)
+    agent.reset(_obs(np.zeros(2), np.zeros(4), np.zeros(4)))
+    state = agent._state
+    agent._set_thresholds(state, J0, noise_px=2.0)
+    n = 2.0 * np.sqrt(2 * 4)
+    assert state.jump_px == pytest.approx(4 * n)
+    assert state.estimator.min_step == pytest.approx(3 * n / np.linalg.norm(J0[:, 0]))
+    agent._set_thresholds(state, J0, noise_px=0.0)
+    assert state.jump_px == 5.0 and state.estimator.min_step == pytest.approx(5.0 / np.hypot(20, 1))
 
 
 def _feature_jumps(agent: GaussNewtonAgent, frames: list[tuple[np.ndarray, np.ndarray]]) -> int:
