@@ -806,6 +806,12 @@ def test_thresholds_follow_the_measured_noise() -> None:
     assert state.estimator.min_step == pytest.approx(3 * n / np.linalg.norm(J0[:, 0]))
     agent._set_thresholds(state, J0, noise_px=0.0)
     assert state.jump_px == 5.0 and state.estimator.min_step == pytest.approx(5.0 / np.hypot(20, 1))
+    small = GaussNewtonAgent(RLSEstimator(), J0=np.diag([0.5, 0.2]), min_step_px=5.0)
+    small.reset(_obs(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert small.estimator.min_step == pytest.approx(10.0)  # 5 px / 0.5 px per unit
+    blind = GaussNewtonAgent(RLSEstimator(), J0=np.zeros((2, 2)), min_step_px=5.0)
+    blind.reset(_obs(np.zeros(2), np.zeros(2), np.zeros(2)))  # no axis moves a feature
+    assert blind.estimator.min_step == RLSEstimator().min_step  # left as it was
 
 
 def _feature_jumps(agent: GaussNewtonAgent, frames: list[tuple[np.ndarray, np.ndarray]]) -> int:
@@ -831,6 +837,8 @@ def test_a_feature_jump_is_an_innovation_above_its_threshold() -> None:
     agent = GaussNewtonAgent(RLSEstimator(), J0=J0)
     assert _feature_jumps(agent, two) == 2
     np.testing.assert_array_equal(agent.estimator.J, J0)  # both updates skipped
+    back_to_back = [*moves, (q5, s5 + 20.0), (q5, s5 + 40.0)]  # the frame after one is data
+    assert _feature_jumps(GaussNewtonAgent(RLSEstimator(), J0=J0), back_to_back) == 1
 
 
 def test_gauss_newton_default_gain_and_cut_off() -> None:
@@ -845,3 +853,19 @@ def test_gauss_newton_default_gain_and_cut_off() -> None:
     cut.reset(_obs(q, s, sd))
     u = cut.act(_obs(q, s, sd))
     assert u[1] == 0.0 and u[0] != 0.0
+
+
+def test_an_info_without_the_validity_flag_means_valid_features() -> None:
+    """``features_valid`` missing from ``info`` (a plain env): the features are used."""
+    J0 = np.eye(2)
+    frames = [(np.array([k, 0.0]), np.array([2.0 * k, 0.0])) for k in range(4)]  # J = 2 I
+    estimates = []
+    for info in (None, {}, {"features_valid": True}):
+        agent = GaussNewtonAgent(RLSEstimator(), J0=J0)
+        agent.reset(_obs(frames[0][0], frames[0][1], np.zeros(2)), info)
+        for q, s in frames:
+            agent.act(_obs(q, s, np.zeros(2)), info)
+        estimates.append(agent.estimator.J)
+    assert agent.estimator.n_updates > 0
+    np.testing.assert_array_equal(estimates[0], estimates[1])
+    np.testing.assert_array_equal(estimates[0], estimates[2])
