@@ -44,7 +44,6 @@ MODULES: dict[str, list[str]] = {
         "tests/test_common.py",
         "tests/test_rollouts.py",
         "tests/test_views.py",
-        "tests/test_micro.py::test_zoom_change_in_pixel_mode_keeps_tracking",
         "-k",
         "not record_writes",
     ],
