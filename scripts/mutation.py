@@ -119,6 +119,7 @@ def run_module(module: str, survivors: bool = False) -> float:
     if survivors:
         names = [n for n, s in _statuses(module).items() if s not in KILLED]
         _copy_repo(workdir, "tests")
+        (workdir / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)  # tests changed
         if not names:
             return 0.0
     else:
