@@ -174,7 +174,8 @@ def report(modules: list[str], seconds: dict[str, float]) -> dict[str, Any]:
             "not_killed": {n: status[n] for n in alive},
             "seconds": seconds.get(module),
         }
-        survivors_text += [f"## {n} ({status[n]})\n{_diff(module, n)}" for n in alive]
+        shown = [n for n in alive if status[n] != "not checked"]
+        survivors_text += [f"## {n} ({status[n]})\n{_diff(module, n)}" for n in shown]
         score = 100 * killed / len(status)
         print(f"{module:24s} {killed:4d} / {len(status):4d} ({score:5.1f} %)  {counts}", flush=True)
     BUILD.mkdir(parents=True, exist_ok=True)
