@@ -15,7 +15,9 @@ from gymnasium.wrappers import TimeLimit
 
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
+from agents.controllers import MAX_GAP
 from agents.estimators import BroydenEstimator, KalmanEstimator
+from agents.ibvs import INTERACTIONS
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
 from uvs_gym.profile import ServoingProfile
@@ -171,6 +173,67 @@ def test_ibvs_perspective_jacobian_matches_finite_differences() -> None:
     np.testing.assert_allclose((s_moved - s) / h, J @ screw, rtol=1e-4, atol=1e-3)
 
 
+def _perspective_scene(depth_scale: float = 1.0) -> tuple[Calibration, np.ndarray, np.ndarray]:
+    """A fixed camera (K, R, t) watching three points (robot frame) on the end effector, whose
+    joint velocities are its screw (J_R = I); the calibration's per-point depths are the true
+    ones of the points where they are now, times ``depth_scale``. Returns (calibration, the
+    points (3, 3), which the calibration's depths follow, and the goal features s*)."""
+    rng = np.random.default_rng(4)
+    K = np.array([[900.0, 0, 320], [0, 950.0, 240], [0, 0, 1]])
+    R, t = _random_rotation(rng), np.array([0.1, -0.2, 1.5])
+    cam = np.column_stack([rng.uniform(-0.2, 0.2, (3, 2)), rng.uniform(1.3, 1.7, 3)])
+    points = (cam - t) @ R  # p = R^T (p_cam - t)
+    goal = project_points(cam + [0.02, -0.015, 0.05], K).ravel()
+    calib = Calibration(
+        K=K,
+        R=R,
+        t=t,
+        depth_m=1.5,
+        robot_jacobian=lambda q: np.eye(6),
+        point_depths=lambda q, p: depth_scale * (points @ R.T + t)[:, 2],
+    )
+    return calib, points, goal
+
+
+def test_ibvs_mean_interaction_is_the_mean_of_current_and_desired() -> None:
+    """``interaction="mean"``: J_I = (J_I(s) + J_I(s*)) / 2 (thesis 3.1), for s != s*."""
+    calib, points, goal = _perspective_scene()
+    s = project_points(points @ calib.R.T + calib.t, calib.K).ravel()
+    J = {i: IBVSAgent(calib, interaction=i).jacobian(np.zeros(6), s, goal) for i in INTERACTIONS}
+    assert np.linalg.norm(J["current"] - J["desired"]) > 0.01 * np.linalg.norm(J["current"])
+    np.testing.assert_allclose(J["mean"], 0.5 * (J["current"] + J["desired"]), rtol=1e-12)
+    np.testing.assert_allclose(J["current"], IBVSAgent(calib).jacobian(np.zeros(6), s, s))
+    np.testing.assert_allclose(J["desired"], IBVSAgent(calib).jacobian(np.zeros(6), goal, goal))
+
+
+def _ibvs_error_after(depth_scale: float, frames: int, gain: float, T: float) -> float:
+    """||s - s*|| / ||s_0 - s*|| after ``frames`` of IBVS on the perspective scene."""
+    calib, points, goal = _perspective_scene(depth_scale)
+    agent = IBVSAgent(calib, gain=gain)
+    errors = []
+    for k in range(frames + 1):
+        s = project_points(points @ calib.R.T + calib.t, calib.K).ravel()
+        errors.append(np.linalg.norm(s - goal))
+        obs = {"observation": np.zeros(6), "achieved_goal": s, "desired_goal": goal}
+        if k == 0:
+            agent.reset(obs)
+        u = agent.act(obs)  # the screw (V, Omega) of the points, robot frame
+        points += T * (u[:3] + np.cross(u[3:], points))  # p_dot = V + Omega x p (eq. 3.6)
+    return float(errors[-1] / errors[0])
+
+
+def test_ibvs_with_the_right_depths_decays_at_the_gain_and_wrong_ones_slower() -> None:
+    """Three points, six axes: with the true depths J_I is exact and the error decays as
+    e_dot = -Lambda e (eq. 3.26); with the depths halved its translational columns are twice
+    too large, the commanded translation half too small, and the error measurably slower."""
+    gain, T, frames = 2.0, 1 / 30, 30
+    expected = (1 - gain * T) ** frames  # exp(-Lambda t) per frame, 0.13 after 1 s
+    right = _ibvs_error_after(1.0, frames, gain, T)
+    wrong = _ibvs_error_after(0.5, frames, gain, T)
+    assert right == pytest.approx(expected, rel=0.05), (right, expected)
+    assert wrong > 1.5 * right, (right, wrong)
+
+
 def test_ibvs_orthographic_microscope_model_and_convergence() -> None:
     rng = np.random.default_rng(1)
     R, pixel = _random_rotation(rng), 6.18e-6
@@ -230,6 +293,74 @@ def test_ibvs_feed_forward_follows_a_moving_target() -> None:
     assert lags[False] == pytest.approx(speed / 2.0, rel=0.1), lags  # v / gain
     with pytest.raises(ValueError, match="dt"):
         IBVSAgent(calib, feedforward=True)
+
+
+def _stage_calibration(jacobian: np.ndarray | None = None) -> Calibration:
+    """An orthographic microscope over x-y-z stages (translation only), 6.18 um per pixel."""
+    stage = np.vstack([np.eye(3), np.zeros((3, 3))]) if jacobian is None else jacobian
+    return Calibration(
+        K=np.eye(3),
+        R=np.eye(3),
+        t=np.zeros(3),
+        depth_m=0.1,
+        pixel_size_m=6.18e-6,
+        robot_jacobian=lambda q: stage,
+    )
+
+
+def test_ibvs_gain_is_the_thesis_lambda_a_matrix_or_refused() -> None:
+    """Default gain: the thesis's Lambda = 0.3/s (5.1.1). A matrix gain multiplies J^+ e as a
+    matrix; a gain <= 0, non-finite or of more than two dimensions is refused."""
+    calib = _stage_calibration()
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    agent = IBVSAgent(calib)
+    assert float(agent.gain) == 0.3
+    J = agent.jacobian(np.zeros(3), np.zeros(2), np.ones(2))
+    step = -np.linalg.pinv(J) @ (obs["achieved_goal"] - obs["desired_goal"])
+    agent.reset(obs)
+    np.testing.assert_allclose(agent.act(obs), 0.3 * step)
+    G = np.array([[1.0, 0.5, 0.0], [0.0, 2.0, 0.0], [0.3, 0.0, 1.0]])
+    matrix = IBVSAgent(calib, gain=G)
+    matrix.reset(obs)
+    np.testing.assert_allclose(matrix.act(obs), G @ step)
+    for bad in (0.0, -1.0, np.nan, np.inf, np.ones((3, 3, 3))):
+        with pytest.raises(ValueError, match="gain"):
+            IBVSAgent(calib, gain=bad)
+
+
+def test_ibvs_actions_are_clipped_and_tiny_singular_values_cut() -> None:
+    """The action space's bounds clip IBVS's velocities; a direction of J whose singular value
+    is below rcond (1e-6) x the largest is not inverted (no 1e8 x command along it)."""
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    space = spaces.Box(-1e-6, 1e-6, (3,), np.float64)
+    clipped = IBVSAgent(_stage_calibration(), gain=2.0, action_space=space)
+    clipped.reset(obs)
+    np.testing.assert_array_equal(np.abs(clipped.act(obs)[:2]), 1e-6)
+    nearly = np.vstack([np.diag([1.0, 1e-8, 1.0]), np.zeros((3, 3))])  # y barely moves
+    agent = IBVSAgent(_stage_calibration(nearly), gain=2.0)
+    agent.reset(obs)
+    u = agent.act(obs)
+    assert u[1] == 0.0 and u[0] != 0.0
+    with pytest.raises(ValueError, match="dt"):
+        IBVSAgent(_stage_calibration(), feedforward=True, dt=0.0)
+    with pytest.raises(ValueError, match="dt"):
+        IBVSAgent(_stage_calibration(), feedforward=True, dt=np.inf)
+
+
+def test_ibvs_feed_forward_skips_a_target_jump() -> None:
+    """A target step far off the last smooth one (a zoom change, ``jump_px``) is not fed
+    forward: on that frame IBVS acts as without feed-forward."""
+    calib, T = _stage_calibration(), 1 / 33
+    with_ff = IBVSAgent(calib, gain=2.0, feedforward=True, dt=T)
+    without = IBVSAgent(calib, gain=2.0)
+    obs = {"observation": np.zeros(3), "achieved_goal": np.zeros(2), "desired_goal": np.ones(2)}
+    for agent in (with_ff, without):
+        agent.reset(obs)
+        agent.act(obs)
+    jumped = {**obs, "desired_goal": np.array([60.0, 1.0])}  # 59 px in one frame
+    np.testing.assert_array_equal(with_ff.act(jumped), without.act(jumped))
+    smooth = {**jumped, "desired_goal": np.array([61.0, 1.0])}  # 1 px: fed forward
+    assert np.any(with_ff.act(smooth) != without.act(smooth))
 
 
 # -- model-free details ----------------------------------------------------------------------
@@ -550,3 +681,191 @@ def test_pa10_circle_tracking_beats_the_thesis() -> None:
         assert not info["features_lost"] and len(lap) > 200
         means.append(float(np.mean(lap)))
     assert max(means) < 7.65, means
+
+
+def test_model_free_arguments_are_checked_and_named() -> None:
+    """Each bad argument of the model-free agents raises a ValueError naming it."""
+    J0, est = np.eye(2), RLSEstimator()
+    space = spaces.Box(-1.0, 1.0, (2,), np.float64)
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"dt": 0.0}, "dt"),
+        ({"dt": np.inf}, "dt"),
+        ({"probe_frames": 0}, "probe_frames"),
+        ({"probe_frames": True}, "probe_frames"),
+        ({"settle_frames": -1}, "settle_frames"),
+        ({"feature_delay": -1}, "feature_delay"),
+        ({"feature_delay": 1.5}, "feature_delay"),
+        ({"predictor": "yes"}, "predictor"),
+        ({"probe_px": -1.0}, "probe_px"),
+        ({"min_step_px": np.nan}, "min_step_px"),
+        ({"jump_px": -5.0}, "jump_px"),
+        ({"jump_ratio": np.inf}, "jump_ratio"),
+        ({"jump_ratio": True}, "jump_ratio"),
+        ({"J0": None, "probe_speed": [0.1, 0.0]}, "probe_speed"),
+        ({"J0": None, "probe_speed": [0.1, np.nan]}, "probe_speed"),
+        ({"J0": None}, "give J0, probe_speed or action_space"),
+    ]
+    for kwargs, name in cases:
+        with pytest.raises(ValueError, match=f"^{name}"):
+            GaussNewtonAgent(est, **{"J0": J0, **kwargs})
+    with pytest.raises(ValueError, match=r"^estimator must"):
+        GaussNewtonAgent("rls", J0=J0)  # type: ignore[arg-type]
+    for kp in (0.0, -1.0, np.nan, np.ones((2, 2, 2))):
+        with pytest.raises(ValueError, match=r"^kp must"):
+            GaussNewtonAgent(est, kp=kp, J0=J0)
+    with pytest.raises(ValueError, match=r"^feedforward must"):
+        GaussNewtonAgent(est, feedforward="no", J0=J0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^q must"):
+        OptimalAgent(est, q=0.0, J0=J0)
+    with pytest.raises(ValueError, match=r"^l must"):
+        OptimalAgent(est, l=-1.0, J0=J0)
+    OptimalAgent(est, l=0.0, J0=J0)  # L = 0 is allowed (no effort weight)
+    agent = GaussNewtonAgent(est, kp=np.ones(3), J0=J0)  # a (3,) gain for 2 axes
+    with pytest.raises(ValueError, match=r"^kp must be a finite scalar"):
+        agent.reset(_obs(np.zeros(2), np.zeros(2), np.ones(2)))
+        agent.act(_obs(np.zeros(2), np.zeros(2), np.ones(2)))
+    probing = GaussNewtonAgent(est, action_space=space)  # probes at 10 % of the bound
+    np.testing.assert_allclose(probing.probe_speed, [0.1, 0.1])
+
+
+def test_integral_gain_adds_the_accumulated_error() -> None:
+    """``ki``: the law sees e + ki * integral(e dt) (the PI tracking gain of the arm); on a
+    plant that does not move, the command grows by ki e T per frame."""
+    J0, T, kp, ki = np.array([[2.0, 0.0], [0.0, 4.0]]), 1 / 30, 0.5, 3.0
+    agent = GaussNewtonAgent(RLSEstimator(), kp, J0=J0, dt=T, ki=ki)
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent.reset(_obs(q, s, sd))
+    e = s - sd
+    for k in range(1, 4):
+        expected = -kp * np.linalg.pinv(J0) @ (e + ki * k * T * e)
+        np.testing.assert_allclose(agent.act(_obs(q, s, sd)), expected, rtol=1e-12)
+
+
+def test_optimal_law_defaults_weights_and_cut_off() -> None:
+    """Eq. 3.42 with the defaults Q = L = I; a weight of the wrong size is refused at the
+    first action, naming it; with L = 0 a direction of J below rcond x its largest singular
+    value gets no command (the least-squares solve and the feed-forward cut it alike)."""
+    J0, T = np.array([[2.0, 0.0], [0.0, 4.0]]), 1 / 30
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent = OptimalAgent(RLSEstimator(), J0=J0, dt=T)
+    assert (agent.q, agent.l) == (1.0, 1.0)
+    agent.reset(_obs(q, s, sd))
+    A = T * J0.T @ (T * J0) + np.eye(2)
+    np.testing.assert_allclose(agent.act(_obs(q, s, sd)), -np.linalg.solve(A, T * J0.T @ s))
+    for kwargs, name in (({"q": np.ones(3)}, "q"), ({"l": np.ones(3)}, "l")):
+        bad = OptimalAgent(RLSEstimator(), J0=J0, dt=T, **kwargs)
+        bad.reset(_obs(q, s, sd))
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            bad.act(_obs(q, s, sd))
+    # the second axis barely moves a feature: T J^T J + L (L = 0) is cut at 1e-10, and with
+    # L = I the feed-forward's J^+ at 1e-8 (numpy's default cut-offs would invert both)
+    for effort, tiny, step in ((0.0, 2e-5, np.zeros(2)), (1.0, 2e-8, np.array([0.0, 0.5]))):
+        agent = OptimalAgent(RLSEstimator(), l=effort, J0=np.diag([2.0, tiny]), dt=T)
+        agent.reset(_obs(q, s, sd))
+        agent.act(_obs(q, s, sd))
+        u = agent.act(_obs(q, s, sd + step))
+        assert abs(u[1]) < 1e-3 and abs(u[0]) > 1e-3, u
+
+
+def test_a_long_dropout_predicts_from_the_oldest_encoders_kept() -> None:
+    """Features invalid for longer than the encoder history (feature_delay + MAX_GAP + 1
+    frames): the prediction s + J (theta_k - theta_seen) uses the oldest reading kept."""
+    J0, T, d = np.eye(2), 1 / 30, 1
+    agent = GaussNewtonAgent(RLSEstimator(), 1.0, J0=J0, dt=T, feature_delay=d)
+    s, sd = np.array([5.0, 5.0]), np.zeros(2)
+    qs = [np.array([0.01 * k, -0.02 * k]) for k in range(41)]
+    agent.reset(_obs(qs[0], s, sd), {"features_valid": True})
+    agent.act(_obs(qs[0], s, sd), {"features_valid": True})
+    for k in range(1, 41):
+        u = agent.act(_obs(qs[k], s, sd), {"features_valid": False})
+    oldest = qs[40 - (d + MAX_GAP)]  # the history holds the last d + MAX_GAP + 1 frames
+    np.testing.assert_allclose(u, -(s - sd + J0 @ (qs[40] - oldest)), rtol=1e-12)
+    agent.act(_obs(qs[40], s + 1.0, sd), {"features_valid": True})  # no secant spans the gap
+    np.testing.assert_array_equal(agent.estimator.J, J0)
+    for gap in (MAX_GAP + d, MAX_GAP + d + 1):  # the last frame kept, and one beyond
+        agent.reset(_obs(qs[0], s, sd), {"features_valid": True})
+        agent.act(_obs(qs[0], s, sd), {"features_valid": True})
+        for k in range(1, gap):
+            agent.act(_obs(qs[k], s, sd), {"features_valid": False})
+        agent.act(_obs(qs[gap], s + 1.0, sd), {"features_valid": True})
+        updates = agent.estimator.n_updates
+        assert updates == (1 if gap <= MAX_GAP + d else 0), (gap, updates)
+
+
+def test_thresholds_follow_the_measured_noise() -> None:
+    """With a measured pixel noise sigma, a feature difference has noise n = sigma sqrt(2 m)
+    (m features): the jump threshold is at least 4 n, min_step the joint step moving the
+    features at least 3 n (or min_step_px) along J0's most sensitive axis."""
+    J0 = np.array([[20.0, 0.0], [0.0, 5.0], [1.0, 0.0], [0.0, 1.0]])  # m = 4, n = 2
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0, min_step_px=5.0)
+    agent.reset(_obs(np.zeros(2), np.zeros(4), np.zeros(4)))
+    state = agent._state
+    agent._set_thresholds(state, J0, noise_px=2.0)
+    n = 2.0 * np.sqrt(2 * 4)
+    assert state.jump_px == pytest.approx(4 * n)
+    assert state.estimator.min_step == pytest.approx(3 * n / np.linalg.norm(J0[:, 0]))
+    agent._set_thresholds(state, J0, noise_px=0.0)
+    assert state.jump_px == 5.0 and state.estimator.min_step == pytest.approx(5.0 / np.hypot(20, 1))
+    small = GaussNewtonAgent(RLSEstimator(), J0=np.diag([0.5, 0.2]), min_step_px=5.0)
+    small.reset(_obs(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert small.estimator.min_step == pytest.approx(10.0)  # 5 px / 0.5 px per unit
+    blind = GaussNewtonAgent(RLSEstimator(), J0=np.zeros((2, 2)), min_step_px=5.0)
+    blind.reset(_obs(np.zeros(2), np.zeros(2), np.zeros(2)))  # no axis moves a feature
+    assert blind.estimator.min_step == RLSEstimator().min_step  # left as it was
+
+
+def _feature_jumps(agent: GaussNewtonAgent, frames: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    """Feed (encoders, features) frames with a static goal at 0; the feature jumps counted."""
+    agent.reset(_obs(frames[0][0], frames[0][1], np.zeros(2)))
+    for q, s in frames:
+        agent.act(_obs(q, s, np.zeros(2)))
+    return agent._state.n_feature_jumps
+
+
+def test_a_feature_jump_is_an_innovation_above_its_threshold() -> None:
+    """A jump of the features is an innovation ||Delta e - J h_theta|| above jump_px +
+    jump_ratio ||J h_theta|| (exactly on it is not one); the motion J predicts never counts,
+    however large; each jump counts once, and its update is skipped."""
+    J0 = np.array([[10.0, 0.0], [0.0, 10.0]])
+    moves = [(np.array([k, -k], float), J0 @ [k, -k] + 100.0) for k in range(6)]
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0, jump_px=1.0, jump_ratio=0.01)
+    assert _feature_jumps(agent, moves) == 0  # 14 px per frame, all predicted by J
+    q5, s5 = moves[-1]
+    on_edge = [*moves, (q5, s5 + [4.0, 0.0])]  # 4 px with no motion: exactly jump_px
+    assert _feature_jumps(GaussNewtonAgent(RLSEstimator(), J0=J0, jump_px=4.0), on_edge) == 0
+    two = [*moves, (q5, s5 + 20.0), (q5, s5 + 20.0), (q5, s5 + 40.0), (q5, s5 + 40.0)]
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J0)
+    assert _feature_jumps(agent, two) == 2
+    np.testing.assert_array_equal(agent.estimator.J, J0)  # both updates skipped
+    back_to_back = [*moves, (q5, s5 + 20.0), (q5, s5 + 40.0)]  # the frame after one is data
+    assert _feature_jumps(GaussNewtonAgent(RLSEstimator(), J0=J0), back_to_back) == 1
+
+
+def test_gauss_newton_default_gain_and_cut_off() -> None:
+    """Kp = 0.6/s by default (the thesis's PA10 gain, 5.1.1); a direction of J below rcond x
+    its largest singular value gets no command."""
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent = GaussNewtonAgent(RLSEstimator(), J0=np.eye(2))
+    assert agent.kp == 0.6
+    agent.reset(_obs(q, s, sd))
+    np.testing.assert_allclose(agent.act(_obs(q, s, sd)), -0.6 * s)
+    cut = GaussNewtonAgent(RLSEstimator(), J0=np.diag([2.0, 2e-8]))
+    cut.reset(_obs(q, s, sd))
+    u = cut.act(_obs(q, s, sd))
+    assert u[1] == 0.0 and u[0] != 0.0
+
+
+def test_an_info_without_the_validity_flag_means_valid_features() -> None:
+    """``features_valid`` missing from ``info`` (a plain env): the features are used."""
+    J0 = np.eye(2)
+    frames = [(np.array([k, 0.0]), np.array([2.0 * k, 0.0])) for k in range(4)]  # J = 2 I
+    estimates = []
+    for info in (None, {}, {"features_valid": True}):
+        agent = GaussNewtonAgent(RLSEstimator(), J0=J0)
+        agent.reset(_obs(frames[0][0], frames[0][1], np.zeros(2)), info)
+        for q, s in frames:
+            agent.act(_obs(q, s, np.zeros(2)), info)
+        estimates.append(agent.estimator.J)
+    assert agent.estimator.n_updates > 0
+    np.testing.assert_array_equal(estimates[0], estimates[1])
+    np.testing.assert_array_equal(estimates[0], estimates[2])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -44,6 +46,33 @@ def test_rls_equals_weighted_least_squares_in_closed_form() -> None:
         np.testing.assert_allclose(est.J, J_closed, atol=1e-9, rtol=0)
         assert est.P is not None
         np.testing.assert_allclose(est.P, np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+
+
+def test_rls_started_from_a_probe_equals_a_batch_fit_of_probe_and_updates() -> None:
+    """Started from a probe (``start``: J0 = DS DQ^+, P0 = (DQ^T DQ)^-1, eq. 3.55 with
+    lambda = 1), RLS is the exponentially weighted least-squares fit of all the data, the
+    probe's moves included (eq. 3.51): solved here as one weighted lstsq on the stacked rows,
+    with P = (H^T W H)^-1 from the singular values of the weighted rows."""
+    rng = np.random.default_rng(7)
+    lam = 0.9
+    J_true = rng.normal(size=(M, N))
+    DQ = rng.normal(size=(N + 2, N))  # five probe moves
+    DS = DQ @ J_true.T + 0.1 * rng.normal(size=(N + 2, M))
+    est = RLSEstimator(forgetting=lam, min_step=1e-12)
+    est.start(probe_jacobian(DQ, DS), probe_covariance(DQ, floor=0.0))
+    H, Y = list(DQ), list(DS)
+    for k in range(1, 41):
+        h = rng.normal(size=N) * rng.uniform(0.1, 3.0)
+        y = J_true @ h + rng.normal(size=M)  # noisy: no J fits every row
+        est.update(h, y)
+        H.append(h)
+        Y.append(y)
+        w = np.sqrt(lam ** np.r_[np.full(len(DQ), k), k - 1 - np.arange(k)])[:, None]
+        J_batch = np.linalg.lstsq(w * np.array(H), w * np.array(Y), rcond=None)[0].T
+        _, sv, Vt = np.linalg.svd(w * np.array(H), full_matrices=False)
+        np.testing.assert_allclose(est.J, J_batch, rtol=1e-8, atol=1e-10)
+        assert est.P is not None
+        np.testing.assert_allclose(est.P, (Vt.T / sv**2) @ Vt, rtol=1e-8, atol=1e-12)
 
 
 def test_broyden_satisfies_the_secant_equation_after_each_update() -> None:
@@ -245,3 +274,211 @@ def test_probe_measures_the_noise_and_moves_well_above_it(sigma: float) -> None:
     assert np.all(moved > 0.6 * needed), (moved, needed)
     J0, _ = probe.result()
     assert np.linalg.norm(J0 - J) / np.linalg.norm(J) < 0.35
+
+
+def test_kalman_equals_the_full_filter_on_vec_j() -> None:
+    """Kalman on x = vec(J) (row-major) with C = I_m (x) h^T, Q = q I, R = r I: the full
+    m n x m n filter, run here with Kronecker products, gives the same J and the block
+    covariance I_m (x) P."""
+    rng = np.random.default_rng(11)
+    q, r = 0.3, 0.05
+    J0 = rng.normal(size=(M, N))
+    est = KalmanEstimator(q=q, r=r, p0=2.0, min_step=1e-12)
+    est.reset(J0)
+    x, S = J0.ravel(), 2.0 * np.eye(M * N)
+    for _ in range(30):
+        h, y = rng.normal(size=N), rng.normal(size=M)
+        est.update(h, y)
+        C = np.kron(np.eye(M), h[None, :])
+        S = S + q * np.eye(M * N)
+        K = S @ C.T @ np.linalg.inv(C @ S @ C.T + r * np.eye(M))
+        x = x + K @ (y - C @ x)
+        S = (np.eye(M * N) - K @ C) @ S
+        np.testing.assert_allclose(est.J, x.reshape(M, N), rtol=1e-9, atol=1e-12)
+        assert est.P is not None
+        np.testing.assert_allclose(np.kron(np.eye(M), est.P), S, rtol=1e-9, atol=1e-12)
+
+
+def test_kalman_is_matched_to_the_probe_and_the_noise_unless_given() -> None:
+    """Defaults: q = 1, r = 0.08 px^2, P0 = 1e4 I. After probing: r = 2 sigma^2 from the
+    measured noise, q = (1 % of rms(J0))^2, P0 = r (DQ^T DQ)^-1; a given q or r is kept, and
+    ``p_max`` bounds the covariance."""
+    J0 = np.arange(1.0, M * N + 1).reshape(M, N)
+    default = KalmanEstimator()
+    assert (default.q, default.r) == (1.0, 0.08)
+    default.reset(J0)
+    np.testing.assert_array_equal(default.P, 1e4 * np.eye(N))
+    cov = probe_covariance(np.diag([2.0, 3.0, 4.0]))
+    matched = KalmanEstimator()
+    matched.match_noise(0.0)  # no noise measured: r unchanged
+    assert matched.r == 0.08
+    matched.match_noise(0.3)
+    matched.start(J0, cov)
+    assert matched.r == pytest.approx(2 * 0.3**2)
+    assert matched.q == pytest.approx((0.01 * np.sqrt(np.mean(J0**2))) ** 2)
+    np.testing.assert_allclose(matched.P, matched.r * cov, rtol=1e-12)
+    given = KalmanEstimator(q=2.0, r=0.5)
+    given.match_noise(0.3)
+    given.start(J0, None)
+    assert (given.q, given.r) == (2.0, 0.5)
+    np.testing.assert_array_equal(given.P, 1e4 * np.eye(N))
+    bounded = KalmanEstimator(p_max=5.0)
+    bounded.reset(J0)
+    assert np.linalg.eigvalsh(bounded.P)[-1] == pytest.approx(5.0)
+
+
+def test_broyden_step_is_relaxed_by_its_signal_to_noise_ratio() -> None:
+    """After ``match_noise(sigma)``: alpha_k = alpha ||J h||^2 / (||J h||^2 + 20 n^2), n^2 =
+    2 m sigma^2 the noise of a feature difference; without noise the step is eq. 3.50."""
+    rng = np.random.default_rng(12)
+    J0, h, y = rng.normal(size=(M, N)), rng.normal(size=N), rng.normal(size=M)
+    full = J0 + np.outer(y - J0 @ h, h) / (h @ h)  # eq. 3.50
+    for sigma in (0.0, 0.7):
+        est = BroydenEstimator(alpha=0.8, min_step=1e-12)
+        est.match_noise(sigma)
+        est.reset(J0)
+        motion = float(np.sum((J0 @ h) ** 2))
+        alpha = 0.8 * motion / (motion + 20 * 2 * M * sigma**2)
+        np.testing.assert_allclose(est.update(h, y), J0 + alpha * (full - J0), rtol=1e-12)
+        assert est.P is None
+    with pytest.raises(ValueError, match="alpha"):
+        BroydenEstimator(alpha=1.5)
+
+
+def test_restart_keeps_j_and_resets_the_covariance_and_the_pending_step() -> None:
+    """A sensor jump: J is kept, P goes back to P0 and a step too small to use is dropped."""
+    for est in (RLSEstimator(min_step=1.0), KalmanEstimator(q=1.0, r=1.0, min_step=1.0)):
+        with pytest.raises(RuntimeError):
+            est.restart()
+        J0 = np.eye(M, N)
+        est.start(J0, np.eye(N))
+        P0 = est.P
+        est.update(np.array([2.0, 0.0, 0.0]), np.ones(M))  # an update: J, P move
+        est.update(np.array([0.0, 0.5, 0.0]), 5 * np.ones(M))  # too small: pending
+        J = est.J
+        est.restart()
+        np.testing.assert_array_equal(est.J, J)
+        np.testing.assert_array_equal(est.P, P0)
+        est.update(np.array([0.0, 0.6, 0.0]), np.zeros(M))  # 0.6 < 1: the 0.5 is gone
+        assert est.n_updates == 1
+    broyden = BroydenEstimator()
+    broyden.start(np.eye(M, N), np.eye(N))  # Broyden has no covariance
+    assert broyden.P is None
+    broyden.restart()
+    np.testing.assert_array_equal(broyden.J, np.eye(M, N))
+
+
+def test_probe_covariance_of_an_axis_that_did_not_move_is_finite_and_huge() -> None:
+    """An axis the probe never moved: DQ^T DQ is singular; the floor (1e-12 x trace) keeps P
+    positive definite, its eigenvalue along that axis 1 / (1e-12 trace), on any scale."""
+    for scale in (1.0, 1e-5):  # radians on the arm, metres on the stage
+        dq = scale * np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1.0, 1.0, 0.0]])
+        P = probe_covariance(dq)
+        assert _spd(P)
+        trace = float(np.trace(dq.T @ dq))
+        assert np.linalg.eigvalsh(P)[-1] == pytest.approx(1 / (1e-12 * trace), rel=1e-6)
+
+
+def test_estimator_errors_name_the_argument() -> None:
+    bad = np.array([[1.0, np.nan]])
+    for call, name in (
+        (lambda: probe_jacobian(bad, np.ones((1, 2))), "dq"),
+        (lambda: probe_jacobian(np.ones((1, 2)), bad), "ds"),
+        (lambda: probe_covariance(bad), "dq"),
+        (lambda: KalmanEstimator(q=-1.0), "q"),
+        (lambda: KalmanEstimator(r=0.0), "r"),
+        (lambda: KalmanEstimator(p0=0.0), "p0"),
+        (lambda: KalmanEstimator().start(bad, None), "J0"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            call()
+    for dq, ds in ((np.ones(3), np.ones((3, 2))), (np.ones((3, 2)), np.ones(3))):
+        with pytest.raises(ValueError, match="same k"):
+            probe_jacobian(dq, ds)
+
+
+def test_rls_defaults_bounds_and_forgetting_range() -> None:
+    """P0 = p0 I with p0 = 1e4 by default; the covariance is capped at 1e3 x the largest
+    eigenvalue of P0 (or ``p_max``) when the data excite one axis only; forgetting in (0, 1]."""
+    est = RLSEstimator()
+    est.reset(np.eye(M, N))
+    np.testing.assert_array_equal(est.P, 1e4 * np.eye(N))
+    for p_max, cap in ((None, 1e3 * 4.0), (50.0, 50.0)):
+        est = RLSEstimator(forgetting=0.5, p_max=p_max, min_step=1e-12)
+        est.reset(np.eye(M, N), np.diag([1.0, 2.0, 4.0]))
+        for _ in range(30):  # only the first axis moves: P winds up along the others
+            est.update(np.array([1.0, 0.0, 0.0]), np.ones(M))
+        assert np.linalg.eigvalsh(est.P)[-1] == pytest.approx(cap)
+    RLSEstimator(forgetting=1.0)  # no forgetting: allowed
+    for bad in (0.0, 1.01):
+        with pytest.raises(ValueError, match="forgetting"):
+            RLSEstimator(forgetting=bad)
+    with pytest.raises(ValueError, match=r"^p0 must"):
+        RLSEstimator(p0=0.0)
+
+
+def test_condition_number_is_the_ratio_of_the_extreme_singular_values() -> None:
+    J = np.zeros((M, N))
+    J[:N, :N] = np.diag([2.0, 10.0, 0.5])
+    assert condition_number(J) == pytest.approx(20.0)
+    J[2, 2] = 0.0  # rank-deficient: inf, without dividing by zero
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert condition_number(J) == np.inf
+        assert condition_number(np.zeros((M, N))) == np.inf
+
+
+def test_update_checks_its_inputs_counts_and_guards_exactly() -> None:
+    """Wrong shapes or values raise naming the argument; ``n_updates`` counts the accepted
+    updates; a step of exactly ``min_step`` is used; a J of condition exactly ``max_cond`` is
+    kept; an overflowing update is refused without a warning; after an accumulated secant
+    the next step stands on its own."""
+    est = BroydenEstimator(min_step=1.0, max_cond=10.0)
+    est.reset(np.eye(M, N))
+    for args, name in (
+        ((np.ones(N + 1), np.ones(M)), "dq"),
+        ((np.ones(N), np.ones(M + 1)), "de"),
+        ((np.ones(N), np.ones(M), np.ones(M + 1), 0.1), "de_dt"),
+        ((np.ones(N), np.ones(M), np.ones(M), 0.0), "dt"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            est.update(*args)
+    with pytest.raises(ValueError, match=r"^J0 must"):
+        est.reset(np.full((M, N), np.nan))
+    h = np.array([1.0, 0.0, 0.0])  # exactly min_step
+    J = est.update(h, 10.0 * np.eye(M, N)[:, 0])  # J becomes diag(10, 1, 1): condition 10
+    assert est.n_updates == 1 and condition_number(J) == 10.0
+    e2 = np.eye(M, N)[:, 1]
+    est.update(np.array([0.0, 0.5, 0.0]), 0.5 * e2)  # pending
+    est.update(np.array([0.0, 0.6, 0.0]), 0.6 * e2)  # 1.1: one update over both
+    est.update(np.array([0.0, 0.0, 2.0]), 2.0 * np.eye(M, N)[:, 2])  # its own step only
+    assert est.n_updates == 3
+    np.testing.assert_allclose(est.J @ [0.0, 0.0, 2.0], 2.0 * np.eye(M, N)[:, 2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est.update(np.array([1e10, 0.0, 0.0]), np.full(M, 1.7e308))  # overflows: refused
+    assert est.n_rejected == 1 and est.n_updates == 3
+
+
+def test_reset_checks_j0_and_p0_and_starts_clean() -> None:
+    """Before ``reset`` there is no covariance and no count; J0 must be a non-empty matrix
+    (1 x 1 is one), P0 an n x n positive definite matrix (one eigenvalue <= 0 is refused);
+    integer input is taken as float; guard thresholds must be > 0, named in the error."""
+    est = RLSEstimator()
+    assert est.P is None and est.n_updates == 0 and est.n_rejected == 0
+    est.reset(np.eye(M, N, dtype=int))
+    assert est.J.dtype == np.float64
+    est.reset(np.ones((1, 1)))
+    for J0 in (np.ones(N), np.zeros((0, N))):
+        with pytest.raises(ValueError, match="J0"):
+            est.reset(J0)
+    for P0, match in (
+        (np.eye(N + 1), r"^P0 must have shape"),
+        (np.diag([-1.0, 1.0, 1.0]), "positive definite"),
+        (np.diag([0.0, 1.0, 1.0]), "positive definite"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            est.reset(np.eye(M, N), P0)
+    for name in ("min_step", "max_cond", "p_max"):
+        with pytest.raises(ValueError, match=f"^{name} must"):
+            RLSEstimator(**{name: 0.0})

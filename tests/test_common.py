@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -177,6 +178,61 @@ def test_the_step_reward_is_compute_reward_to_the_bit(env_id: str) -> None:
     env.close()
 
 
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_sparse_reward_and_success_agree_at_the_boundary(env_id: str) -> None:
+    """Success is a true error below ``success_px`` (strictly), and the sparse reward is 0
+    exactly then: replayed with ``success_px`` set to a step's own error, that step is no
+    success and earns -1; with the next float above it, a success earning 0."""
+    exact = {"noise_px": 0.0, "latency_frames": 0, "reward_type": "sparse"}  # s = true s
+
+    def last_step(success_px: float) -> tuple[float, dict]:
+        env = gym.make(env_id, terminate_on_success=False, success_px=success_px, **exact)
+        env.reset(seed=5)
+        rng = np.random.default_rng(5)
+        for _ in range(4):
+            _, reward, *_, info = env.step(0.05 * env.action_space.high * rng.uniform(-1, 1))
+        env.close()
+        return reward, info
+
+    _, info = last_step(1.0)
+    error = info["true_error_px"]
+    assert info["error_px"] == error > 0
+    reward, info = last_step(error)
+    assert info["true_error_px"] == error and (reward, info["is_success"]) == (-1.0, False)
+    reward, info = last_step(float(np.nextafter(error, np.inf)))
+    assert info["true_error_px"] == error and (reward, info["is_success"]) == (0.0, True)
+    env = gym.make(env_id, reward_type="sparse", success_px=2.0).unwrapped
+    goal = np.full((3, env.task.n_features), 100.0)
+    achieved = goal.copy()
+    achieved[:, 0] += [1.5, 2.0, 2.5]  # distances below, at and above the bound
+    np.testing.assert_array_equal(env.compute_reward(achieved, goal, {}), [0.0, -1.0, -1.0])
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_an_action_beyond_the_bounds_moves_exactly_as_the_clipped_one(env_id: str) -> None:
+    """The env clips each axis's speed into the action space: commanding 3x the bound (and
+    -3x) sends the actuators the bound itself and gives, to the bit, its motion, flagged
+    ``action_clipped`` (the actuators' own ctrlrange would clamp the motion alone, not the
+    command)."""
+    env = gym.make(env_id, terminate_on_success=False)
+    high = env.action_space.high.astype(np.float64)
+    q0 = env.reset(seed=2)[0]["observation"]
+    signs = np.resize([3.0, -3.0, 0.5], high.shape)  # beyond +, beyond -, inside
+    runs = []
+    for action in (signs * high, np.clip(signs, -1, 1) * high):
+        env.reset(seed=2)
+        runs.append([(*env.step(action), env.unwrapped.data.ctrl.copy()) for _ in range(3)])
+    env.close()
+    for (obs, r, *_, info, ctrl), (obs_c, r_c, *_, info_c, ctrl_c) in zip(*runs, strict=True):
+        assert info["action_clipped"] and not info_c["action_clipped"]
+        np.testing.assert_array_equal(ctrl, ctrl_c)
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], obs_c[key])
+        assert r == r_c and info["true_error_px"] == info_c["true_error_px"]
+    assert np.any(runs[1][-1][0]["observation"] != q0)  # the bound did move the axes
+
+
 def test_the_feature_distance_matches_numpy_for_every_length() -> None:
     from uvs_gym.envs.base import _distance
 
@@ -185,3 +241,138 @@ def test_the_feature_distance_matches_numpy_for_every_length() -> None:
         for _ in range(200):
             a, b = rng.normal(0, 300, (2, n))
             assert _distance(a, b) == np.sqrt(((a - b) * (a - b)).sum())
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_features_lag_by_the_latency_and_carry_the_noise(env_id: str) -> None:
+    """``latency_frames`` = d: the features of step k are the true ones of step k - d (held at
+    the reset's before that); ``noise_px`` = sigma adds N(0, sigma) per coordinate."""
+    for d in (0, 2):
+        env = gym.make(env_id, latency_frames=d, noise_px=0.0, terminate_on_success=False)
+        obs, _ = env.reset(seed=4)
+        u = env.unwrapped
+        true = [u.task.true_features(u.data)]
+        rng = np.random.default_rng(4)
+        for k in range(1, 8):
+            obs, _, terminated, _, info = env.step(0.3 * env.action_space.high * rng.uniform(-1, 1))
+            assert not terminated
+            true.append(u.task.true_features(u.data))
+            np.testing.assert_array_equal(obs["achieved_goal"], true[max(k - d, 0)])
+            assert info["error_px"] == pytest.approx(
+                np.linalg.norm(true[max(k - d, 0)] - obs["desired_goal"]), rel=1e-12
+            )
+        env.close()
+    env = gym.make(env_id, latency_frames=0, noise_px=0.5, terminate_on_success=False)
+    env.reset(seed=4)
+    u = env.unwrapped
+    offsets = []
+    for _ in range(80):
+        obs, *_ = env.step(np.zeros(env.action_space.shape))
+        offsets.append(obs["achieved_goal"] - u.task.true_features(u.data))
+    offsets = np.ravel(offsets)
+    assert abs(offsets.mean()) < 0.05 and offsets.std() == pytest.approx(0.5, rel=0.1)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_bad_calls_raise_and_the_true_jacobian_predicts_a_small_step(env_id: str) -> None:
+    """step before reset or after close, an action of the wrong shape or not finite, an
+    unknown argument: clear errors. ``true_jacobian`` maps a small joint step to the feature
+    step (first order, 5 %)."""
+    with pytest.raises(ValueError, match="unknown argument"):
+        gym.make(env_id, colour="red")
+    env = gym.make(env_id, noise_px=0.0, latency_frames=0, terminate_on_success=False).unwrapped
+    n = env.action_space.shape[0]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(n))
+    obs, _ = env.reset(seed=6)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(n + 1))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.full(n, np.nan))
+    J = env.true_jacobian()
+    moved, *_ = env.step(0.2 * env.action_space.high * np.resize([1.0, -1.0], n))
+    dq = moved["observation"] - obs["observation"]
+    ds = moved["achieved_goal"] - obs["achieved_goal"]
+    assert np.linalg.norm(ds) > 0
+    np.testing.assert_allclose(J @ dq, ds, rtol=0.05, atol=0.05 * np.linalg.norm(ds))
+    now = mujoco.MjData(env.model)  # the same state, every quantity computed afresh
+    now.qpos[:], now.qvel[:], now.act[:], now.ctrl[:] = (
+        env.data.qpos,
+        env.data.qvel,
+        env.data.act,
+        env.data.ctrl,
+    )
+    mujoco.mj_forward(env.model, now)
+    np.testing.assert_allclose(env.true_jacobian(), env.task.feature_jacobian(now), rtol=1e-12)
+    env.close()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(n))
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_episodes_end_on_success_loss_or_the_tasks_end(env_id: str) -> None:
+    """terminated = features lost, or a success with ``terminate_on_success``; truncated =
+    the task's end (a trajectory's lap), never on a terminating step."""
+    for stop in (True, False):
+        env = gym.make(env_id, success_px=1e9, terminate_on_success=stop)  # always a success
+        env.reset(seed=0)
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        assert info["is_success"] and (terminated, truncated) == (stop, False)
+        env.close()
+
+
+def test_a_lost_feature_terminates_and_a_lap_truncates() -> None:
+    env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)
+    env.reset(seed=0)
+    for _ in range(400):  # full speed along x: the tip leaves the 4 mm field
+        _, _, terminated, truncated, info = env.step(env.action_space.high * [1.0, 0.0])
+        if terminated:
+            break
+    assert terminated and not truncated and info["features_lost"]
+    assert not info["features_valid"] and not info["is_success"]
+    env.close()
+    env = gym.make("uvs_gym/MicroTrajectory-v0", zoom=1.0, n_p=20.0)
+    env.reset(seed=0)
+    lap = env.unwrapped.task.schedule.lap_frames
+    for k in range(1, 33 + lap + 1):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2))
+        assert not terminated and truncated is (k == 33 + lap)
+    env.close()
+
+
+def test_a_vision_failure_with_the_feature_in_view_is_a_loss(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Pixel mode: when the vision pipeline finds no features although the true ones are in
+    view, the step is lost (terminated, ``features_lost``), not a dropped frame."""
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels", terminate_on_success=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    monkeypatch.setattr(u.task, "image_features", lambda image: None)
+    _, _, terminated, _, info = env.step(np.zeros(2))
+    assert u.task.true_features(u.data) is not None
+    assert terminated and info["features_lost"] and not info["features_valid"]
+    env.close()
+
+
+def test_a_read_of_several_frames_averages_the_noise_and_stops_at_a_failure(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The task's ``read(frames)`` (the taught goal of shape alignment): the mean of
+    ``frames`` noisy measurements, one deterministic one otherwise, and (None, true) as soon
+    as a measurement fails."""
+    env = gym.make("uvs_gym/MicroPosition-v0", noise_px=1.0)
+    env.reset(seed=0)
+    ctx = env.unwrapped._ctx
+    true = env.unwrapped.task.true_features(env.unwrapped.data)
+    means = np.array([ctx.read(25)[0] - true for _ in range(40)])
+    assert means.std() == pytest.approx(1.0 / 5.0, rel=0.2)  # sigma / sqrt(25)
+    env.close()
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels")
+    env.reset(seed=0)
+    u = env.unwrapped
+    monkeypatch.setattr(u.task, "image_features", lambda image: None)
+    measured, seen = u._ctx.read(3)
+    assert measured is None and seen is not None
+    env.close()
