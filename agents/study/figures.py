@@ -67,6 +67,18 @@ def _kwargs(run: Run) -> dict[str, Any]:
     return kwargs
 
 
+def _replayed(run: Run, ep: Episode) -> tuple[np.ndarray, Episode, np.ndarray]:
+    """The episode run again from its seed (episodes are deterministic) with the sensor image
+    rendered: (the image at the start, the episode, the image at the end)."""
+    env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **_kwargs(run))
+    env.reset(seed=ep.seed)
+    start = env.render()
+    again = run_episode(env, make(run.builds, env, **run.agent_params), ep.seed)
+    end = env.render()
+    env.close()
+    return np.asarray(start), again, np.asarray(end)
+
+
 def _legend(ax: plt.Axes) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
@@ -227,12 +239,7 @@ def recognition(results: Results, out: Path, figures: list[Figure]) -> None:
     if not found:
         return
     run, ep = max(found, key=lambda pair: pair[0].env_kwargs["distractors"])
-    env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **_kwargs(run))
-    env.reset(seed=ep.seed)
-    start = env.render()
-    again = run_episode(env, make(run.builds, env, **run.agent_params), ep.seed)
-    end = env.render()
-    env.close()
+    start, again, end = _replayed(run, ep)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, image, k, label in ((axes[0], start, 0, "initial"), (axes[1], end, -1, "final")):
         ax.imshow(image)
@@ -315,12 +322,7 @@ def camera_images(results: Results, out: Path, figures: list[Figure]) -> None:
         return
     fig, axes = plt.subplots(len(runs), 2, figsize=(9, 3.6 * len(runs)), squeeze=False)
     for row, (run, ep) in enumerate(runs):
-        env = gym.make(run.env_id, render_mode="rgb_array", render_overlay=False, **_kwargs(run))
-        env.reset(seed=ep.seed)
-        start = env.render()
-        again = run_episode(env, make(run.builds, env, **run.agent_params), ep.seed)
-        end = env.render()
-        env.close()
+        start, again, end = _replayed(run, ep)
         for col, (image, k, label) in enumerate(((start, 0, "initial"), (end, -1, "final"))):
             ax = axes[row, col]
             ax.imshow(image)
