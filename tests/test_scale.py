@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -80,6 +81,42 @@ def test_async_vector_envs_work_after_the_process_rendered(tmp_path: Path) -> No
     lines = done.stdout.splitlines()
     assert sum(line.startswith("ok ") for line in lines) == 2 * len(uvs_gym.ENV_IDS), lines
     assert any("fork refused" in line and "forkserver" in line for line in lines), lines
+
+
+STUDY_AFTER_FORK_CHOSEN = """
+import multiprocessing, sys
+import gymnasium as gym, uvs_gym
+from tests.conftest import load_script
+def main():
+    multiprocessing.set_start_method("fork")  # a user's choice, made before anything rendered
+    first = gym.make(uvs_gym.ENV_IDS[0], features="pixels")
+    first.reset(seed=0)  # this process has rendered: forked workers could not
+    first.close()
+    args = ["--quick", "--features", "pixels", "--tasks", "micro-position", "shape-align"]
+    sys.exit(load_script("compare_agents").main([*args, "--agents", "ibvs", "--workers", "2",
+                                                 "--out", sys.argv[1]]))
+if __name__ == "__main__":
+    main()
+"""
+
+
+def test_the_study_pool_starts_clean_workers_whatever_this_process_did(tmp_path: Path) -> None:
+    """The study's workers come from a fork server, so a parent that has rendered (and chose
+    "fork" for its own processes) still gets every pixel-mode episode run, not failed."""
+    script = tmp_path / "study_after_fork_chosen.py"
+    script.write_text(STUDY_AFTER_FORK_CHOSEN)
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, str(script), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-2000:])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["meta"]["failed_episodes"] == 0 and len(summary["rows"]) >= 3
 
 
 def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import importlib
+import multiprocessing
 import os
 import sys
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import cv2
@@ -114,8 +115,15 @@ def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
         yield from map(run_job, jobs)
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread_each) as pool:
-        yield from pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+    # Workers start from a fork server, never forked from this process: it has loaded the
+    # agents (torch's thread pools among them) and may have rendered, and neither Mesa's
+    # rasteriser nor those pools survive fork (pixel-mode workers crashed in mjr_readPixels).
+    context = multiprocessing.get_context("forkserver")
+    with ProcessPoolExecutor(workers, context, initializer=_one_thread_each) as pool:
+        # one job at a time, as each finishes: no worker idles behind a chunk of long ones
+        yield from (
+            done.result() for done in as_completed([pool.submit(run_job, job) for job in jobs])
+        )
 
 
 def run_all(
