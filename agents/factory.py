@@ -299,6 +299,11 @@ def register(name: str, factory: AgentFactory) -> None:
     _REGISTERED[name] = factory
 
 
+def registered() -> dict[str, AgentFactory]:
+    """The agents added by :func:`register` in this process, name -> factory (a copy)."""
+    return dict(_REGISTERED)
+
+
 def _entry_points() -> dict[str, metadata.EntryPoint]:
     return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
 

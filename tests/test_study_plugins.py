@@ -169,6 +169,22 @@ def test_a_module_callable_agent_runs_beside_the_baselines(tmp_path: Path) -> No
     assert f"{steps}; agents ibvs, {spec}; seed 0" in report  # the figure draws it too
 
 
+def test_agents_registered_in_code_reach_the_pool_workers(
+    registry: dict[str, Any], tmp_path: Path
+) -> None:
+    """The pool's workers start fresh from a fork server: they receive the agents registered
+    in this process; a factory that cannot reach them is refused, named, before any runs."""
+    agents.register("my-ibvs", make_ibvs)
+    argv = ["--quick", "--workers", "2", "--tasks", "micro-position", "--agents", "my-ibvs"]
+    assert load_script("compare_agents").main([*argv, "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "summary.json").read_text())["rows"]
+    assert {r["agent"] for r in rows} == {"my-ibvs"} and len(rows) == 2
+    assert all(r["success_rate"] == 1.0 for r in rows)
+    agents.register("my-lambda", lambda env, **params: make_ibvs(env, **params))
+    with pytest.raises(ValueError, match="agent 'my-lambda' was registered with a factory"):
+        load_script("compare_agents").main([*argv[:-1], "my-lambda", "--out", str(tmp_path)])
+
+
 def _plan(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "plan.toml"
     path.write_text(textwrap.dedent(text).lstrip())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import multiprocessing
 import os
+import pickle
 import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -16,7 +17,7 @@ import numpy as np
 
 import uvs_gym  # registers the ids; headless rendering by default
 from agents.distributed import ray_map
-from agents.factory import AGENT_NAMES, check_agent, make
+from agents.factory import AGENT_NAMES, AgentFactory, check_agent, make, register, registered
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
 
@@ -111,15 +112,40 @@ def _one_thread_each() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def _start_worker(agents: dict[str, AgentFactory]) -> None:
+    """A pool worker's set-up: one thread per library, and the agents registered in code in
+    the study's process (a worker from the fork server has not run that code)."""
+    _one_thread_each()
+    for name, factory in agents.items():
+        register(name, factory)
+
+
+def _registered_for_workers() -> dict[str, AgentFactory]:
+    """The agents registered in this process, checked to reach a worker (by pickle: a
+    factory defined at a module's top level does, a lambda or a local function does not)."""
+    agents = registered()
+    for name, factory in agents.items():
+        try:
+            pickle.dumps(factory)
+        except Exception as exc:
+            raise ValueError(
+                f"agent {name!r} was registered with a factory the study's worker processes "
+                f"cannot receive ({type(exc).__name__}: {exc}); define it at a module's top "
+                "level, or run with --workers 1"
+            ) from None
+    return agents
+
+
 def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
         yield from map(run_job, jobs)
         return
+    agents = _registered_for_workers()
     # Workers start from a fork server, never forked from this process: it has loaded the
     # agents (torch's thread pools among them) and may have rendered, and neither Mesa's
     # rasteriser nor those pools survive fork (pixel-mode workers crashed in mjr_readPixels).
     context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(workers, context, initializer=_one_thread_each) as pool:
+    with ProcessPoolExecutor(workers, context, _start_worker, (agents,)) as pool:
         # one job at a time, as each finishes: no worker idles behind a chunk of long ones
         yield from (
             done.result() for done in as_completed([pool.submit(run_job, job) for job in jobs])
