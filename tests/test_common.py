@@ -341,6 +341,31 @@ def test_a_lost_feature_terminates_and_a_lap_truncates() -> None:
     env.close()
 
 
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_true_features_are_the_noise_free_features_and_none_once_lost(env_id: str) -> None:
+    quiet = gym.make(env_id, noise_px=0.0, latency_frames=0)
+    noisy = gym.make(env_id, noise_px=1.0, latency_frames=0)
+    obs, _ = quiet.reset(seed=3)
+    noisy_obs, _ = noisy.reset(seed=3)
+    true = quiet.unwrapped.true_features()
+    np.testing.assert_array_equal(true, obs["achieved_goal"])
+    np.testing.assert_array_equal(noisy.unwrapped.true_features(), true)  # the same state
+    noise = noisy_obs["achieved_goal"] - true
+    assert np.all(noise != 0) and float(np.sqrt(np.mean(noise**2))) < 5.0  # 1 px of noise
+    true[:] = -1.0  # a copy: the env's own state is untouched
+    np.testing.assert_array_equal(quiet.unwrapped.true_features(), obs["achieved_goal"])
+    for env in (quiet, noisy):
+        env.close()
+    env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)
+    env.reset(seed=0)
+    for _ in range(400):
+        *_, terminated, _, info = env.step(env.action_space.high * [1.0, 0.0])
+        if terminated:
+            break
+    assert info["features_lost"] and env.unwrapped.true_features() is None
+    env.close()
+
+
 def test_a_vision_failure_with_the_feature_in_view_is_a_loss(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import uvs_gym
+from uvs_gym.envs.view import SCENE_VIEW_SIZE
 from uvs_gym.sim.camera import MARKER_RGBA
 from uvs_gym.sim.scene import SCENE_CAMERA, VIEW_GROUP
 from uvs_gym.vision import draw_features
@@ -229,4 +230,71 @@ def test_the_sensor_skips_the_sky_the_scene_view_draws() -> None:
     sky = mujoco.mjtRndFlag.mjRND_SKYBOX
     assert u._renderer._renderer.scene.flags[sky] == 0
     assert u._scene_renderer._renderer.scene.flags[sky] == 1
+    env.close()
+
+
+def test_depth_comes_from_the_render_camera() -> None:
+    """``depth_array`` renders the depth of ``render_camera``: the sensor's, at its own size,
+    or the scene view's."""
+    sensor = gym.make(MICRO, render_mode="depth_array")
+    scene = gym.make(MICRO, render_mode="depth_array", render_camera="scene")
+    for env in (sensor, scene):
+        env.reset(seed=0)
+    near = sensor.render()
+    assert near.shape == (480, 640) and near.dtype == np.float32
+    u = sensor.unwrapped
+    np.testing.assert_array_equal(near, u._renderer.depth(u.data))
+    far = scene.render()
+    assert far.shape == (SCENE_VIEW_SIZE[1], SCENE_VIEW_SIZE[0])
+    v = scene.unwrapped
+    np.testing.assert_array_equal(far, v._scene_renderer.depth(v.data))
+    for env in (sensor, scene):
+        env.close()
+
+
+class _Window:
+    """A stand-in for the OpenCV window: keeps the frames it is shown."""
+
+    def __init__(self, title: str) -> None:
+        self.title, self.frames, self.closed = title, [], False
+
+    def show(self, frame: np.ndarray) -> None:
+        self.frames.append(frame.copy())
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_human_mode_shows_every_frame_and_render_shows_one_more(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr("uvs_gym.envs.base.Window", _Window)
+    env = gym.make(SHAPE, render_mode="human")
+    env.reset(seed=1)
+    env.step(env.action_space.high * 0.2)
+    window = env.unwrapped._window
+    assert window.title == "PA10ShapeAlignEnv" and len(window.frames) == 2  # reset, step
+    assert env.render() is None and len(window.frames) == 3
+    np.testing.assert_array_equal(window.frames[-1], env.unwrapped.view())
+    env.close()
+    assert window.closed
+
+
+def test_view_defaults_to_the_sensor_with_its_overlay_of_the_measured_goal() -> None:
+    """``view()`` is the sensor's image with the overlay: the features last measured, the
+    desired features as measured when taught (not the true ones) and the segments."""
+    env = gym.make(SHAPE, noise_px=10.0, latency_frames=0)
+    obs, _ = env.reset(seed=4)
+    obs, *_ = env.step(env.action_space.high * 0.2)
+    u = env.unwrapped
+    assert not np.allclose(obs["desired_goal"], u.task.desired(0.0)[1], atol=1.0)  # noisy s*
+    drawn = draw_features(
+        u.camera_image(), obs["achieved_goal"], obs["desired_goal"], u.task.segments(u.data)
+    )
+    np.testing.assert_array_equal(u.view(), drawn)
+    np.testing.assert_array_equal(u.view("sensor", True), drawn)
+    np.testing.assert_array_equal(u.view(overlay=False), u.camera_image())
+    for kwargs, name in (({"camera": "top"}, "camera"), ({"overlay": "yes"}, "overlay")):
+        with pytest.raises((TypeError, ValueError), match=name):
+            u.view(**kwargs)
     env.close()
