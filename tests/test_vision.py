@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import (
     bitangents,
     canonical_homography,
@@ -250,6 +251,31 @@ def test_shape_features_area_antialiased(count: int, angle: float) -> None:
         np.testing.assert_allclose(s, expected, atol=0.5, rtol=0)
     c = shape_contour(img)
     assert c is not None and c.ndim == 2 and c.shape[1] == 2
+
+
+def test_tangent_points_move_smoothly_with_the_shape() -> None:
+    # The PA10 plate at its image scale (about 1.9 mm/px: 4.4 px rims carry the tangent
+    # points), area-antialiased (4x4 samples) and moved in 21 steps of 0.08 px: the tangent
+    # points' deviation from the exact ones may carry a smooth bias, but it must not jump as
+    # edge pixels and contour points enter or leave the fits (issue 16). The supporting line's
+    # discrete contact points with a hard-windowed parabola let it vary by 0.75 px, with 1.1 px
+    # jumps between neighbouring frames.
+    outline = three_concavity_shape(spacing=2e-5).outline / 0.0019 * np.array([1.0, -1.0])
+    deviations = []
+    for k in range(21):
+        poly = outline + np.array([160.2, 118.6]) + k * np.array([0.07, 0.04])
+        expected = brute_force_bitangents(poly)
+        c = shape_contour(render_area(poly, s=4))
+        assert c is not None
+        found = bitangents(c)
+        assert found.shape == expected.shape == (3, 2, 2)
+        deviations.append(found - expected)
+    dev = np.array(deviations)
+    assert np.abs(dev).max() < 1.0  # the bias: the rendered edge and the parabola model
+    variation = np.linalg.norm(dev - dev.mean(axis=0), axis=-1)
+    jumps = np.linalg.norm(np.diff(dev, axis=0), axis=-1)
+    assert variation.max() < 0.35, variation.max()
+    assert jumps.max() < 0.5, jumps.max()
 
 
 @pytest.mark.parametrize("angle", ANGLES)

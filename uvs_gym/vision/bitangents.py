@@ -14,10 +14,16 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 _REFINE_ITERS = 4  # supporting-line iterations (converge in 2-3)
-_PARABOLA_MAX_OFFSET = 1.5  # px: contour points this close to the line enter the parabola fit
-_PARABOLA_HALF_WIDTH = 12.0  # px: ... and this close along it
+_PARABOLA_HALF_WIDTH = 12.0  # px: contour points this close along the line are passed to the fit
+_VERTEX_OFFSET = 2.0  # px: the offset from the line at which the vertex fit's weight is zero
+_VERTEX_SIGMA_FRACTION = 0.5  # its Gaussian along the line: this x the dip's half-width ...
+_VERTEX_SIGMA_MIN, _VERTEX_SIGMA_MAX = 1.5, 6.0  # px: ... within these bounds
+_VERTEX_ITERS = 4  # fixed-point iterations of line and parabola (within 0.01 px of the limit)
+_VERTEX_TOL = 1e-2  # px: ... stopped once no point moves further
+_HANKEL = np.add.outer(np.arange(3), np.arange(3))
 _PROFILE_HALF_LENGTH = 3.0  # px sampled either side of an edge pixel along the gradient
 _PROFILE_STEP = 0.5  # px
+_EDGE_HALF_WIDTH = 1.5  # px of the profile about the mid-level crossing that locate the edge
 _MIN_GRADIENT = 8.0  # Sobel (3x3) magnitude below which an edge pixel is left unchanged
 _MIN_CONTOUR_POINTS = 8
 _MIN_CONTOUR_AREA = 16.0  # px^2
@@ -82,43 +88,68 @@ def _concavities(c: FloatArray, min_depth: float) -> Concavities:
     return start[order] % n, end[order] % n, depth[sel][order]
 
 
+def _dip_half_width(u: FloatArray, off: FloatArray, mask: NDArray[np.bool_]) -> FloatArray:
+    """Half-width of the contour's dip below the line: the smaller |u| at which the polyline
+    through the points first reaches `_VERTEX_OFFSET` before and after the point nearest the
+    line (interpolated, so it moves continuously; inf where it never does)."""
+    rows, n = np.arange(len(u)), u.shape[1]
+    j0 = np.argmin(np.where(mask, np.abs(off) + 1e-3 * np.abs(u), np.inf), axis=1)
+    idx = np.arange(n)
+    high = mask & (off >= _VERTEX_OFFSET)
+    out = np.full(len(u), np.inf)
+    for forward in (True, False):
+        side = high & ((idx > j0[:, None]) if forward else (idx < j0[:, None]))
+        has = side.any(axis=1)
+        j = np.argmax(side, axis=1) if forward else n - 1 - np.argmax(side[:, ::-1], axis=1)
+        i = np.clip(j - 1 if forward else j + 1, 0, n - 1)
+        o1, o2 = off[rows, i], off[rows, j]
+        f = np.clip((_VERTEX_OFFSET - o1) / np.where(o2 > o1, o2 - o1, 1.0), 0.0, 1.0)
+        r = np.abs(u[rows, i] + f * (u[rows, j] - u[rows, i]))
+        out = np.minimum(out, np.where(has, r, np.inf))
+    return out
+
+
 def _parabola_refine(pts: FloatArray, mask: NDArray[np.bool_], p: FloatArray) -> FloatArray:
-    """Sub-sample tangent points: least-squares parabola off(u) = a u^2 + b u + c0 of the local
-    contour points' offset below the current bitangent line, u along it; the tangent point
-    moves to the parabola's vertex (kept where the fit is ill-posed)."""
+    """Sub-sample tangent points, iterated to a fixed point: the line through the current pair
+    gives each contour point a position u along it and an offset below it; a weighted
+    least-squares parabola off(u) = a u^2 + b u + c0 moves each point to its vertex; repeat.
+
+    The weights fall smoothly to zero (a Gaussian in u about the current point, of half the
+    dip's half-width: the steeper side sets it; a biweight in the offset), so no contour point
+    enters or leaves the fit with a jump (thesis 4.2.3, issue 16): the result moves
+    smoothly with the shape, where a hard window made it jump by tenths of a pixel whenever
+    the discrete contact point or a window edge moved by a contour point. A point whose fit
+    is ill-posed (fewer than 3 points carry weight, or no upward curvature) stays put."""
     k = len(p) // 2
-    d = p[k:] - p[:k]
-    t = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    t = np.concatenate([t, t])
-    nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)  # outward normal
-    rx, ry = pts[..., 0] - p[:, :1], pts[..., 1] - p[:, 1:]
-    u = rx * t[:, :1] + ry * t[:, 1:]
-    off = -(rx * nrm[:, :1] + ry * nrm[:, 1:])
-    w = mask & (off <= _PARABOLA_MAX_OFFSET) & (np.abs(u) <= _PARABOLA_HALF_WIDTH)
-    # Symmetric window: at a corner (V-shaped offsets) a one-sided fit would drift.
-    h = np.minimum(np.where(w, -u, 0.0).max(axis=1), np.where(w, u, 0.0).max(axis=1))
-    w &= np.abs(u) <= h[:, None] + 1e-9
-    wf = w.astype(np.float64)
-    wu = wf * u
-    wu2 = wu * u
-    S0, S1, S2 = wf.sum(axis=1), wu.sum(axis=1), wu2.sum(axis=1)
-    S3, S4 = (wu2 * u).sum(axis=1), (wu2 * u * u).sum(axis=1)
-    T0, T1, T2 = (wf * off).sum(axis=1), (wu * off).sum(axis=1), (wu2 * off).sum(axis=1)
-    # Normal equations [[S4, S3, S2], [S3, S2, S1], [S2, S1, S0]] (a, b, c0) = (T2, T1, T0),
-    # solved by Cramer's rule (batched, tiny systems).
-    m00, m01, m02 = S2 * S0 - S1 * S1, S3 * S0 - S1 * S2, S3 * S1 - S2 * S2
-    det = S4 * m00 - S3 * m01 + S2 * m02
-    det = np.where(np.abs(det) > 1e-12, det, np.inf)
-    a = (T2 * m00 - S3 * (T1 * S0 - S1 * T0) + S2 * (T1 * S1 - S2 * T0)) / det
-    b = (S4 * (T1 * S0 - S1 * T0) - T2 * m01 + S2 * (S3 * T0 - T1 * S2)) / det
-    c0 = (S4 * (S2 * T0 - T1 * S1) - S3 * (S3 * T0 - T1 * S2) + T2 * m02) / det
-    ok = (w.sum(axis=1) >= 3) & (a > 1e-6)
-    u_lo = np.where(w, u, np.inf).min(axis=1)
-    u_hi = np.where(w, u, -np.inf).max(axis=1)
-    u0 = np.clip(-b / (2 * np.where(ok, a, 1.0)), u_lo, u_hi)
-    dmin = c0 + b * u0 + a * u0**2
-    refined = p + u0[:, None] * t - dmin[:, None] * nrm
-    return np.where(ok[:, None], refined, p)
+    valid = mask.astype(np.float64)
+    for _ in range(_VERTEX_ITERS):
+        d = p[k:] - p[:k]
+        t = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        t = np.concatenate([t, t])
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)  # outward normal
+        r = pts - p[:, None, :]
+        u, off = r @ t[..., None], -(r @ nrm[..., None])  # (2k, L, 1)
+        u, off = u[..., 0], off[..., 0]
+        half = _dip_half_width(u, off, mask)
+        sigma = np.clip(_VERTEX_SIGMA_FRACTION * half, _VERTEX_SIGMA_MIN, _VERTEX_SIGMA_MAX)
+        z = np.minimum(np.abs(off) * (1.0 / _VERTEX_OFFSET), 1.0)
+        w = valid * np.exp(-0.5 * (u / sigma[:, None]) ** 2) * (1.0 - z * z) ** 2
+        powers = u[None] ** np.arange(5.0)[:, None, None]  # (5, 2k, L): 1, u, ..., u^4
+        S = (powers * w).sum(axis=2)
+        T = (powers[:3] * (w * off)).sum(axis=2)
+        # normal equations of (c0, b, a): sum w u^(i+j) x = sum w u^i off, i, j = 0..2
+        M = S[_HANKEL].transpose(2, 0, 1)
+        well = ((w > 1e-3).sum(axis=1) >= 3) & (np.abs(np.linalg.det(M)) > 1e-9)
+        M[~well] = np.eye(3)
+        c0, b, a = np.linalg.solve(M, T.T[..., None])[..., 0].T
+        ok = well & (a > 1e-3)
+        u0 = np.clip(-b / (2 * np.where(ok, a, 1.0)), -sigma, sigma)
+        dmin = c0 + b * u0 + a * u0**2
+        step = np.where(ok[:, None], u0[:, None] * t - dmin[:, None] * nrm, 0.0)
+        p = p + step
+        if np.abs(step).max() < _VERTEX_TOL:
+            break
+    return p
 
 
 def bitangents(contour: ArrayLike, min_depth: float | None = None) -> FloatArray:
@@ -130,8 +161,9 @@ def bitangents(contour: ArrayLike, min_depth: float | None = None) -> FloatArray
     area|), at least 1 px). Each tangent-point pair is then refined on the float contour as the
     common supporting line of the contour points around the two approximate tangent points
     (iterating: n = outward normal of the line through the current points, each point = argmax
-    of n . p over its neighbourhood), then to sub-sample precision by a parabola fit of the
-    contour's offset from that line.
+    of n . p over its neighbourhood), then to sub-sample precision: line and parabola fits of
+    the contour's offset from it, iterated to a fixed point with weights that fall smoothly to
+    zero, so the points move smoothly with the shape (`_parabola_refine`).
 
     `contour`: (N, 2) or (N, 1, 2), int or float, pixel coordinates, either orientation.
 
@@ -231,8 +263,9 @@ def subpixel_contour(
     """Sub-pixel (N, 2) positions of the integer edge pixels `contour` ((N, 2) or (N, 1, 2)).
 
     Along the local Sobel gradient direction, the image is sampled (bilinear, cv2.remap) over
-    +-3 px; the point moves to where the profile crosses the mid level between its dark and
-    light sides (nearest crossing). Points with a negligible gradient or no crossing are kept.
+    +-3 px; the point moves to the edge that the profile's dark fraction, integrated over
+    +-1.5 px about its nearest crossing of the mid level between its dark and light sides,
+    puts it at. Points with a negligible gradient or no crossing are kept.
     With `dark_below`, points whose dark side (1.5 px from the edge against the gradient) is not
     darker than that level are dropped, so fewer than N points may return: they are edges
     between two light regions, not the dark shape's.
@@ -273,8 +306,17 @@ def subpixel_contour(
     rising = (f0 < 0) & (f1 >= 0)
     frac = -f0 / np.where(rising, f1 - f0, 1.0)
     tc = np.where(rising, t[:-1] + frac * _PROFILE_STEP, np.inf)
-    shift = tc[np.argmin(np.abs(tc), axis=0), np.arange(tc.shape[1])]
-    ok = strong & np.isfinite(shift) & ((hi - lo) > 0.5 * _MIN_GRADIENT)
+    cols = np.arange(tc.shape[1])
+    cross = tc[np.argmin(np.abs(tc), axis=0), cols]
+    ok = strong & np.isfinite(cross) & ((hi - lo) > 0.5 * _MIN_GRADIENT)
+    # The edge is where the dark fraction of the profile, integrated over +-_EDGE_HALF_WIDTH
+    # about that crossing, puts it (an integral over several samples: steadier than the
+    # crossing between two of them, whose 4x-MSAA pixel values are quantised to quarters).
+    dark = np.clip((hi - prof) / np.maximum(hi - lo, 1e-6), 0.0, 1.0)
+    win = (np.abs(t - np.where(ok, cross, 0.0)) <= _EDGE_HALF_WIDTH + 1e-6).astype(np.float32)
+    first, last = np.argmax(win, axis=0), len(t) - 1 - np.argmax(win[::-1], axis=0)
+    area = (dark * win).sum(axis=0) - 0.5 * (dark[first, cols] + dark[last, cols])
+    shift = t[first, 0] + area * _PROFILE_STEP
     out[ok, 0] += shift[ok] * nx[ok]
     out[ok, 1] += shift[ok] * ny[ok]
     if dark_below is not None:  # keep points whose dark side, 1.5 px in, is the shape
