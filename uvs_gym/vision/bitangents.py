@@ -18,9 +18,9 @@ _PARABOLA_HALF_WIDTH = 12.0  # px: contour points this close along the line are 
 _VERTEX_OFFSET = 2.0  # px: the offset from the line at which the vertex fit's weight is zero
 _VERTEX_SIGMA_FRACTION = 0.5  # its Gaussian along the line: this x the dip's half-width ...
 _VERTEX_SIGMA_MIN, _VERTEX_SIGMA_MAX = 1.5, 6.0  # px: ... within these bounds
-_VERTEX_ITERS = 4  # fixed-point iterations of line and parabola (within 0.01 px of the limit)
+_VERTEX_ITERS = 3  # fixed-point iterations of line and parabola (more move them < 0.015 px)
 _VERTEX_TOL = 1e-2  # px: ... stopped once no point moves further
-_HANKEL = np.add.outer(np.arange(3), np.arange(3))
+_HALF_WIDTH_ITERS = 2  # ... the dip's half-width measured on the first lines only
 _PROFILE_HALF_LENGTH = 3.0  # px sampled either side of an edge pixel along the gradient
 _PROFILE_STEP = 0.5  # px
 _EDGE_HALF_WIDTH = 1.5  # px of the profile about the mid-level crossing that locate the edge
@@ -93,20 +93,17 @@ def _dip_half_width(u: FloatArray, off: FloatArray, mask: NDArray[np.bool_]) -> 
     through the points first reaches `_VERTEX_OFFSET` before and after the point nearest the
     line (interpolated, so it moves continuously; inf where it never does)."""
     rows, n = np.arange(len(u)), u.shape[1]
-    j0 = np.argmin(np.where(mask, np.abs(off) + 1e-3 * np.abs(u), np.inf), axis=1)
+    j0 = np.argmin(np.where(mask, np.abs(off) + 1e-3 * np.abs(u), np.inf), axis=1)[:, None]
     idx = np.arange(n)
     high = mask & (off >= _VERTEX_OFFSET)
-    out = np.full(len(u), np.inf)
-    for forward in (True, False):
-        side = high & ((idx > j0[:, None]) if forward else (idx < j0[:, None]))
-        has = side.any(axis=1)
-        j = np.argmax(side, axis=1) if forward else n - 1 - np.argmax(side[:, ::-1], axis=1)
-        i = np.clip(j - 1 if forward else j + 1, 0, n - 1)
-        o1, o2 = off[rows, i], off[rows, j]
-        f = np.clip((_VERTEX_OFFSET - o1) / np.where(o2 > o1, o2 - o1, 1.0), 0.0, 1.0)
-        r = np.abs(u[rows, i] + f * (u[rows, j] - u[rows, i]))
-        out = np.minimum(out, np.where(has, r, np.inf))
-    return out
+    after, before = high & (idx > j0), high & (idx < j0)
+    j = np.stack([np.argmax(after, axis=1), n - 1 - np.argmax(before[:, ::-1], axis=1)])
+    i = np.minimum(np.maximum(j + [[-1], [1]], 0), n - 1)  # the point before the crossing
+    o1, o2 = off[rows, i], off[rows, j]
+    f = np.minimum(np.maximum((_VERTEX_OFFSET - o1) / np.where(o2 > o1, o2 - o1, 1.0), 0), 1)
+    r = np.abs(u[rows, i] + f * (u[rows, j] - u[rows, i]))
+    has = np.stack([after.any(axis=1), before.any(axis=1)])
+    return np.asarray(np.where(has, r, np.inf).min(axis=0))
 
 
 def _parabola_refine(pts: FloatArray, mask: NDArray[np.bool_], p: FloatArray) -> FloatArray:
@@ -116,36 +113,56 @@ def _parabola_refine(pts: FloatArray, mask: NDArray[np.bool_], p: FloatArray) ->
 
     The weights fall smoothly to zero (a Gaussian in u about the current point, of half the
     dip's half-width: the steeper side sets it; a biweight in the offset), so no contour point
-    enters or leaves the fit with a jump (thesis 4.2.3, issue 16): the result moves
-    smoothly with the shape, where a hard window made it jump by tenths of a pixel whenever
-    the discrete contact point or a window edge moved by a contour point. A point whose fit
+    enters or leaves the fit with a jump: the result moves smoothly with the shape, where a
+    hard window made it jump by tenths of a pixel whenever the discrete contact point or a
+    window edge moved by a contour point. The dip's half-width is measured on the first
+    ``_HALF_WIDTH_ITERS`` lines (later ones move by hundredths of a pixel). A point whose fit
     is ill-posed (fewer than 3 points carry weight, or no upward curvature) stays put."""
     k = len(p) // 2
+    X, Y = pts[..., 0], pts[..., 1]
     valid = mask.astype(np.float64)
-    for _ in range(_VERTEX_ITERS):
-        d = p[k:] - p[:k]
-        t = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        t = np.concatenate([t, t])
-        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)  # outward normal
-        r = pts - p[:, None, :]
-        u, off = r @ t[..., None], -(r @ nrm[..., None])  # (2k, L, 1)
-        u, off = u[..., 0], off[..., 0]
-        half = _dip_half_width(u, off, mask)
-        sigma = np.clip(_VERTEX_SIGMA_FRACTION * half, _VERTEX_SIGMA_MIN, _VERTEX_SIGMA_MAX)
+    sums = np.empty((8, *X.shape))  # w u^0..4, w off u^0..2
+    sigma = np.zeros(len(p))
+    for it in range(_VERTEX_ITERS):
+        px, py = p[:, :1], p[:, 1:]
+        dx, dy = px[k:] - px[:k], py[k:] - py[:k]
+        length = np.maximum(np.hypot(dx, dy), 1e-12)
+        tx, ty = np.vstack([dx / length] * 2), np.vstack([dy / length] * 2)
+        rx, ry = X - px, Y - py
+        u = rx * tx + ry * ty
+        off = rx * ty - ry * tx  # below the line (the outward normal is (-ty, tx))
+        if it < _HALF_WIDTH_ITERS:
+            half = _dip_half_width(u, off, mask)
+            sigma = np.minimum(
+                np.maximum(_VERTEX_SIGMA_FRACTION * half, _VERTEX_SIGMA_MIN), _VERTEX_SIGMA_MAX
+            )
         z = np.minimum(np.abs(off) * (1.0 / _VERTEX_OFFSET), 1.0)
-        w = valid * np.exp(-0.5 * (u / sigma[:, None]) ** 2) * (1.0 - z * z) ** 2
-        powers = u[None] ** np.arange(5.0)[:, None, None]  # (5, 2k, L): 1, u, ..., u^4
-        S = (powers * w).sum(axis=2)
-        T = (powers[:3] * (w * off)).sum(axis=2)
-        # normal equations of (c0, b, a): sum w u^(i+j) x = sum w u^i off, i, j = 0..2
-        M = S[_HANKEL].transpose(2, 0, 1)
-        well = ((w > 1e-3).sum(axis=1) >= 3) & (np.abs(np.linalg.det(M)) > 1e-9)
-        M[~well] = np.eye(3)
-        c0, b, a = np.linalg.solve(M, T.T[..., None])[..., 0].T
-        ok = well & (a > 1e-3)
-        u0 = np.clip(-b / (2 * np.where(ok, a, 1.0)), -sigma, sigma)
-        dmin = c0 + b * u0 + a * u0**2
-        step = np.where(ok[:, None], u0[:, None] * t - dmin[:, None] * nrm, 0.0)
+        w = 1.0 - z * z
+        w *= w
+        w *= valid
+        w *= np.exp(-0.5 * (u / sigma[:, None]) ** 2)
+        sums[0] = w
+        for j in range(1, 5):
+            np.multiply(sums[j - 1], u, out=sums[j])
+        np.multiply(sums[:3], off, out=sums[5:])
+        S0, S1, S2, S3, S4, T0, T1, T2 = sums.sum(axis=2)
+        # normal equations [[S4, S3, S2], [S3, S2, S1], [S2, S1, S0]] (a, b, c0) = (T2, T1,
+        # T0), by Cramer's rule (batched, tiny systems)
+        m00, m01, m02 = S2 * S0 - S1 * S1, S3 * S0 - S1 * S2, S3 * S1 - S2 * S2
+        det = S4 * m00 - S3 * m01 + S2 * m02
+        t10, t21 = T1 * S0 - S1 * T0, S3 * T0 - T1 * S2
+        a = T2 * m00 - S3 * t10 + S2 * (T1 * S1 - S2 * T0)
+        b = S4 * t10 - T2 * m01 + S2 * t21
+        c0 = S4 * (S2 * T0 - T1 * S1) - S3 * t21 + T2 * m02
+        ok = ((w > 1e-3).sum(axis=1) >= 3) & (np.abs(det) > 1e-9) & (a > 1e-3 * det)
+        safe = np.where(ok, det, 1.0)
+        a, b, c0 = a / safe, b / safe, c0 / safe
+        u0 = np.minimum(np.maximum(-b / (2 * np.where(ok, a, 1.0)), -sigma), sigma)
+        dmin = np.where(ok, c0 + b * u0 + a * u0 * u0, 0.0)
+        u0 = np.where(ok, u0, 0.0)
+        step = np.hstack(
+            [u0[:, None] * tx + dmin[:, None] * ty, u0[:, None] * ty - dmin[:, None] * tx]
+        )
         p = p + step
         if np.abs(step).max() < _VERTEX_TOL:
             break
@@ -312,7 +329,7 @@ def subpixel_contour(
     # The edge is where the dark fraction of the profile, integrated over +-_EDGE_HALF_WIDTH
     # about that crossing, puts it (an integral over several samples: steadier than the
     # crossing between two of them, whose 4x-MSAA pixel values are quantised to quarters).
-    dark = np.clip((hi - prof) / np.maximum(hi - lo, 1e-6), 0.0, 1.0)
+    dark = np.minimum(np.maximum((hi - prof) / np.maximum(hi - lo, 1e-6), 0.0), 1.0)
     win = (np.abs(t - np.where(ok, cross, 0.0)) <= _EDGE_HALF_WIDTH + 1e-6).astype(np.float32)
     first, last = np.argmax(win, axis=0), len(t) - 1 - np.argmax(win[::-1], axis=0)
     area = (dark * win).sum(axis=0) - 0.5 * (dark[first, cols] + dark[last, cols])
