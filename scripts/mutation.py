@@ -44,6 +44,7 @@ MODULES: dict[str, list[str]] = {
         "tests/test_common.py",
         "tests/test_rollouts.py",
         "tests/test_views.py",
+        "tests/test_micro.py::test_zoom_change_in_pixel_mode_keeps_tracking",  # the rescale
         "-k",
         "not record_writes",
     ],
