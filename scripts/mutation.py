@@ -11,6 +11,7 @@ per module and writes ``build/mutation/report.json``; the survivors, with their 
     python scripts/mutation.py agents/ibvs.py       # one module
     python scripts/mutation.py --report             # the scores of the last run, no re-run
     python scripts/mutation.py --survivors          # only the survivors, on the tests as now
+    python scripts/mutation.py --jobs 2 uvs_gym/vision/   # two mutants at a time
 
 Not part of CI (``make mutation``). See docs/testing.md for the last run's figures and the
 equivalent mutants.
@@ -111,10 +112,10 @@ def _copy_repo(workdir: Path, under: str = "") -> None:
             shutil.copy2(src, dst)
 
 
-def run_module(module: str, survivors: bool = False) -> float:
+def run_module(module: str, survivors: bool = False, jobs: int = 1) -> float:
     """Run mutmut on one module in its own copy; returns the wall time (s). ``survivors``:
     re-run only the last run's mutants that were not killed, with the tests as they are now
-    (mutmut collects the new tests' coverage first)."""
+    (mutmut collects the new tests' coverage first). ``jobs``: mutants run at once."""
     workdir = BUILD / _slug(module)
     names: list[str] = []
     if survivors:
@@ -131,7 +132,7 @@ def run_module(module: str, survivors: bool = False) -> float:
     mutmut = Path(sys.executable).parent / "mutmut"
     start = time.monotonic()
     print(f"== {module}: mutmut in {workdir} ({len(names) or 'all'} mutants)", flush=True)
-    subprocess.run([str(mutmut), "run", "--max-children", "1", *names], cwd=workdir, env=env)
+    subprocess.run([str(mutmut), "run", "--max-children", str(jobs), *names], cwd=workdir, env=env)
     return time.monotonic() - start
 
 
@@ -192,7 +193,10 @@ def main() -> None:
     parser.add_argument(
         "--survivors", action="store_true", help="re-run only the last run's survivors"
     )
+    parser.add_argument("--jobs", type=int, default=1, help="mutants run at once (default 1)")
     args = parser.parse_args()
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     modules = args.modules or list(MODULES)
     unknown = sorted(set(modules) - set(MODULES))
     if unknown:
@@ -200,7 +204,7 @@ def main() -> None:
     seconds: dict[str, float] = {}
     if not args.report:
         for module in modules:
-            seconds[module] = run_module(module, args.survivors)
+            seconds[module] = run_module(module, args.survivors, args.jobs)
             print(f"== {module}: {seconds[module]:.0f} s", flush=True)
     report(modules, seconds)
 
