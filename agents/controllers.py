@@ -140,7 +140,6 @@ class ServoState:
     n_feature_jumps: int = 0  # feature jumps (estimator restarts) this episode
     jumped: bool = False  # the last update was a feature jump
     integral: Any = 0.0  # the integral of the (predicted) error, px s
-    noise_px: float = 0.0  # the pixel noise measured before probing
     jump_px: float | None = None  # the innovation's jump threshold for this episode
     flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``)
 
@@ -300,7 +299,6 @@ class ModelFreeAgent(Agent):
         (its largest column norm), so an update's secant stands above the noise of a feature
         difference; the innovation's jump threshold likewise at least ``JUMP_SNR`` times it."""
         noise = difference_noise(noise_px, J0.shape[0])
-        state.noise_px = float(noise_px)
         if self.jump_px is not None:
             state.jump_px = max(self.jump_px, JUMP_SNR * noise)
         if self.min_step_px is not None:
