@@ -50,6 +50,7 @@ MODULES: dict[str, list[str]] = {
     "agents/controllers.py": [
         "tests/test_agents_control.py",
         "tests/test_agents_latency.py",
+        "tests/test_agents_arguments.py",
         "-k",
         FAST_AGENTS,
     ],

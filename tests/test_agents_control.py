@@ -15,8 +15,8 @@ from gymnasium.wrappers import TimeLimit
 
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
-from agents.controllers import MAX_GAP
-from agents.estimators import BroydenEstimator, KalmanEstimator
+from agents.controllers import MAX_GAP, target_jump
+from agents.estimators import BroydenEstimator, KalmanEstimator, probe_covariance
 from agents.ibvs import INTERACTIONS
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
@@ -869,3 +869,142 @@ def test_an_info_without_the_validity_flag_means_valid_features() -> None:
     assert agent.estimator.n_updates > 0
     np.testing.assert_array_equal(estimates[0], estimates[1])
     np.testing.assert_array_equal(estimates[0], estimates[2])
+
+
+# -- probing, and the hand-over to the estimator ---------------------------------------------
+def _probe_actions(
+    agent: GaussNewtonAgent | OptimalAgent,
+    J: np.ndarray,
+    frames: int,
+    dt: float,
+    wiggle: Any = lambda k: 0.0,
+    moves: bool = True,
+) -> list[np.ndarray]:
+    """The first ``frames`` actions of an episode on the plant s = J q + 50 (q += u dt per
+    frame, unless not ``moves``), the features of frame k offset by ``wiggle(k)`` px."""
+    q = np.zeros(J.shape[1])
+    sd = np.zeros(J.shape[0])
+    actions = []
+    for k in range(frames):
+        obs = _obs(q.copy(), J @ q + 50.0 + wiggle(k), sd)
+        if k == 0:
+            agent.reset(obs)
+        actions.append(agent.act(obs))
+        if moves:
+            q = q + actions[-1] * dt
+    return actions
+
+
+def test_the_probe_runs_at_the_agents_speed_schedule_and_latency() -> None:
+    """The agent's probe: still for feature_delay + 5 frames (the noise measured after the
+    latency), then each axis in turn at probe_speed (a scalar for every axis) for probe_frames
+    frames and still for settle_frames; then the estimator starts from the probe's J0 and its
+    covariance (DQ^T DQ)^-1."""
+    J, dt, d, speed = np.array([[100.0, 0.0], [0.0, 50.0]]), 0.1, 2, 0.3
+    agent = GaussNewtonAgent(
+        RLSEstimator(),
+        action_space=spaces.Box(-1.0, 2.0, (2,), np.float64),
+        probe_speed=speed,
+        probe_frames=3,
+        settle_frames=1,
+        feature_delay=d,
+        dt=dt,
+    )
+    x, y = [speed, 0.0], [0.0, speed]
+    expected = [[0.0, 0.0]] * (d + 5) + [x, x, x, [0.0, 0.0], y, y, y, [0.0, 0.0]]
+    actions = _probe_actions(agent, J, len(expected) + 1, dt)
+    np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
+    assert agent._state.probe is None and np.any(actions[-1] != 0)  # servoing
+    np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
+    dq = np.eye(2) * 3 * speed * dt  # each axis moved 3 frames at 0.3 for 0.1 s
+    np.testing.assert_allclose(agent.estimator.P, probe_covariance(dq), rtol=1e-9)
+    # the encoders are kept over the latency and the longest gap a secant may span
+    assert agent._state.q_hist.maxlen == d + MAX_GAP + 1
+
+
+def test_a_probe_too_small_to_see_grows_up_to_the_high_bound() -> None:
+    """A probe move below probe_px is repeated 10x faster at most, up to |high| of the action
+    space per axis (2 here, though low is -1), and then taken whatever it moved."""
+    J, dt = np.array([[10.0, 0.0], [0.0, 10.0]]), 0.1
+    agent = GaussNewtonAgent(
+        RLSEstimator(),
+        action_space=spaces.Box(-1.0, 2.0, (2,), np.float64),
+        probe_px=1e3,  # never reached
+        settle_frames=1,
+        dt=dt,
+    )
+    x, y, zero = (lambda v: [v, 0.0]), (lambda v: [0.0, v]), [0.0, 0.0]
+    expected = [zero] * 5 + [x(0.2), x(0.2), zero, x(2.0), x(2.0), zero]
+    expected += [y(0.2), y(0.2), zero, y(2.0), y(2.0), zero]
+    actions = _probe_actions(agent, J, len(expected) + 1, dt)
+    np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
+    assert agent._state.probe is None  # done: each axis's last move was at its bound
+    dq = np.eye(2) * 2 * 2.0 * dt
+    np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
+    np.testing.assert_allclose(agent.estimator.P, probe_covariance(dq), rtol=1e-9)
+
+
+@pytest.mark.parametrize("estimator", ["rls", "broyden", "kalman"])
+def test_after_probing_the_estimator_and_thresholds_follow_the_probes_noise(
+    estimator: str,
+) -> None:
+    """The pixel noise the probe measured on its still frames (after the latency) reaches
+    the estimator (Broyden's sigma, Kalman's r = 2 sigma^2 and P0 = r (DQ^T DQ)^-1) and the
+    thresholds: jump_px = max(jump_px, 4 n), min_step from max(min_step_px, 3 n) with
+    n = sigma sqrt(2 m)."""
+    J, dt, d = np.array([[100.0, 0.0], [0.0, 100.0]]), 0.1, 1
+    made = {"rls": RLSEstimator(), "broyden": BroydenEstimator(), "kalman": KalmanEstimator()}
+    agent = GaussNewtonAgent(
+        made[estimator], probe_speed=0.3, min_step_px=1.0, feature_delay=d, dt=dt
+    )
+
+    def wiggle(k: int) -> float:  # +-a on the still frames after the latency: sigma = 1 px
+        if k < d:
+            return 40.0  # before the latency: not part of the noise
+        return np.sqrt(0.5) * (-1.0) ** k if k < d + 5 else 0.0
+
+    frames = d + 5 + 2 * 5 + 1  # still, two blocks of 2 + 3 frames, the hand-over
+    actions = _probe_actions(agent, J, frames, dt, wiggle)
+    assert agent._state.probe is None and np.any(actions[-1] != 0)
+    est, sigma, n = agent.estimator, 1.0, 1.0 * np.sqrt(2 * 2)
+    np.testing.assert_allclose(est.J, J, rtol=1e-9)
+    P0 = probe_covariance(np.eye(2) * 2 * 0.3 * dt)
+    if estimator == "rls":
+        np.testing.assert_allclose(est.P, P0, rtol=1e-9)
+    elif estimator == "broyden":
+        assert est.sigma_px == pytest.approx(sigma)
+    else:
+        assert est.r == pytest.approx(2 * sigma**2)
+        np.testing.assert_allclose(est.P, 2 * sigma**2 * P0, rtol=1e-9)
+    assert agent._state.jump_px == pytest.approx(max(5.0, 4 * n))
+    assert est.min_step == pytest.approx(max(1.0, 3 * n) / 100.0)
+
+
+def test_a_probe_that_moved_nothing_leaves_the_estimators_default_covariance() -> None:
+    """Encoders that never change (a blocked robot): the probe's J0 is zero and its
+    covariance infinite, so the estimator starts from J0 with its own default P0."""
+    agent = GaussNewtonAgent(RLSEstimator(p0=7.0), probe_speed=0.3, settle_frames=1)
+    actions = _probe_actions(agent, np.eye(2), 5 + 2 * 3 + 1, 0.1, moves=False)
+    assert agent._state.probe is None
+    np.testing.assert_array_equal(agent.estimator.J, np.zeros((2, 2)))
+    np.testing.assert_array_equal(agent.estimator.P, 7.0 * np.eye(2))
+    np.testing.assert_array_equal(actions[-1], np.zeros(2))  # J = 0: nothing to servo on
+
+
+def test_a_target_jump_is_measured_from_the_last_smooth_step() -> None:
+    """target_jump: the step s*_k - s*_{k-1} against the last smooth one (zero at first);
+    a smooth step is kept as the reference, a jump is not; jump_px None never jumps."""
+    memory = SimpleNamespace(prev_step=None)
+    assert not target_jump(np.array([3.0, 4.0]), memory, 5.0)  # |step - 0| = 5: not above
+    np.testing.assert_array_equal(memory.prev_step, [3.0, 4.0])
+    assert not target_jump(np.array([7.0, 7.0]), memory, 5.0)  # 5 from the last: kept
+    np.testing.assert_array_equal(memory.prev_step, [7.0, 7.0])
+    assert target_jump(np.array([7.0, 12.1]), memory, 5.0)  # 5.1 from the last: a jump
+    np.testing.assert_array_equal(memory.prev_step, [7.0, 7.0])  # ... not kept
+    assert not target_jump(np.array([8.0, 8.0]), memory, 5.0)  # measured from [7, 7]
+    first = SimpleNamespace(prev_step=None)
+    assert target_jump(np.array([0.0, 5.1]), first, 5.0) and first.prev_step is None
+    never = SimpleNamespace(prev_step=None)
+    for step in ([0.0, 100.0], [-300.0, 0.0]):
+        assert not target_jump(np.array(step), never, None)
+        np.testing.assert_array_equal(never.prev_step, step)
