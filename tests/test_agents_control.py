@@ -17,6 +17,7 @@ import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
 from agents.controllers import MAX_GAP, target_jump
 from agents.estimators import BroydenEstimator, KalmanEstimator, probe_covariance
+from agents.flip import SWEEP_RATE, displacement_basis
 from agents.ibvs import INTERACTIONS
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
@@ -435,6 +436,19 @@ def test_extended_laws_follow_a_target_at_constant_velocity_exactly() -> None:
             assert np.linalg.norm(u) < 0.9 * np.linalg.norm(expected), (u, expected)
         else:
             np.testing.assert_allclose(u, expected, rtol=1e-9, err_msg=name)
+
+
+def test_any_step_of_the_target_is_a_velocity() -> None:
+    """s* moving by 1 px in every coordinate (or by any other step) enters the law as its
+    dynamic term: u = -Kp J^+ (e_k + de/dt h_t) with de/dt = -(s*_k - s*_{k-1}) / h_t."""
+    kp, T = 0.5, 0.05
+    for step in ([1.0, 1.0], [0.0, 1.0], [-1.0, 2.0]):
+        agent = GaussNewtonAgent(BroydenEstimator(), kp, J0=np.eye(2), dt=T, predictor=False)
+        q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+        agent.reset(_obs(q, s, sd))
+        agent.act(_obs(q, s, sd))
+        sd1 = sd + np.array(step)
+        np.testing.assert_allclose(agent.act(_obs(q, s, sd1)), -kp * (s - sd1 - np.array(step)))
 
 
 # -- bad input -------------------------------------------------------------------------------
@@ -879,17 +893,20 @@ def _probe_actions(
     dt: float,
     wiggle: Any = lambda k: 0.0,
     moves: bool = True,
+    invalid: tuple[int, ...] = (),
 ) -> list[np.ndarray]:
     """The first ``frames`` actions of an episode on the plant s = J q + 50 (q += u dt per
-    frame, unless not ``moves``), the features of frame k offset by ``wiggle(k)`` px."""
+    frame, unless not ``moves``), the features of frame k offset by ``wiggle(k)`` px; on the
+    frames ``invalid`` they are not valid (and 1000 px off)."""
     q = np.zeros(J.shape[1])
     sd = np.zeros(J.shape[0])
     actions = []
     for k in range(frames):
-        obs = _obs(q.copy(), J @ q + 50.0 + wiggle(k), sd)
+        obs = _obs(q.copy(), J @ q + 50.0 + wiggle(k) + 1000.0 * (k in invalid), sd)
+        info = {"features_valid": k not in invalid}
         if k == 0:
-            agent.reset(obs)
-        actions.append(agent.act(obs))
+            agent.reset(obs, info)
+        actions.append(agent.act(obs, info))
         if moves:
             q = q + actions[-1] * dt
     return actions
@@ -1008,3 +1025,94 @@ def test_a_target_jump_is_measured_from_the_last_smooth_step() -> None:
     for step in ([0.0, 100.0], [-300.0, 0.0]):
         assert not target_jump(np.array(step), never, None)
         np.testing.assert_array_equal(never.prev_step, step)
+
+
+def test_the_probe_reads_a_block_only_on_a_frame_with_valid_features() -> None:
+    """A frame without valid features where a block's change is due: the probe waits still
+    for the next valid one (the invalid frame's features are never read)."""
+    J, dt = np.array([[100.0, 0.0], [0.0, 50.0]]), 0.1
+    agent = GaussNewtonAgent(RLSEstimator(), probe_speed=0.3, settle_frames=1, dt=dt)
+    x, y, zero = [0.3, 0.0], [0.0, 0.3], [0.0, 0.0]
+    expected = [zero] * 5 + [x, x, zero, zero, y, y, zero]  # frame 8 is not valid: waits
+    actions = _probe_actions(agent, J, len(expected) + 1, dt, invalid=(2, 8))
+    np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
+    assert agent._state.probe is None
+    np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_a_target_jump_is_no_velocity_and_holds_the_stage_over_the_latency(delay: int) -> None:
+    """s* jumping by 50 px in one frame: for the feature_delay frames in which the features
+    still show the old optics the stage is held (zero velocity), then the law servoes on the
+    new s* with no dynamic term; each jump is counted."""
+    J, kp = np.diag([2.0, 4.0]), 0.5
+    agent = GaussNewtonAgent(BroydenEstimator(), kp, J0=J, feature_delay=delay)
+    q, s, sd = np.zeros(2), np.array([10.0, -4.0]), np.zeros(2)
+    agent.reset(_obs(q, s, sd))
+    for _ in range(2):
+        agent.act(_obs(q, s, sd))
+    for jumps in (1, 2):
+        sd = sd + np.array([50.0, 1.0])
+        held = [agent.act(_obs(q, s, sd)) for _ in range(delay)]
+        assert not np.any(held)  # zero velocity (none held without latency)
+        u = agent.act(_obs(q, s, sd))
+        np.testing.assert_allclose(u, -kp * np.linalg.solve(J, s - sd), rtol=1e-12)
+        assert agent._state.n_target_jumps == jumps
+        agent.act(_obs(q, s, sd))  # the target still again
+
+
+def _square(size: float, turn_deg: float, shift: tuple[float, float]) -> np.ndarray:
+    """Four points: a square of half-width ``size`` about (200, 200), turned and shifted."""
+    a = np.deg2rad(turn_deg)
+    corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * size
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return (corners @ R.T + 200.0 + np.array(shift)).ravel()
+
+
+def test_max_turn_servoes_a_static_target_on_the_goal_turned_to_within_it() -> None:
+    """Points turned 90 deg from a static goal, max_turn_deg = 30: the law servoes on the
+    goal turned by 60 deg about its centroid; on a moving target (and for features that are
+    not x, y pairs) on s* itself."""
+    kp, T = 0.5, 0.05
+    sd, s = _square(50.0, 0.0, (0.0, 0.0)), _square(50.0, 90.0, (10.0, 5.0))
+    agent = GaussNewtonAgent(
+        BroydenEstimator(), kp, J0=np.eye(8), dt=T, max_turn_deg=30, predictor=False
+    )
+    agent.reset(_obs(np.zeros(8), s, sd))
+    u = agent.act(_obs(np.zeros(8), s, sd))
+    np.testing.assert_allclose(u, -kp * (s - _square(50.0, 60.0, (0.0, 0.0))), atol=1e-9)
+    sd1 = sd + 0.5  # the target moves: the dynamic law on s*
+    u = agent.act(_obs(np.zeros(8), s, sd1))
+    np.testing.assert_allclose(u, -kp * (s - sd1 - 0.5), atol=1e-9)
+    odd = GaussNewtonAgent(BroydenEstimator(), kp, J0=np.eye(3), max_turn_deg=30)
+    odd.reset(_obs(np.zeros(3), s[:3], sd[:3]))
+    np.testing.assert_allclose(odd.act(_obs(np.zeros(3), s[:3], sd[:3])), -kp * (s - sd)[:3])
+
+
+@pytest.mark.parametrize("make", [GaussNewtonAgent, OptimalAgent])
+def test_flip_sweeps_once_the_error_stays_non_affine(make: Any) -> None:
+    """An error that stays wholly non-affine (6 px) for AVERAGE_FRAMES frames at a static
+    target, flip_px = 1: the agent leaves its law for the tilt sweep at SWEEP_RATE while it
+    servoes the similarity part of the error at the law's gain (Kp, 1/s for the optimal law,
+    which has none); until then, and with flip_px None, the law."""
+    rng = np.random.default_rng(3)
+    J = rng.normal(0.0, 50.0, (8, 6))
+    sd = _square(50.0, 0.0, (0.0, 0.0))
+    e = np.array([3.0, 0.0, -3.0, 0.0, 3.0, 0.0, -3.0, 0.0])  # no affine map explains it
+    q, s = np.zeros(6), sd + e
+    sweeps, plain = make(BroydenEstimator(), J0=J, flip_px=1.0), make(BroydenEstimator(), J0=J)
+    for agent in (sweeps, plain):
+        agent.reset(_obs(q, s, sd))
+    for _ in range(14):
+        np.testing.assert_allclose(sweeps.act(_obs(q, s, sd)), plain.act(_obs(q, s, sd)))
+    u = sweeps.act(_obs(q, s, sd))
+    flip = sweeps._state.flip
+    assert flip.phase == "sweep" and not np.allclose(u, plain.act(_obs(q, s, sd)))
+    assert float(flip.v @ u) == pytest.approx(SWEEP_RATE)  # along the tilt
+    sim = displacement_basis(s, False)
+    kp = getattr(sweeps, "kp", 1.0)
+    np.testing.assert_allclose(sim.T @ J @ u, -kp * sim.T @ e, atol=1e-9)
+    wrong = GaussNewtonAgent(BroydenEstimator(), np.ones(3), J0=J, flip_px=1.0)  # 3 of 6
+    wrong.reset(_obs(q, s, sd))
+    with pytest.raises(ValueError, match=r"^kp must be a finite scalar"):
+        wrong.act(_obs(q, s, sd))
