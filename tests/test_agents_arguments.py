@@ -99,6 +99,29 @@ def test_max_turn_accepts_any_positive_angle_in_degrees() -> None:
     assert _agent(max_turn_deg=None).max_turn is None
 
 
+def test_a_given_p0_starts_every_episode_and_is_checked_at_once() -> None:
+    """P0 with J0: each episode's estimator starts from it (not the estimator's default); a
+    P0 the estimator cannot take is refused when the agent is made, naming it."""
+    J, P0 = np.diag([2.0, 4.0]), [[3.0, 1.0], [1.0, 2.0]]
+    agent = GaussNewtonAgent(RLSEstimator(), J0=J, P0=P0)
+    sd = np.zeros(2)
+    for _episode in range(2):
+        q = np.zeros(2)
+        agent.reset({"observation": q, "achieved_goal": J @ q + 5.0, "desired_goal": sd})
+        np.testing.assert_allclose(agent.estimator.P, P0, rtol=1e-12)
+        for k in range(1, 4):  # moves on J: the covariance shrinks
+            q = q + 0.1 * np.array([1.0, -0.5 * k])
+            agent.act({"observation": q, "achieved_goal": 1.5 * J @ q + 5.0, "desired_goal": sd})
+        assert agent.estimator.n_updates > 0 and not np.allclose(agent.estimator.P, P0)
+    for bad, message in (
+        ([[1.0, 0.0], [0.0, -1.0]], "be symmetric positive definite"),
+        (np.eye(3), "have shape"),
+        ([[np.nan, 0.0], [0.0, 1.0]], "be finite"),
+    ):
+        with pytest.raises(ValueError, match=rf"^P0 must {message}"):
+            GaussNewtonAgent(RLSEstimator(), J0=J, P0=bad)
+
+
 # -- the weights -----------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("make", "message"),
@@ -109,7 +132,7 @@ def test_max_turn_accepts_any_positive_angle_in_degrees() -> None:
     ],
 )
 @pytest.mark.parametrize(
-    "bad", [np.nan, np.inf, [1.0, np.nan], [[1.0, 0.0], [0.0, np.inf]], np.ones((2, 2, 2))]
+    "bad", [None, np.nan, np.inf, [1.0, np.nan], [[1.0, 0.0], [0.0, np.inf]], np.ones((2, 2, 2))]
 )
 def test_weights_are_finite_scalars_vectors_or_matrices(make: Any, message: str, bad: Any) -> None:
     with pytest.raises(ValueError, match=rf"^{message} must be a finite scalar, vector or matrix"):
