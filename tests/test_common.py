@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import re
 
 import gymnasium as gym
 import mujoco
@@ -62,8 +64,16 @@ def test_a_camera_period_must_be_a_whole_number_of_physics_steps() -> None:
         steps_per_frame(30.0, 1e-3)  # 33.3 steps
     with pytest.raises(ValueError, match="whole number"):
         steps_per_frame(2000.0, 1e-3)  # half a step
-    with pytest.raises(ValueError, match="camera_fps"):
+    with pytest.raises(ValueError, match=r"^camera_fps=0\.0 must be > 0"):
         steps_per_frame(0.0, 1e-3)
+    assert steps_per_frame(1.0, 1e-3) == 1000  # any positive rate: 1 fps, and slower
+    assert steps_per_frame(0.5, 1e-3) == 2000
+    assert steps_per_frame(1000.0, 1e-3) == 1  # one physics step a frame
+    # a timestep written to 8 digits (1/1200 = 0.00083333333...) is 1/1200 within the
+    # tolerance, 1e-6 of the period: 40.00000016 steps are 40
+    assert steps_per_frame(30.0, 0.00083333333) == 40
+    with pytest.raises(ValueError, match="whole number"):
+        steps_per_frame(30.0, 0.0008333)  # 40.0016 steps: 4e-5 off, beyond the tolerance
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
@@ -139,6 +149,31 @@ def test_a_string_or_array_for_a_number_or_choice_is_a_type_error(
         gym.make(env_id, **{name: value})
 
 
+@pytest.mark.parametrize(
+    ("name", "value", "error"),
+    [
+        ("features", "edges", ValueError),
+        ("noise_px", -1.0, ValueError),
+        ("noise_px", "0.2", TypeError),
+        ("latency_frames", -1, ValueError),
+        ("latency_frames", 1.5, TypeError),
+        ("reward_type", "shaped", ValueError),
+        ("reward_type", 0, TypeError),
+        ("success_px", 0.0, ValueError),
+        ("terminate_on_success", 1, TypeError),
+        ("calibration_error", -0.1, ValueError),
+    ],
+)
+def test_a_bad_common_argument_raises_naming_it_first(
+    name: str, value: object, error: type[Exception]
+) -> None:
+    """Every ID checks the common arguments at construction; the message starts with the
+    argument's name and value (``name=value ...``)."""
+    for env_id in (uvs_gym.ENV_IDS[0], "uvs_gym/MicroPosition-v0"):
+        with pytest.raises(error, match=f"^{name}="):
+            gym.make(env_id, **{name: value})
+
+
 def test_render_mode_is_a_checked_choice() -> None:
     from uvs_gym.envs.shape_align import PA10ShapeAlignEnv
 
@@ -178,6 +213,15 @@ def test_the_step_reward_is_compute_reward_to_the_bit(env_id: str) -> None:
     env.close()
 
 
+def _documented_default(env_id: str, name: str) -> str:
+    """The default of argument ``name`` in the ``## Arguments`` table of the ID's docstring."""
+    module, _, name_of_class = str(gym.spec(env_id).entry_point).partition(":")
+    cls = getattr(importlib.import_module(module), name_of_class)
+    found = re.search(rf"\| `{name}` +\|[^|]+\| `([^`]+)`", cls.__doc__ or "")
+    assert found, (env_id, name)
+    return found.group(1)
+
+
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
 def test_sparse_reward_and_success_agree_at_the_boundary(env_id: str) -> None:
     """Success is a true error below ``success_px`` (strictly), and the sparse reward is 0
@@ -205,6 +249,11 @@ def test_sparse_reward_and_success_agree_at_the_boundary(env_id: str) -> None:
     goal = np.full((3, env.task.n_features), 100.0)
     achieved = goal.copy()
     achieved[:, 0] += [1.5, 2.0, 2.5]  # distances below, at and above the bound
+    np.testing.assert_array_equal(env.compute_reward(achieved, goal, {}), [0.0, -1.0, -1.0])
+    env.close()
+    assert _documented_default(env_id, "success_px") == "1.0"  # the default bound: 1 px
+    env = gym.make(env_id, reward_type="sparse").unwrapped
+    achieved[:, 0] = goal[:, 0] + [0.5, 1.0, 1.5]
     np.testing.assert_array_equal(env.compute_reward(achieved, goal, {}), [0.0, -1.0, -1.0])
     env.close()
 
@@ -241,6 +290,11 @@ def test_the_feature_distance_matches_numpy_for_every_length() -> None:
         for _ in range(200):
             a, b = rng.normal(0, 300, (2, n))
             assert _distance(a, b) == np.sqrt(((a - b) * (a - b)).sum())
+    # features and a goal of different lengths (a task's bug) are an error, not the distance
+    # of the shorter prefix
+    for n in (3, 12):
+        with pytest.raises(ValueError):
+            _distance(np.zeros(n), np.ones(n + 1))
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
@@ -314,11 +368,14 @@ def test_bad_calls_raise_and_the_true_jacobian_predicts_a_small_step(env_id: str
 def test_episodes_end_on_success_loss_or_the_tasks_end(env_id: str) -> None:
     """terminated = features lost, or a success with ``terminate_on_success``; truncated =
     the task's end (a trajectory's lap), never on a terminating step."""
-    for stop in (True, False):
-        env = gym.make(env_id, success_px=1e9, terminate_on_success=stop)  # always a success
+    default = _documented_default(env_id, "terminate_on_success") == "True"
+    for stop in (True, False, None):  # None: the ID's documented default
+        chosen = {} if stop is None else {"terminate_on_success": stop}
+        env = gym.make(env_id, success_px=1e9, **chosen)  # always a success
         env.reset(seed=0)
         _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
-        assert info["is_success"] and (terminated, truncated) == (stop, False)
+        expected = default if stop is None else stop
+        assert info["is_success"] and (terminated, truncated) == (expected, False)
         env.close()
 
 
@@ -400,4 +457,46 @@ def test_a_read_of_several_frames_averages_the_noise_and_stops_at_a_failure(
     monkeypatch.setattr(u.task, "image_features", lambda image: None)
     measured, seen = u._ctx.read(3)
     assert measured is None and seen is not None
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_reset_reports_valid_features_and_a_seeded_calibration(env_id: str) -> None:
+    """reset's ``info``: the start features valid, not lost, the action not clipped (bools,
+    as a step's); ``calibration`` is the task's nominal one without ``calibration_error``,
+    else a perturbation drawn from the reset's seed (the same seed, the same calibration)."""
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    flags = [info[k] for k in ("features_valid", "features_lost", "action_clipped")]
+    assert flags == [True, False, False] and all(type(f) is bool for f in flags)
+    nominal = env.unwrapped.task.calibration()
+    assert env.unwrapped.calibration is not None
+    np.testing.assert_array_equal(env.unwrapped.calibration.K, nominal.K)
+    env.close()
+    Ks = []
+    for seed in (0, 0, 1, 2, 3):
+        env = gym.make(env_id, calibration_error=0.1)
+        env.reset(seed=seed)
+        K = env.unwrapped.calibration.K
+        assert {round(K[0, 0] / nominal.K[0, 0], 9), round(K[1, 1] / nominal.K[1, 1], 9)} <= {
+            0.9,
+            1.1,
+        }
+        Ks.append(K)
+        env.close()
+    np.testing.assert_array_equal(Ks[0], Ks[1])
+    assert any(not np.array_equal(Ks[0], K) for K in Ks[2:])
+
+
+def test_a_start_pose_the_vision_cannot_measure_is_an_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Pixel mode: a reset whose first image gives no features although the true ones are in
+    view raises a clear RuntimeError (there is nothing to servo from)."""
+    env = gym.make("uvs_gym/MicroPosition-v0", features="pixels")
+    u = env.unwrapped
+    monkeypatch.setattr(u.task, "image_features", lambda image: None)
+    with pytest.raises(RuntimeError, match="start pose does not show the features"):
+        env.reset(seed=0)
+    assert u.task.true_features(u.data) is not None
     env.close()

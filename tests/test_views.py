@@ -17,7 +17,7 @@ import pytest
 import uvs_gym
 from uvs_gym.envs.view import SCENE_VIEW_SIZE
 from uvs_gym.sim.camera import MARKER_RGBA
-from uvs_gym.sim.scene import SCENE_CAMERA, VIEW_GROUP
+from uvs_gym.sim.scene import HIDDEN_GROUP, SCENE_CAMERA, VIEW_GROUP
 from uvs_gym.vision import draw_features
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,11 +119,26 @@ def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
     env.close()
 
 
+def test_the_scene_view_never_draws_the_hidden_geoms() -> None:
+    """The geoms the scene hides (``HIDDEN_GROUP``: the plate's full outline, which gives it
+    its inertia) are simulated, not drawn: painting them magenta leaves the scene view as it
+    was."""
+    env = gym.make(SHAPE)
+    env.reset(seed=0)
+    u = env.unwrapped
+    hidden = [g for g in range(u.model.ngeom) if u.model.geom_group[g] == HIDDEN_GROUP]
+    assert hidden
+    before = u.view("scene", overlay=False)
+    u.model.geom_rgba[hidden] = [1.0, 0.0, 1.0, 1.0]
+    np.testing.assert_array_equal(u.view("scene", overlay=False), before)
+    env.close()
+
+
 @pytest.mark.parametrize(("size", "camera"), [((800, 600), "scene"), ((64, 48), "scene")])
 def test_render_size_sets_the_scene_view(size: tuple[int, int], camera: str) -> None:
     env = gym.make(MICRO, render_mode="rgb_array", render_camera=camera, render_size=size)
     env.reset(seed=0)
-    assert env.render().shape == (size[1], size[0], 3)
+    assert env.render().shape == (size[1], size[0], 3) and env.unwrapped.render_size == size
     depth = gym.make(MICRO, render_mode="depth_array", render_camera="scene", render_size=size)
     depth.reset(seed=0)
     assert depth.render().shape == (size[1], size[0])
@@ -148,7 +163,7 @@ def test_render_size_sets_the_scene_view(size: tuple[int, int], camera: str) -> 
     ],
 )
 def test_bad_view_arguments_raise_naming_them(kwargs: dict[str, object], name: str) -> None:
-    with pytest.raises((TypeError, ValueError), match=name):
+    with pytest.raises((TypeError, ValueError), match=f"^{name}="):
         gym.make(SHAPE, **kwargs)
 
 
@@ -233,6 +248,29 @@ def test_the_sensor_skips_the_sky_the_scene_view_draws() -> None:
     env.close()
 
 
+@pytest.mark.parametrize(("env_id", "psf_px"), [(MICRO, 0.8), (SHAPE, 0.0)])
+def test_the_sensor_image_is_blurred_by_the_cameras_psf(env_id: str, psf_px: float) -> None:
+    """The sensor's image is the scene through the camera's optics: the microscope's
+    drawn without multisampling and blurred by its point-spread function (a Gaussian of
+    ``psf_px``), the PA10 camera's not blurred."""
+    from uvs_gym.sim.camera import CameraRenderer
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.camera.psf_px == psf_px
+    sharp = CameraRenderer(
+        u.model, u.camera.name, u.camera.width, u.camera.height, skybox=False
+    ).rgb(u.data)
+    image = u.camera_image()
+    if psf_px:
+        assert not np.array_equal(image, sharp)
+        np.testing.assert_array_equal(image, cv2.GaussianBlur(sharp, (0, 0), psf_px))
+    else:
+        np.testing.assert_array_equal(image, sharp)
+    env.close()
+
+
 def test_depth_comes_from_the_render_camera() -> None:
     """``depth_array`` renders the depth of ``render_camera``: the sensor's, at its own size,
     or the scene view's."""
@@ -265,19 +303,48 @@ class _Window:
         self.closed = True
 
 
+@pytest.mark.parametrize(
+    ("camera", "overlay"), [("sensor", True), ("sensor", False), ("scene", True)]
+)
 def test_human_mode_shows_every_frame_and_render_shows_one_more(
-    monkeypatch: pytest.MonkeyPatch,
+    monkeypatch: pytest.MonkeyPatch, camera: str, overlay: bool
 ) -> None:
+    """The window shows the view of ``render_camera`` with or without ``render_overlay``, at
+    the reset, at every step and at each ``render()``."""
     monkeypatch.setattr("uvs_gym.envs.base.Window", _Window)
-    env = gym.make(SHAPE, render_mode="human")
+    env = gym.make(SHAPE, render_mode="human", render_camera=camera, render_overlay=overlay)
     env.reset(seed=1)
+    u = env.unwrapped
+    window = u._window
+    np.testing.assert_array_equal(window.frames[-1], u.view(camera, overlay))
     env.step(env.action_space.high * 0.2)
-    window = env.unwrapped._window
     assert window.title == "PA10ShapeAlignEnv" and len(window.frames) == 2  # reset, step
+    np.testing.assert_array_equal(window.frames[-1], u.view(camera, overlay))
     assert env.render() is None and len(window.frames) == 3
-    np.testing.assert_array_equal(window.frames[-1], env.unwrapped.view())
+    np.testing.assert_array_equal(window.frames[-1], u.view(camera, overlay))
+    assert not np.array_equal(window.frames[-1], u.view(camera, not overlay))
     env.close()
     assert window.closed
+
+
+@pytest.mark.parametrize("features", ["model", "pixels"])
+def test_the_sensor_renders_once_per_frame(monkeypatch: pytest.MonkeyPatch, features: str) -> None:
+    """One sensor image per state: the image a pixel-mode step measures is the one
+    ``render()`` and ``camera_image()`` then give, not rendered again (rendering is the
+    step's main cost); the next step renders anew."""
+    env = gym.make(MICRO, features=features, render_mode="rgb_array", render_overlay=False)
+    env.reset(seed=0)
+    u = env.unwrapped
+    renders = []
+    rgb = u._renderer.rgb
+    monkeypatch.setattr(u._renderer, "rgb", lambda data: renders.append(1) or rgb(data))
+    for k in (1, 2):
+        env.step(np.zeros(2))
+        image = env.render()
+        np.testing.assert_array_equal(image, u.camera_image())
+        np.testing.assert_array_equal(u.true_features(), u.task.true_features(u.data))
+        assert len(renders) == k
+    env.close()
 
 
 def test_view_defaults_to_the_sensor_with_its_overlay_of_the_measured_goal() -> None:
