@@ -463,13 +463,15 @@ def test_a_read_of_several_frames_averages_the_noise_and_stops_at_a_failure(
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
 def test_reset_reports_valid_features_and_a_seeded_calibration(env_id: str) -> None:
     """reset's ``info``: the start features valid, not lost, the action not clipped (bools,
-    as a step's); ``calibration`` is the task's nominal one without ``calibration_error``,
-    else a perturbation drawn from the reset's seed (the same seed, the same calibration)."""
+    as a step's); ``calibration`` is the task's nominal one before the first reset and,
+    without ``calibration_error``, after it, else a perturbation drawn from the reset's seed
+    (the same seed, the same calibration)."""
     env = gym.make(env_id)
+    nominal = env.unwrapped.task.calibration()
+    np.testing.assert_array_equal(env.unwrapped.calibration.K, nominal.K)  # before any reset
     _, info = env.reset(seed=0)
     flags = [info[k] for k in ("features_valid", "features_lost", "action_clipped")]
     assert flags == [True, False, False] and all(type(f) is bool for f in flags)
-    nominal = env.unwrapped.task.calibration()
     assert env.unwrapped.calibration is not None
     np.testing.assert_array_equal(env.unwrapped.calibration.K, nominal.K)
     env.close()

@@ -119,6 +119,24 @@ def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
     env.close()
 
 
+@pytest.mark.parametrize("env_id", [SHAPE, MICRO])
+def test_a_view_before_the_first_reset_shows_the_models_initial_pose(env_id: str) -> None:
+    """Before any reset the sensor's view is the model's initial state (its kinematics
+    computed), without an overlay: nothing is measured yet."""
+    from uvs_gym.sim.camera import CameraRenderer
+
+    env = gym.make(env_id)
+    u = env.unwrapped
+    initial = mujoco.MjData(u.model)
+    mujoco.mj_forward(u.model, initial)
+    c = u.camera
+    expected = CameraRenderer(
+        u.model, c.name, c.width, c.height, psf_px=c.psf_px, skybox=False
+    ).rgb(initial)
+    np.testing.assert_array_equal(u.view(), expected)
+    env.close()
+
+
 def test_the_scene_view_never_draws_the_hidden_geoms() -> None:
     """The geoms the scene hides (``HIDDEN_GROUP``: the plate's full outline, which gives it
     its inertia) are simulated, not drawn: painting them magenta leaves the scene view as it
