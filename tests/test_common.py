@@ -502,3 +502,19 @@ def test_a_start_pose_the_vision_cannot_measure_is_an_error(
         env.reset(seed=0)
     assert u.task.true_features(u.data) is not None
     env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_encoders_space_is_the_axis_limits_and_5_percent_more(env_id: str) -> None:
+    """``observation`` (the encoders) is bounded by the axis limits plus 5 %, as documented:
+    MuJoCo's limits are soft, so a reading at or a little past a limit is in the space."""
+    env = gym.make(env_id)
+    u = env.unwrapped
+    box = env.observation_space["observation"]
+    np.testing.assert_allclose(box.high, 1.05 * u.robot.limits, rtol=1e-12)
+    np.testing.assert_array_equal(box.low, -box.high)
+    obs, _ = env.reset(seed=0)
+    for edge in (u.robot.limits, -1.02 * u.robot.limits):
+        obs["observation"] = np.asarray(edge, dtype=np.float64)
+        assert env.observation_space.contains(obs)
+    env.close()
