@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import re
+import warnings
 
 import gymnasium as gym
 import mujoco
@@ -517,4 +518,26 @@ def test_the_encoders_space_is_the_axis_limits_and_5_percent_more(env_id: str) -
     for edge in (u.robot.limits, -1.02 * u.robot.limits):
         obs["observation"] = np.asarray(edge, dtype=np.float64)
         assert env.observation_space.contains(obs)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_feature_spaces_span_half_an_image_either_side(env_id: str) -> None:
+    """``achieved_goal`` and ``desired_goal``: x from -0.5 to 1.5 times the image width, y
+    likewise in the height (as documented), float64; the action space is float32. Making,
+    resetting and stepping an env warns of nothing (no bound's precision lost in a cast)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    u = env.unwrapped
+    size = np.tile([u.camera.width, u.camera.height], u.task.n_features // 2)
+    for key in ("achieved_goal", "desired_goal"):
+        box = env.observation_space[key]
+        assert box.dtype == np.float64
+        np.testing.assert_array_equal(box.low, -0.5 * size)
+        np.testing.assert_array_equal(box.high, 1.5 * size)
+    assert env.action_space.dtype == np.float32
+    np.testing.assert_array_equal(env.action_space.high, u.robot.max_speed.astype(np.float32))
     env.close()
