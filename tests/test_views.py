@@ -380,6 +380,6 @@ def test_view_defaults_to_the_sensor_with_its_overlay_of_the_measured_goal() -> 
     np.testing.assert_array_equal(u.view("sensor", True), drawn)
     np.testing.assert_array_equal(u.view(overlay=False), u.camera_image())
     for kwargs, name in (({"camera": "top"}, "camera"), ({"overlay": "yes"}, "overlay")):
-        with pytest.raises((TypeError, ValueError), match=name):
+        with pytest.raises((TypeError, ValueError), match=f"^{name}="):
             u.view(**kwargs)
     env.close()
