@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 import pytest
@@ -11,8 +13,11 @@ from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import (
     bitangents,
     canonical_homography,
+    canonical_mismatch,
     cross_ratio,
+    cyclic_mismatches,
     midpoints,
+    order_by_canonical_frame,
     point_interaction_matrix,
     project_points,
     shape_contour,
@@ -21,6 +26,7 @@ from uvs_gym.vision import (
     subpixel_contour,
     velocity_transform,
 )
+from uvs_gym.vision.correspondence import canonical_points
 
 F = NDArray[np.float64]
 ANGLES = (0.0, 25.0, 60.0)
@@ -373,6 +379,120 @@ def test_velocity_transform_maps_robot_screw_to_camera_screw() -> None:
         velocity_transform(2 * np.eye(3), t)
 
 
+CAM_P = np.array([[0.1, -0.2, 1.0], [0.0, 0.0, 2.0]])
+CAM_UV, CAM_Z = np.array([[100.0, 100.0], [150.0, 90.0]]), np.array([1.0, 2.0])
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (
+            lambda: project_points(np.zeros((4, 2)), K),
+            r"^points_cam must have shape \(N, 3\), got \(4, 2\)$",
+        ),
+        (lambda: project_points(CAM_P, np.eye(2)), r"^K must have shape \(3, 3\), got \(2, 2\)$"),
+        (lambda: project_points(CAM_P, np.full((3, 3), np.inf)), r"^K must be finite$"),
+        (lambda: project_points([[0.0, 0.0, np.nan]], K), r"^points_cam must be finite$"),
+        (lambda: project_points([[0.1, 0.0, 0.0]], K), r"^points_cam must have positive depth"),
+        (lambda: project_points([[0.1, 0.0, -1.0]], K), r"^points_cam must have positive depth"),
+        (
+            lambda: point_interaction_matrix(np.zeros((2, 3)), CAM_Z, K),
+            r"^points_px must have shape \(N, 2\), got \(2, 3\)$",
+        ),
+        (
+            lambda: point_interaction_matrix(CAM_UV, np.ones(3), K),
+            r"^depths must have shape \(2\), got \(3,\)$",
+        ),
+        (lambda: point_interaction_matrix(CAM_UV, [1.0, np.nan], K), r"^depths must be finite$"),
+        (lambda: skew([1.0, 2.0]), r"^v must have shape \(3\), got \(2,\)$"),
+        (lambda: skew([1.0, np.inf, 2.0]), r"^v must be finite$"),
+        (
+            lambda: velocity_transform(np.eye(2), np.zeros(3)),
+            r"^R must have shape \(3, 3\), got \(2, 2\)$",
+        ),
+        (
+            lambda: velocity_transform(np.eye(3), np.zeros(2)),
+            r"^t must have shape \(3\), got \(2,\)$",
+        ),
+        (lambda: velocity_transform(np.full((3, 3), np.nan), np.zeros(3)), r"^R must be finite$"),
+        (lambda: velocity_transform(np.eye(3), [0.0, np.nan, 0.0]), r"^t must be finite$"),
+    ],
+)
+def test_camera_argument_checks_name_the_argument_and_its_shape(
+    call: Callable[[], object], message: str
+) -> None:
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+@pytest.mark.parametrize(
+    ("entry", "value", "message"),
+    [
+        ((2, 0), 1.0, "be upper triangular"),
+        ((2, 1), 1.0, "be upper triangular"),
+        ((2, 2), 2.0, "be upper triangular"),
+        ((2, 2), 1.0 + 1e-11, "be upper triangular"),
+        ((1, 0), 1.0, "be upper triangular"),
+        ((0, 0), 0.0, "have positive focal lengths"),
+        ((0, 0), -400.0, "have positive focal lengths"),
+        ((1, 1), 0.0, "have positive focal lengths"),
+        ((1, 1), -380.0, "have positive focal lengths"),
+    ],
+)
+def test_intrinsics_must_be_upper_triangular_with_positive_focal_lengths(
+    entry: tuple[int, int], value: float, message: str
+) -> None:
+    bad = K.copy()
+    bad[entry] = value
+    with pytest.raises(ValueError, match="^K must " + message):
+        project_points(CAM_P, bad)
+    with pytest.raises(ValueError, match="^K must " + message):
+        point_interaction_matrix(CAM_UV, CAM_Z, bad)
+
+
+@pytest.mark.parametrize(
+    "k",
+    [
+        K,
+        np.array([[0.5, 0.0, 0.01], [0.0, 0.8, -0.02], [0.0, 0.0, 1.0]]),  # focal lengths < 1
+        np.array([[400.0, 0.0, 160.0], [0.0, 380.0, 120.0], [0.0, 0.0, 1.0 + 1e-13]]),
+    ],
+)
+def test_project_points_agrees_with_opencv(k: F) -> None:
+    rng = np.random.default_rng(4)
+    P = np.column_stack([rng.uniform(-0.5, 0.5, (8, 2)), rng.uniform(0.3, 3.0, 8)])
+    ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), k, None)
+    np.testing.assert_allclose(project_points(P, k), ref[:, 0], rtol=1e-12, atol=1e-12)
+    J = point_interaction_matrix(project_points(P, k), P[:, 2], k)
+    assert J.shape == (16, 6) and np.all(np.isfinite(J))
+
+
+def test_integer_arguments_are_read_as_floats() -> None:
+    """Any real dtype is read as float64: a uint8 vector's negatives do not wrap round."""
+    np.testing.assert_array_equal(skew(np.array([1, 2, 3], np.uint8)), skew([1.0, 2.0, 3.0]))
+    t = np.array([1, 0, 2], np.uint8)
+    np.testing.assert_array_equal(
+        velocity_transform(np.eye(3), t), velocity_transform(np.eye(3), t.astype(float))
+    )
+
+
+def test_velocity_transform_takes_rotations_to_1e_6_and_refuses_others() -> None:
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    R = q * np.sign(np.linalg.det(q))
+    t = rng.normal(size=3)
+    rounded = R + rng.uniform(-2e-7, 2e-7, (3, 3))  # R R^T off I by about 1e-7
+    assert 1e-8 < np.abs(rounded @ rounded.T - np.eye(3)).max() < 1e-6
+    T = velocity_transform(rounded, t)
+    np.testing.assert_array_equal(T[:3, :3], rounded)
+    np.testing.assert_array_equal(T[3:, 3:], rounded)
+    np.testing.assert_allclose(T[:3, 3:], np.cross(t, rounded.T).T, atol=1e-15)  # [t]x R
+    np.testing.assert_array_equal(T[3:, :3], np.zeros((3, 3)))
+    for bad in (1.01 * R, R + 0.3 * np.outer([1, 0, 0], [0, 1, 0]), -R, np.diag([1.0, 1.0, -1.0])):
+        with pytest.raises(ValueError, match=r"^R must be a rotation matrix$"):
+            velocity_transform(bad, t)
+
+
 # ----------------------------------------------------------------------------- invariants
 def test_canonical_homography() -> None:
     pts = np.array([[12.0, 30.0], [20.0, 90.0], [85.0, 100.0], [70.0, 20.0]])
@@ -405,3 +525,186 @@ def test_cross_ratio_projective_invariance() -> None:
         cross_ratio([0, 0], [1, 0], [1, 0], [3, 0])
     with pytest.raises(ValueError):
         cross_ratio([0, 0, 0], [1, 0], [2, 0], [3, 0])
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "c", "d", "tol", "expected"),
+    [
+        ([0, 0], [0.25, 0], [0.5, 0], [1, 0], 1e-6, 1.5),  # a spread of exactly 1
+        (
+            [100, 100],
+            [200, 100 + 1e-5],
+            [300, 100],
+            [500, 100],
+            1e-6,
+            1.5,
+        ),  # 1e-5 px < tol x 400 px
+        (
+            [0, 0],
+            [1, 0],
+            [2, 0.5],
+            [4, 0],
+            0.125,
+            np.sqrt(4.25) * 3 / (np.sqrt(1.25) * 4),
+        ),  # = tol x spread
+        (
+            [0, 0],
+            [0.5 + 2**-20, 0],
+            [2, 0],
+            [4, 0],
+            0.125,
+            2 * 3.5 / (1.5 * 4),
+        ),  # just over tol x spread apart
+    ],
+)
+def test_cross_ratio_tolerances_scale_with_the_spread(
+    a: list[float], b: list[float], c: list[float], d: list[float], tol: float, expected: float
+) -> None:
+    """Collinear: no point farther than tol x spread from the line; distinct: no two closer
+    than that (the spread being the largest distance between two of the points)."""
+    assert cross_ratio(a, b, c, d, tol=tol) == pytest.approx(expected, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("points", "tol", "message"),
+    [
+        (
+            ([100, 100], [100 + 1e-5, 100], [250, 100], [500, 100]),
+            1e-6,
+            "distinct",
+        ),  # 1e-5 px < 4e-4 px
+        (([0, 0], [0.5, 0], [2, 0], [4, 0]), 0.125, "distinct"),  # exactly tol x spread apart
+        (([0, 0], [1, 0], [2, 0.5 + 2**-20], [4, 0]), 0.125, "collinear"),
+        (
+            ([100, 100], [200, 100.001], [300, 100], [500, 100]),
+            1e-6,
+            "collinear",
+        ),  # 1e-3 px > 4e-4 px
+        (([0, 0, 0], [1, 0], [2, 0], [3, 0]), 1e-6, r"^a must be a finite 2-vector"),
+        (([0, 0], [1, 0], [2, 0], [3, np.nan]), 1e-6, r"^d must be a finite 2-vector"),
+        (([0, 0], [1, 0], [2, None], [3, 0]), 1e-6, r"^c must be a finite 2-vector"),
+    ],
+)
+def test_cross_ratio_refuses(points: tuple[list[float], ...], tol: float, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        cross_ratio(*points, tol=tol)
+
+
+def test_cross_ratio_reads_integer_pixels_as_floats() -> None:
+    pts = np.array([[10, 200], [40, 160], [70, 120], [130, 40]], np.uint8)  # on one line
+    assert cross_ratio(*pts) == pytest.approx(cross_ratio(*pts.astype(float)), rel=1e-12)
+    assert cross_ratio(*pts) == pytest.approx((60 * 90) / (30 * 120), rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- correspondence
+UNIT = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]])
+
+
+def general_points(rng: np.random.Generator, k: int) -> F:
+    """2k points around a circle, radius jittered: no three collinear."""
+    th = np.sort(rng.uniform(0, 2 * np.pi, 2 * k))
+    r = rng.uniform(60, 100, 2 * k)
+    return np.column_stack([200 + r * np.cos(th), 150 + r * np.sin(th)])
+
+
+def dlt_homography(src: F, dst: F) -> F:
+    """The homography of four point pairs as the null vector (SVD) of the 8 x 9 DLT system."""
+    rows = []
+    for (x, y), (u, v) in zip(src, dst, strict=True):
+        rows.append([x, y, 1, 0, 0, 0, -u * x, -u * y, -u])
+        rows.append([0, 0, 0, x, y, 1, -v * x, -v * y, -v])
+    return np.linalg.svd(np.array(rows))[2][-1].reshape(3, 3)
+
+
+def apply_h(H: F, q: F) -> F:
+    h = np.column_stack([q, np.ones(len(q))]) @ H.T
+    return np.asarray(h[:, :2] / h[:, 2:], dtype=np.float64)
+
+
+def reference_mismatch(p: F, t: F) -> float:
+    """Eq. 4.10-4.11 independently: for each base j, the homography of points 2j..2j+3 onto
+    the unit square applied to all points, the squared distances summed; the mean over j."""
+    k = len(p) // 2
+    total = 0.0
+    for j in range(k):
+        four = [(2 * j + i) % (2 * k) for i in range(4)]
+        a, b = (apply_h(dlt_homography(q[four], UNIT), q) for q in (p, t))
+        total += float(((a - b) ** 2).sum())
+    return total / k
+
+
+@pytest.mark.parametrize("k", [3, 4, 5])
+def test_canonical_mismatch_is_the_mean_over_the_k_frames(k: int) -> None:
+    rng = np.random.default_rng(k)
+    p, t = general_points(rng, k), general_points(rng, k)
+    ref = reference_mismatch(p, t)
+    assert ref > 1e-3
+    for layout in (p, p.reshape(k, 2, 2), p.ravel()):  # (2k, 2), (k, 2, 2), (4k,)
+        assert canonical_mismatch(layout, t) == pytest.approx(ref, rel=1e-8)
+        assert canonical_mismatch(t, layout) == pytest.approx(ref, rel=1e-8)
+        shifts = cyclic_mismatches(layout, t)
+        assert shifts.shape == (k,)
+        for j in range(k):
+            assert shifts[j] == pytest.approx(
+                reference_mismatch(np.roll(p, -2 * j, axis=0), t), rel=1e-8
+            )
+        ordered, best = order_by_canonical_frame(layout, t)
+        j = int(np.argmin(shifts))
+        np.testing.assert_array_equal(ordered, np.roll(p, -2 * j, axis=0))
+        assert best == shifts[j]
+    for base in range(k):
+        c = canonical_points(p, base)
+        assert c.shape == (2 * k, 2)
+        four = [(2 * base + i) % (2 * k) for i in range(4)]
+        np.testing.assert_allclose(c[four], UNIT, atol=1e-9)
+        np.testing.assert_allclose(
+            c, apply_h(dlt_homography(p[four], UNIT), p), rtol=1e-9, atol=1e-9
+        )
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros((6, 1, 2)),  # OpenCV's contour layout is not a bitangent one
+        np.zeros((3, 4)),
+        np.zeros((3, 2, 2, 1)),
+        np.zeros((7, 2)),  # an odd number of points
+        np.zeros((6, 3)),
+        np.zeros(5),
+        np.zeros(18),  # 9 points
+        np.zeros((4, 2)),  # k = 2
+        np.zeros((2, 2, 2)),
+    ],
+)
+def test_correspondence_refuses_other_layouts_naming_the_argument(bad: F) -> None:
+    good = general_points(np.random.default_rng(0), 3)
+    message = r"must be the tangent points of k >= 3 bitangents, \(2k, 2\), \(k, 2, 2\) or \(4k,\)"
+    with pytest.raises(ValueError, match="^points " + message):
+        canonical_mismatch(bad, good)
+    with pytest.raises(ValueError, match="^taught " + message):
+        canonical_mismatch(good, bad)
+    with pytest.raises(ValueError, match="^points " + message):
+        cyclic_mismatches(bad, good)
+    with pytest.raises(ValueError, match="^points " + message):
+        order_by_canonical_frame(bad, good)
+
+
+def test_correspondence_refuses_missing_values_and_points_at_infinity() -> None:
+    good = general_points(np.random.default_rng(0), 3)
+    missing = good.tolist()
+    missing[4][1] = None
+    for call in (canonical_mismatch, cyclic_mismatches, order_by_canonical_frame):
+        with pytest.raises(ValueError, match=r"^points must be finite$"):
+            call(missing, good)
+    with pytest.raises(ValueError, match=r"^taught must be finite$"):
+        canonical_mismatch(good, missing)
+    # the base's four points the image of the unit square under G, a fifth that of a point at
+    # infinity: the canonical frame (G^-1) sends it to infinity
+    G = np.array([[80.0, 10.0, 100.0], [-5.0, 90.0, 120.0], [0.3, 0.2, 1.0]])
+    h = np.column_stack([UNIT, np.ones(4)]) @ G.T
+    far = G @ [1.0, -1.0, 0.0]
+    p = np.vstack([h[:, :2] / h[:, 2:], far[:2] / far[2], [150.0, 60.0]])
+    with pytest.raises(ValueError, match="infinity"):
+        canonical_points(p, 0)
+    with pytest.raises(ValueError, match="infinity"):
+        canonical_mismatch(p, good)
