@@ -3,14 +3,29 @@ on synthetic contours: random perspective views (plane homographies) and 0.5 px 
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
 from uvs_gym.sim.shapes import look_alike_shapes, square_shape, three_concavity_shape
-from uvs_gym.vision import ShapeSignature, match_shape, shape_signature, signature_distance
-from uvs_gym.vision.recognition import MEMO_SIZE
+from uvs_gym.vision import (
+    ShapeSignature,
+    match_shape,
+    recognition,
+    shape_signature,
+    signature_distance,
+)
+from uvs_gym.vision.recognition import (
+    MEMO_SIZE,
+    _closest,
+    _homography,
+    _refine,
+    _resample,
+    _smoothed,
+)
 
 F = NDArray[np.float64]
 TAUGHT = three_concavity_shape().outline
@@ -149,3 +164,105 @@ def test_shape_contours_remembers_still_blobs_and_refines_changed_ones() -> None
     assert np.abs(again[0] - seen[0]).max() > 0.05  # it moved
     for a, b in zip(again, shape_contours(near), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+SQUARE = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]])
+
+
+def polyline_distance(points: F, curve: F, step: float = 1e-4) -> F:
+    """Reference: the distance of each point to the closed polyline sampled every ``step``."""
+    closed = np.vstack([curve, curve[:1]])
+    dense = np.vstack(
+        [
+            a + (b - a) * np.linspace(0.0, 1.0, int(np.linalg.norm(b - a) / step) + 2)[:, None]
+            for a, b in itertools.pairwise(closed)
+        ]
+    )
+    return np.array([np.linalg.norm(dense - p, axis=1).min() for p in points])
+
+
+@pytest.mark.parametrize(
+    ("count", "expected"),
+    [
+        (8, [[0, 0], [0, 0.5], [0, 1], [0.5, 1], [1, 1], [1, 0.5], [1, 0], [0.5, 0]]),
+        (5, [[0, 0], [0, 0.8], [0.6, 1], [1, 0.6], [0.8, 0]]),
+    ],
+)
+def test_resample_spaces_points_evenly_round_the_closed_curve(
+    count: int, expected: list[list[float]]
+) -> None:
+    """Arc-length steps of perimeter / count from the first point, the closing side included,
+    the first point not repeated at the end."""
+    np.testing.assert_allclose(_resample(SQUARE, count), expected, atol=1e-12)
+
+
+def test_smoothed_resamples_at_1_px_and_keeps_straight_sides() -> None:
+    side = np.arange(100.0)
+    square = np.vstack(  # 100 px sides, sampled every px, a corner at each end
+        [
+            np.column_stack([side, 0 * side]),
+            np.column_stack([100 + 0 * side, side]),
+            np.column_stack([100 - side, 100 + 0 * side]),
+            np.column_stack([0 * side, 100 - side]),
+        ]
+    )
+    dense = _smoothed(square + [30.0, 40.0])
+    assert dense.shape == (400, 2)  # the perimeter, 400 px, at 1 px
+    steps = np.linalg.norm(np.diff(np.vstack([dense, dense[:1]]), axis=0), axis=1)
+    middle = (dense[:, 0] > 40) & (dense[:, 0] < 120)  # away from the corners
+    assert np.all(dense[middle & (dense[:, 1] < 70), 1] == pytest.approx(40.0, abs=1e-9))
+    assert np.all(steps[(steps > 0) & np.roll(middle, 1) & middle] == pytest.approx(1.0, abs=1e-9))
+
+
+def test_closest_gives_the_distance_foot_and_segment_on_the_curve() -> None:
+    rng = np.random.default_rng(3)
+    curve = np.array([[0.0, 0.0], [0.0, 2.0], [1.0, 3.0], [3.0, 3.0], [3.0, 0.0]])
+    points = rng.uniform(-1.5, 4.5, (60, 2))
+    d, foot, j = _closest(points, curve)
+    np.testing.assert_allclose(d, polyline_distance(points, curve), atol=2e-4)
+    np.testing.assert_allclose(np.linalg.norm(points - foot, axis=1), d, atol=1e-12)
+    a, b = curve[j], np.roll(curve, -1, axis=0)[j]  # the foot lies on segment j, from a to b
+    cross = (b - a)[:, 0] * (foot - a)[:, 1] - (b - a)[:, 1] * (foot - a)[:, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9)
+    along = ((foot - a) * (b - a)).sum(axis=1) / ((b - a) ** 2).sum(axis=1)
+    assert np.all((along >= -1e-12) & (along <= 1 + 1e-12))
+
+
+def test_refine_converges_to_the_exact_registration() -> None:
+    """Samples lying exactly on the taught canonical curve, seen through a homography, and a
+    start 2 % off it: the Gauss-Newton steps recover it (distance < 1e-9 in 4 steps)."""
+    taught = shape_signature(view(TAUGHT, np.random.default_rng(7), 0.0))
+    H = np.array([[300.0, 20.0, 100.0], [-15.0, 280.0, 90.0], [0.2, -0.1, 1.0]])
+    samples = cv2.perspectiveTransform(taught.curve.reshape(-1, 1, 2), H)[:, 0]
+    start = (np.eye(3) + 0.02 * np.random.default_rng(8).normal(size=(3, 3))) @ np.linalg.inv(H)
+    assert _refine(samples, start, taught, 0)[0] > 1e-3
+    distance, fitted = _refine(samples, start, taught, 4)
+    assert distance < 1e-9
+    assert fitted is not None
+    np.testing.assert_allclose(
+        fitted / fitted[2, 2], np.linalg.inv(H) / np.linalg.inv(H)[2, 2], rtol=1e-6, atol=1e-9
+    )
+
+
+def test_a_candidate_without_a_registration_is_at_infinity(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert _homography(np.zeros((6, 2)), np.eye(6, 2)) is None  # OpenCV finds none
+    taught = shape_signature(view(TAUGHT, np.random.default_rng(0)))
+    candidate = view(TAUGHT, np.random.default_rng(1))
+    assert _refine(candidate, None, taught, 2) == (np.inf, None)
+    monkeypatch.setattr(recognition, "_homography", lambda src, dst: None)
+    assert signature_distance(candidate, taught) == np.inf
+    assert match_shape([candidate], taught) == (-1, 0.0)
+
+
+def test_a_shape_with_two_concavities_has_a_signature() -> None:
+    th = -np.linspace(0.0, 2 * np.pi, 2000, endpoint=False)
+    r = 80 * (1 + 0.4 * np.cos(2 * th) + 0.1 * np.cos(th + 0.4))  # two lobes, two concavities
+    outline = np.column_stack([160 + r * np.cos(th), 120 + r * np.sin(th)])
+    taught = shape_signature(outline)
+    assert taught.n_concavities == 2 and taught.points.shape == (4, 2)
+    np.testing.assert_allclose(taught.points, SQUARE, atol=1e-9)  # its frame's four points
+    turned = cv2.perspectiveTransform(
+        outline.reshape(-1, 1, 2),
+        np.array([[0.9, -0.3, 40.0], [0.3, 0.9, -20.0], [1e-4, 0.0, 1.0]]),
+    )[:, 0]
+    assert signature_distance(turned, taught) < 0.002

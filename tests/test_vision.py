@@ -227,6 +227,9 @@ def test_bitangents_bad_input(bad: NDArray[np.generic]) -> None:
 def test_midpoints() -> None:
     seg = np.array([[[0.0, 0.0], [2.0, 4.0]], [[1.0, 1.0], [3.0, -1.0]]])
     np.testing.assert_array_equal(midpoints(seg), [1.0, 2.0, 2.0, 0.0])
+    pixels = np.array([[[200, 10], [180, 250]], [[255, 0], [255, 1]]])
+    for dtype in (np.uint8, np.int16, np.int64):  # integer pixels: no wrap-round in the sum
+        np.testing.assert_array_equal(midpoints(pixels.astype(dtype)), [190, 130, 255, 0.5])
     with pytest.raises(ValueError):
         midpoints(np.zeros((2, 3, 2)))
 
@@ -257,6 +260,9 @@ def test_shape_features_area_antialiased(count: int, angle: float) -> None:
         np.testing.assert_allclose(s, expected, atol=0.5, rtol=0)
     c = shape_contour(img)
     assert c is not None and c.ndim == 2 and c.shape[1] == 2
+    for depth in (None, 8.0, 200.0):  # min_depth is passed on to `bitangents`
+        np.testing.assert_array_equal(shape_features(img, depth), midpoints(bitangents(c, depth)))
+    assert shape_features(img, 200.0).shape == (0,)
 
 
 def test_tangent_points_move_smoothly_with_the_shape() -> None:
