@@ -20,6 +20,7 @@ from uvs_gym.vision import (
 )
 from uvs_gym.vision.recognition import (
     MEMO_SIZE,
+    SCORE_SCALE,
     _closest,
     _homography,
     _refine,
@@ -119,8 +120,10 @@ def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
     assert match_shape([square], taught) == (-1, 0.0)
     assert match_shape([], taught) == (-1, 0.0)
     assert signature_distance(square, taught) == np.inf
-    index, _ = match_shape([square, view(TAUGHT, rng)], taught)
+    candidate = view(TAUGHT, rng)
+    index, score = match_shape([square, candidate], taught)
     assert index == 1
+    assert score == pytest.approx(1 / (1 + signature_distance(candidate, taught) / SCORE_SCALE))
     assert isinstance(taught, ShapeSignature) and taught.n_concavities == 3
     with pytest.raises(ValueError, match="at least two concavities"):
         shape_signature(square)
