@@ -15,6 +15,7 @@ from uvs_gym.vision import (
     ShapeSignature,
     match_shape,
     recognition,
+    shape_contours,
     shape_signature,
     signature_distance,
 )
@@ -136,8 +137,6 @@ def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
 def test_shape_contours_remembers_still_blobs_and_refines_changed_ones() -> None:
     """With a memo, every frame's contours equal those refined afresh: a blob that shows
     exactly as before is looked up, one whose surroundings changed is refined again."""
-    from uvs_gym.vision import shape_contours
-
     rng = np.random.default_rng(5)
     image = np.full((240, 320), 230, np.uint8)
     still = (three_concavity_shape().outline * 300 + [70, 70]).astype(np.int32)
@@ -269,3 +268,24 @@ def test_a_shape_with_two_concavities_has_a_signature() -> None:
         np.array([[0.9, -0.3, 40.0], [0.3, 0.9, -20.0], [1e-4, 0.0, 1.0]]),
     )[:, 0]
     assert signature_distance(turned, taught) < 0.002
+
+
+def test_shape_contours_memo_reads_the_whole_height_of_a_tall_image() -> None:
+    """A portrait image (taller than wide), the plate low in it: brightening the light side of
+    its edge below the image's width is a change the memo sees."""
+    image = np.full((320, 200), 230, np.uint8)
+    cv2.fillPoly(image, [(three_concavity_shape().outline * 300 + [100, 260]).astype(np.int32)], 30)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    (first,) = shape_contours(image, memo)
+    assert first[:, 1].min() > 200  # the plate lies below y = 200, the width
+    near = image.copy()
+    ramp = (near >= 150) & (near < 229)
+    ramp[:240] = False  # only rows below y = 240
+    near[ramp] += 12
+    level = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0]
+    assert cv2.threshold(near, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0] == level
+    (again,) = shape_contours(near, memo)
+    (fresh,) = shape_contours(near)
+    assert np.abs(fresh - first).max() > 0.05  # the edge moved
+    np.testing.assert_array_equal(again, fresh)

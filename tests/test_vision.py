@@ -307,17 +307,19 @@ def test_shape_features_opencv_line_aa(angle: float) -> None:
 
 
 def test_shape_contours_lists_the_blobs_largest_first_without_specks() -> None:
-    """Three plates (the largest last in OpenCV's order) and a 3 x 3 px speck (8 edge pixels,
-    4 px^2 < 16): the plates, largest first; `shape_contour` is the largest."""
+    """Three plates (the largest last in OpenCV's order), a 3 x 3 px speck (8 edge pixels,
+    4 px^2 < 16) and a 5 x 5 px one (16 edge pixels, exactly 16 px^2): the plates and the
+    5 x 5 speck, largest first; `shape_contour` is the largest."""
     image = np.full((240, 320), 230, np.uint8)
     outline = three_concavity_shape().outline
     for scale, offset in [(400, (90, 60)), (150, (60, 200)), (250, (250, 170))]:
         cv2.fillPoly(image, [(outline * scale + offset).astype(np.int32)], 30)
     image[120:123, 300:303] = 30
+    image[20:25, 280:285] = 30
     image = cv2.GaussianBlur(image, (5, 5), 0.8)
     found = shape_contours(image)
     areas = [abs(signed_area2(c)) / 2 for c in found]
-    assert len(found) == 3 and areas[0] > areas[1] > areas[2] > 1000
+    assert len(found) == 4 and areas[0] > areas[1] > areas[2] > 1000 > 50 > areas[3]
     c = shape_contour(image)
     assert c is not None
     np.testing.assert_array_equal(c, found[0])
