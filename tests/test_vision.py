@@ -325,6 +325,25 @@ def test_shape_contours_lists_the_blobs_largest_first_without_specks() -> None:
     np.testing.assert_array_equal(c, found[0])
 
 
+def test_shape_contours_drop_the_edge_pixels_whose_dark_side_is_not_dark() -> None:
+    """A 1 px dark wire touching the plate joins its dark region, but the wire's edge pixels
+    have no dark side 1.5 px in: the pipeline (Otsu level, the outer boundary, then
+    `subpixel_contour` with ``dark_below`` = the level) drops them."""
+    image = np.full((240, 320), 230, np.uint8)
+    cv2.fillPoly(image, [(three_concavity_shape().outline * 300 + [100, 120]).astype(np.int32)], 30)
+    cv2.line(image, (130, 120), (300, 40), 0, 1)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    level, dark = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    contours, _ = cv2.findContours(dark, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    edge = max(contours, key=cv2.contourArea)
+    expected = subpixel_contour(image, edge, dark_below=level)
+    assert len(expected) < 0.6 * len(edge)  # the wire's pixels gone
+    c = shape_contour(image)
+    assert c is not None
+    np.testing.assert_array_equal(c, expected)
+    np.testing.assert_array_equal(shape_contours(image)[0], expected)
+
+
 def test_shape_features_blank_partial_and_bad_images() -> None:
     blank = np.full((240, 320), 200, np.uint8)
     assert shape_features(blank).shape == (0,)
