@@ -344,6 +344,24 @@ def test_shape_contours_drop_the_edge_pixels_whose_dark_side_is_not_dark() -> No
     np.testing.assert_array_equal(shape_contours(image)[0], expected)
 
 
+def test_shape_contours_order_blobs_of_equal_area_the_same_everywhere() -> None:
+    """Two pairs of identical squares: by area, then equal ones in the reverse of OpenCV's
+    order (a stable sort)."""
+    image = np.full((240, 320), 230, np.uint8)
+    for x, y, side in [(20, 150, 30), (200, 20, 12), (80, 190, 30), (250, 30, 12)]:
+        image[y : y + side, x : x + side] = 30
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    level, dark = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    contours, _ = cv2.findContours(dark, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    areas = [cv2.contourArea(c) for c in contours]
+    assert len(set(areas)) == 2  # two areas, each twice
+    order = sorted(range(len(contours)), key=lambda i: areas[i])[::-1]  # Python's sort is stable
+    found = shape_contours(image)
+    assert len(found) == 4
+    for c, i in zip(found, order, strict=True):
+        np.testing.assert_array_equal(c, subpixel_contour(image, contours[i], dark_below=level))
+
+
 def test_shape_features_blank_partial_and_bad_images() -> None:
     blank = np.full((240, 320), 200, np.uint8)
     assert shape_features(blank).shape == (0,)

@@ -419,7 +419,9 @@ def shape_contours(
 ) -> list[FloatArray]:
     """Refined (N, 2) outer contours of every dark blob in the image, largest first: the
     pipeline of `shape_contour` keeping all blobs of at least 8 points and 16 px^2 (the
-    candidates `match_shape` chooses from when several plates are in view).
+    candidates `match_shape` chooses from when several plates are in view). Blobs of equal
+    area come in the reverse of cv2.findContours' order (a stable sort: the same order on
+    every machine, whichever sort numpy's build picks).
 
     ``memo``: a dict kept between the frames of one view, in which a blob that shows exactly
     as in an earlier frame (the same edge pixels, level and surrounding image) finds its
