@@ -19,6 +19,7 @@ from uvs_gym.vision import (
     shape_signature,
     signature_distance,
 )
+from uvs_gym.vision.bitangents import _MEMO_SIZE
 from uvs_gym.vision.recognition import (
     MEMO_SIZE,
     SCORE_SCALE,
@@ -289,3 +290,21 @@ def test_shape_contours_memo_reads_the_whole_height_of_a_tall_image() -> None:
     (fresh,) = shape_contours(near)
     assert np.abs(fresh - first).max() > 0.05  # the edge moved
     np.testing.assert_array_equal(again, fresh)
+
+
+def test_shape_contours_memo_is_bounded() -> None:
+    """20 blobs in view: the memo holds _MEMO_SIZE (16) of them, dropping one for each new
+    one, and the results stay those refined afresh."""
+    image = np.full((240, 320), 230, np.uint8)
+    for i in range(20):
+        x, y = 15 + 60 * (i % 5), 15 + 55 * (i // 5)
+        image[y : y + 8 + i, x : x + 12] = 30  # 20 sizes
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    fresh = shape_contours(image)
+    assert len(fresh) == 20
+    for _ in range(2):
+        seen = shape_contours(image, memo)
+        assert len(memo) == _MEMO_SIZE
+        for a, b in zip(seen, fresh, strict=True):
+            np.testing.assert_array_equal(a, b)

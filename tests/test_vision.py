@@ -255,7 +255,7 @@ def test_shape_features_area_antialiased(count: int, angle: float) -> None:
     poly = rigid(polar_curve(SMOOTH[count], 55.0, 4000), angle, CENTRE + rng.uniform(-5, 5, 2))
     expected = midpoints(brute_force_bitangents(poly))
     img = render_area(poly)
-    for im in (img, np.dstack([img] * 3)):
+    for im in (img, np.dstack([img] * 3), img[:, :, None]):  # gray, RGB, one channel
         s = shape_features(im)
         assert s.shape == (2 * count,)
         np.testing.assert_allclose(s, expected, atol=0.5, rtol=0)
