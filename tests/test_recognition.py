@@ -308,3 +308,27 @@ def test_shape_contours_memo_is_bounded() -> None:
         assert len(memo) == _MEMO_SIZE
         for a, b in zip(seen, fresh, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("side", ["left", "top"])
+def test_shape_contours_memo_sees_the_image_border(side: str) -> None:
+    """A plate 2 px from the left (top) border: the first column (row) is read for its edge,
+    so a change there is a change the memo sees."""
+    image = np.full((240, 320), 230, np.uint8)
+    outline = three_concavity_shape().outline * 300
+    offset = (
+        [2, 120] - outline.min(axis=0) * [1, 0]
+        if side == "left"
+        else [160, 2] - outline.min(axis=0) * [0, 1]
+    )
+    cv2.fillPoly(image, [(outline + offset).astype(np.int32)], 30)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    (first,) = shape_contours(image, memo)
+    near = image.copy()
+    edge = near[:, 0] if side == "left" else near[0, :]
+    edge[(edge >= 150) & (edge < 229)] += 12  # the light side of the edge, in the border line
+    (fresh,) = shape_contours(near)
+    assert np.abs(fresh - first).max() > 0.01  # the edge moved
+    (again,) = shape_contours(near, memo)
+    np.testing.assert_array_equal(again, fresh)
