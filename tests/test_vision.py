@@ -241,11 +241,36 @@ def test_subpixel_contour_straight_edge() -> None:
     poly = np.array([[-5.0, -5.0], [x_edge, -5.0], [x_edge, 300.0], [-5.0, 300.0]])
     img = render_area(poly)
     pts = np.column_stack([np.full(50, 100), np.arange(60, 110)])
-    refined = subpixel_contour(img, pts)
-    np.testing.assert_allclose(refined[:, 0], x_edge, atol=0.1)
-    np.testing.assert_array_equal(refined[:, 1], pts[:, 1])
+    for p in (pts, pts[:1]):  # many edge pixels, and a single one
+        refined = subpixel_contour(img, p)
+        np.testing.assert_allclose(refined[:, 0], x_edge, atol=0.1)
+        np.testing.assert_array_equal(refined[:, 1], p[:, 1])
     flat = subpixel_contour(np.full((50, 50), 128, np.uint8), np.array([[20, 20], [21, 20]]))
     np.testing.assert_array_equal(flat, [[20.0, 20.0], [21.0, 20.0]])  # no gradient: kept
+
+
+@pytest.mark.parametrize(
+    ("points", "message"),
+    [
+        ([[-1, 5]], "inside the image"),
+        ([[320, 5]], "inside the image"),
+        ([[5, -1]], "inside the image"),
+        ([[5, 240]], "inside the image"),
+        ([[300, 5]], None),  # x beyond the height, inside the width: fine
+        (np.zeros((4, 3), np.int64), r"^contour must have shape \(N, 2\) or \(N, 1, 2\)"),
+        (np.zeros((4, 3, 2), np.int64), r"^contour must have shape \(N, 2\) or \(N, 1, 2\)"),
+        (np.zeros(4, np.int64), r"^contour must have shape \(N, 2\) or \(N, 1, 2\)"),
+    ],
+)
+def test_subpixel_contour_refuses_points_outside_the_image_and_other_shapes(
+    points: list[list[int]], message: str | None
+) -> None:
+    img = np.full((240, 320), 200, np.uint8)
+    if message is None:
+        np.testing.assert_array_equal(subpixel_contour(img, points), points)  # flat: kept
+    else:
+        with pytest.raises(ValueError, match=message):
+            subpixel_contour(img, points)
 
 
 @pytest.mark.parametrize("count", [2, 3])
