@@ -3,14 +3,32 @@ on synthetic contours: random perspective views (plane homographies) and 0.5 px 
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
 from uvs_gym.sim.shapes import look_alike_shapes, square_shape, three_concavity_shape
-from uvs_gym.vision import ShapeSignature, match_shape, shape_signature, signature_distance
-from uvs_gym.vision.recognition import MEMO_SIZE
+from uvs_gym.vision import (
+    ShapeSignature,
+    match_shape,
+    recognition,
+    shape_contours,
+    shape_signature,
+    signature_distance,
+)
+from uvs_gym.vision.bitangents import _MEMO_SIZE
+from uvs_gym.vision.recognition import (
+    MEMO_SIZE,
+    SCORE_SCALE,
+    _closest,
+    _homography,
+    _refine,
+    _resample,
+    _smoothed,
+)
 
 F = NDArray[np.float64]
 TAUGHT = three_concavity_shape().outline
@@ -104,8 +122,10 @@ def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
     assert match_shape([square], taught) == (-1, 0.0)
     assert match_shape([], taught) == (-1, 0.0)
     assert signature_distance(square, taught) == np.inf
-    index, _ = match_shape([square, view(TAUGHT, rng)], taught)
+    candidate = view(TAUGHT, rng)
+    index, score = match_shape([square, candidate], taught)
     assert index == 1
+    assert score == pytest.approx(1 / (1 + signature_distance(candidate, taught) / SCORE_SCALE))
     assert isinstance(taught, ShapeSignature) and taught.n_concavities == 3
     with pytest.raises(ValueError, match="at least two concavities"):
         shape_signature(square)
@@ -118,8 +138,6 @@ def test_match_shape_without_a_comparable_candidate_and_bad_input() -> None:
 def test_shape_contours_remembers_still_blobs_and_refines_changed_ones() -> None:
     """With a memo, every frame's contours equal those refined afresh: a blob that shows
     exactly as before is looked up, one whose surroundings changed is refined again."""
-    from uvs_gym.vision import shape_contours
-
     rng = np.random.default_rng(5)
     image = np.full((240, 320), 230, np.uint8)
     still = (three_concavity_shape().outline * 300 + [70, 70]).astype(np.int32)
@@ -149,3 +167,168 @@ def test_shape_contours_remembers_still_blobs_and_refines_changed_ones() -> None
     assert np.abs(again[0] - seen[0]).max() > 0.05  # it moved
     for a, b in zip(again, shape_contours(near), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+SQUARE = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]])
+
+
+def polyline_distance(points: F, curve: F, step: float = 1e-4) -> F:
+    """Reference: the distance of each point to the closed polyline sampled every ``step``."""
+    closed = np.vstack([curve, curve[:1]])
+    dense = np.vstack(
+        [
+            a + (b - a) * np.linspace(0.0, 1.0, int(np.linalg.norm(b - a) / step) + 2)[:, None]
+            for a, b in itertools.pairwise(closed)
+        ]
+    )
+    return np.array([np.linalg.norm(dense - p, axis=1).min() for p in points])
+
+
+@pytest.mark.parametrize(
+    ("count", "expected"),
+    [
+        (8, [[0, 0], [0, 0.5], [0, 1], [0.5, 1], [1, 1], [1, 0.5], [1, 0], [0.5, 0]]),
+        (5, [[0, 0], [0, 0.8], [0.6, 1], [1, 0.6], [0.8, 0]]),
+    ],
+)
+def test_resample_spaces_points_evenly_round_the_closed_curve(
+    count: int, expected: list[list[float]]
+) -> None:
+    """Arc-length steps of perimeter / count from the first point, the closing side included,
+    the first point not repeated at the end."""
+    np.testing.assert_allclose(_resample(SQUARE, count), expected, atol=1e-12)
+
+
+def test_smoothed_resamples_at_1_px_and_keeps_straight_sides() -> None:
+    side = np.arange(100.0)
+    square = np.vstack(  # 100 px sides, sampled every px, a corner at each end
+        [
+            np.column_stack([side, 0 * side]),
+            np.column_stack([100 + 0 * side, side]),
+            np.column_stack([100 - side, 100 + 0 * side]),
+            np.column_stack([0 * side, 100 - side]),
+        ]
+    )
+    dense = _smoothed(square + [30.0, 40.0])
+    assert dense.shape == (400, 2)  # the perimeter, 400 px, at 1 px
+    steps = np.linalg.norm(np.diff(np.vstack([dense, dense[:1]]), axis=0), axis=1)
+    middle = (dense[:, 0] > 40) & (dense[:, 0] < 120)  # away from the corners
+    assert np.all(dense[middle & (dense[:, 1] < 70), 1] == pytest.approx(40.0, abs=1e-9))
+    assert np.all(steps[(steps > 0) & np.roll(middle, 1) & middle] == pytest.approx(1.0, abs=1e-9))
+
+
+def test_closest_gives_the_distance_foot_and_segment_on_the_curve() -> None:
+    rng = np.random.default_rng(3)
+    curve = np.array([[0.0, 0.0], [0.0, 2.0], [1.0, 3.0], [3.0, 3.0], [3.0, 0.0]])
+    points = rng.uniform(-1.5, 4.5, (60, 2))
+    d, foot, j = _closest(points, curve)
+    np.testing.assert_allclose(d, polyline_distance(points, curve), atol=2e-4)
+    np.testing.assert_allclose(np.linalg.norm(points - foot, axis=1), d, atol=1e-12)
+    a, b = curve[j], np.roll(curve, -1, axis=0)[j]  # the foot lies on segment j, from a to b
+    cross = (b - a)[:, 0] * (foot - a)[:, 1] - (b - a)[:, 1] * (foot - a)[:, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9)
+    along = ((foot - a) * (b - a)).sum(axis=1) / ((b - a) ** 2).sum(axis=1)
+    assert np.all((along >= -1e-12) & (along <= 1 + 1e-12))
+
+
+def test_refine_converges_to_the_exact_registration() -> None:
+    """Samples lying exactly on the taught canonical curve, seen through a homography, and a
+    start 2 % off it: the Gauss-Newton steps recover it (distance < 1e-9 in 4 steps)."""
+    taught = shape_signature(view(TAUGHT, np.random.default_rng(7), 0.0))
+    H = np.array([[300.0, 20.0, 100.0], [-15.0, 280.0, 90.0], [0.2, -0.1, 1.0]])
+    samples = cv2.perspectiveTransform(taught.curve.reshape(-1, 1, 2), H)[:, 0]
+    start = (np.eye(3) + 0.02 * np.random.default_rng(8).normal(size=(3, 3))) @ np.linalg.inv(H)
+    assert _refine(samples, start, taught, 0)[0] > 1e-3
+    distance, fitted = _refine(samples, start, taught, 4)
+    assert distance < 1e-9
+    assert fitted is not None
+    np.testing.assert_allclose(
+        fitted / fitted[2, 2], np.linalg.inv(H) / np.linalg.inv(H)[2, 2], rtol=1e-6, atol=1e-9
+    )
+
+
+def test_a_candidate_without_a_registration_is_at_infinity(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert _homography(np.zeros((6, 2)), np.eye(6, 2)) is None  # OpenCV finds none
+    taught = shape_signature(view(TAUGHT, np.random.default_rng(0)))
+    candidate = view(TAUGHT, np.random.default_rng(1))
+    assert _refine(candidate, None, taught, 2) == (np.inf, None)
+    monkeypatch.setattr(recognition, "_homography", lambda src, dst: None)
+    assert signature_distance(candidate, taught) == np.inf
+    assert match_shape([candidate], taught) == (-1, 0.0)
+
+
+def test_a_shape_with_two_concavities_has_a_signature() -> None:
+    th = -np.linspace(0.0, 2 * np.pi, 2000, endpoint=False)
+    r = 80 * (1 + 0.4 * np.cos(2 * th) + 0.1 * np.cos(th + 0.4))  # two lobes, two concavities
+    outline = np.column_stack([160 + r * np.cos(th), 120 + r * np.sin(th)])
+    taught = shape_signature(outline)
+    assert taught.n_concavities == 2 and taught.points.shape == (4, 2)
+    np.testing.assert_allclose(taught.points, SQUARE, atol=1e-9)  # its frame's four points
+    turned = cv2.perspectiveTransform(
+        outline.reshape(-1, 1, 2),
+        np.array([[0.9, -0.3, 40.0], [0.3, 0.9, -20.0], [1e-4, 0.0, 1.0]]),
+    )[:, 0]
+    assert signature_distance(turned, taught) < 0.002
+
+
+def test_shape_contours_memo_reads_the_whole_height_of_a_tall_image() -> None:
+    """A portrait image (taller than wide), the plate low in it: brightening the light side of
+    its edge below the image's width is a change the memo sees."""
+    image = np.full((320, 200), 230, np.uint8)
+    cv2.fillPoly(image, [(three_concavity_shape().outline * 300 + [100, 260]).astype(np.int32)], 30)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    (first,) = shape_contours(image, memo)
+    assert first[:, 1].min() > 200  # the plate lies below y = 200, the width
+    near = image.copy()
+    ramp = (near >= 150) & (near < 229)
+    ramp[:240] = False  # only rows below y = 240
+    near[ramp] += 12
+    level = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0]
+    assert cv2.threshold(near, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)[0] == level
+    (again,) = shape_contours(near, memo)
+    (fresh,) = shape_contours(near)
+    assert np.abs(fresh - first).max() > 0.05  # the edge moved
+    np.testing.assert_array_equal(again, fresh)
+
+
+def test_shape_contours_memo_is_bounded() -> None:
+    """20 blobs in view: the memo holds _MEMO_SIZE (16) of them, dropping one for each new
+    one, and the results stay those refined afresh."""
+    image = np.full((240, 320), 230, np.uint8)
+    for i in range(20):
+        x, y = 15 + 60 * (i % 5), 15 + 55 * (i // 5)
+        image[y : y + 8 + i, x : x + 12] = 30  # 20 sizes
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    fresh = shape_contours(image)
+    assert len(fresh) == 20
+    for _ in range(2):
+        seen = shape_contours(image, memo)
+        assert len(memo) == _MEMO_SIZE
+        for a, b in zip(seen, fresh, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("side", ["left", "top"])
+def test_shape_contours_memo_sees_the_image_border(side: str) -> None:
+    """A plate 2 px from the left (top) border: the first column (row) is read for its edge,
+    so a change there is a change the memo sees."""
+    image = np.full((240, 320), 230, np.uint8)
+    outline = three_concavity_shape().outline * 300
+    offset = (
+        [2, 120] - outline.min(axis=0) * [1, 0]
+        if side == "left"
+        else [160, 2] - outline.min(axis=0) * [0, 1]
+    )
+    cv2.fillPoly(image, [(outline + offset).astype(np.int32)], 30)
+    image = cv2.GaussianBlur(image, (5, 5), 0.8)
+    memo: dict[bytes, NDArray[np.float64] | None] = {}
+    (first,) = shape_contours(image, memo)
+    near = image.copy()
+    edge = near[:, 0] if side == "left" else near[0, :]
+    edge[(edge >= 150) & (edge < 229)] += 12  # the light side of the edge, in the border line
+    (fresh,) = shape_contours(near)
+    assert np.abs(fresh - first).max() > 0.01  # the edge moved
+    (again,) = shape_contours(near, memo)
+    np.testing.assert_array_equal(again, fresh)
