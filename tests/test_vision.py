@@ -796,3 +796,15 @@ def test_correspondence_refuses_missing_values_and_points_at_infinity() -> None:
         canonical_points(p, 0)
     with pytest.raises(ValueError, match="infinity"):
         canonical_mismatch(p, good)
+
+
+def test_a_two_level_image_without_anti_aliasing_gives_its_contour() -> None:
+    """Otsu's level of a two-level image is the dark value itself: the shape's pixels are at
+    the level, and dark, so its edge is kept (it used to give no contour at all)."""
+    img = np.full((120, 160), 230, np.uint8)
+    cv2.circle(img, (80, 60), 30, 30, -1)
+    contour = shape_contour(img)
+    assert contour is not None and len(contour) > 100
+    radius = np.hypot(contour[:, 0] - 80, contour[:, 1] - 60)
+    assert np.abs(radius - 30.5).max() < 1.0  # the disc's edge, half a pixel out
+    assert shape_features(img).size == 0  # a disc has no concavity

@@ -283,9 +283,10 @@ def subpixel_contour(
     +-3 px; the point moves to the edge that the profile's dark fraction, integrated over
     +-1.5 px about its nearest crossing of the mid level between its dark and light sides,
     puts it at. Points with a negligible gradient or no crossing are kept.
-    With `dark_below`, points whose dark side (1.5 px from the edge against the gradient) is not
-    darker than that level are dropped, so fewer than N points may return: they are edges
-    between two light regions, not the dark shape's.
+    With `dark_below`, points whose dark side (1.5 px from the edge against the gradient) is
+    lighter than that level are dropped, so fewer than N points may return: they are edges
+    between two light regions, not the dark shape's (a pixel at the level is dark, as for
+    Otsu's threshold, whose level is the dark value itself in a two-level image).
     ValueError for a wrong image dtype/shape or points outside the image.
     """
     g = _as_gray(gray)
@@ -341,7 +342,7 @@ def subpixel_contour(
         sx = (fx + nx * back).astype(np.float32)[None]
         sy = (fy + ny * back).astype(np.float32)[None]
         inner = cv2.remap(roi, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
-        out = out[inner < dark_below]
+        out = out[inner <= dark_below]
     return out
 
 
