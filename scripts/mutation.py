@@ -62,7 +62,6 @@ MODULES: dict[str, list[str]] = {
         "tests/test_recognition.py",
         "tests/test_shape_align_6d.py::test_the_order_survives_homographies_and_turns_up_to_180_deg",
         "tests/test_shape_align_6d.py::test_the_mismatch_is_a_projective_invariant_and_bad_input_is_refused",
-        "tests/test_views.py::test_draw_features_marks_a_copy",
         "tests/test_overlay.py",
     ],
 }

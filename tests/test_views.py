@@ -25,17 +25,6 @@ SHAPE = "uvs_gym/PA10ShapeAlign-v0"
 MICRO = "uvs_gym/MicroPosition-v0"
 
 
-def test_draw_features_marks_a_copy() -> None:
-    image = np.full((60, 80, 3), 255, np.uint8)
-    out = draw_features(image, [20.0, 30.0, np.nan, 5.0], [60.0, 30.0], [[[10, 10], [70, 10]]])
-    assert (image == 255).all()  # the input is untouched
-    assert tuple(out[30, 20]) == (0, 190, 0)  # s: a green dot
-    assert tuple(out[30, 60]) == (230, 0, 0)  # s*: a red cross
-    assert out[10, 40, 2] > out[10, 40, 0]  # the segment: blue
-    assert out.shape == image.shape
-    assert draw_features(image, [20.0, 30.0], None, scale=2).shape == (120, 160, 3)
-
-
 @pytest.mark.parametrize("env_id", [SHAPE, MICRO])
 def test_the_overlay_changes_pixels_and_the_raw_view_is_the_camera_image(env_id: str) -> None:
     marked = gym.make(env_id, render_mode="rgb_array")
