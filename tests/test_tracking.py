@@ -454,3 +454,15 @@ def test_the_sub_pixel_vertex_is_clipped_and_absent_without_a_maximum(
     scores have no maximum (which float32 ties at a flat correlation peak can give)."""
     got = _vertex(*abc)
     assert isinstance(got, float) and got == pytest.approx(vertex, abs=1e-12)
+
+
+def test_the_tracker_keeps_its_own_copy_of_the_centre_and_checks_the_guess() -> None:
+    image = render(pattern(), (320, 240), np.array([160.0, 120.0]))
+    centre = np.array([160.0, 120.0])
+    tracker = WindowTracker()
+    tracker.init(image, centre)
+    centre[:] = [10.0, 10.0]  # the caller reuses its array
+    np.testing.assert_array_equal(tracker.center, [160.0, 120.0])
+    for guess in ([np.nan, 120.0], [160.0], [[160.0, 120.0]]):
+        with pytest.raises(ValueError, match=r"^guess must be a finite"):
+            tracker.rescale(image, guess, 2.0)

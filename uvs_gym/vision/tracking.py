@@ -84,7 +84,7 @@ class WindowTracker:
         """Store the template centred on the sub-pixel point ``center`` (x, y) of ``image``."""
         _check_image(image)
         gray = _gray(image)
-        c = np.asarray(center, dtype=np.float64)
+        c = np.array(center, dtype=np.float64)  # a copy: the caller's array may change
         if c.shape != (2,) or not np.isfinite(c).all():
             raise ValueError(f"center must be a finite (x, y) pair, got {center!r}")
         if not self._fits(c, gray.shape):
@@ -119,6 +119,8 @@ class WindowTracker:
         area = cv2.INTER_AREA if ratio < 1 else cv2.INTER_LINEAR
         scaled = cv2.resize(self._template, (size, size), interpolation=area)
         guess_c = np.asarray(guess, dtype=np.float64)
+        if guess_c.shape != (2,) or not np.isfinite(guess_c).all():
+            raise ValueError(f"guess must be a finite (x, y) pair, got {guess!r}")
         # Zooming in, keep the centre of the scaled template: at most two windows wide, and
         # small enough to fit the image around the guess (the point may be near a border).
         h, w = image.shape[:2]
