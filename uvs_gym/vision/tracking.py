@@ -28,6 +28,15 @@ def _check_image(image: np.ndarray) -> None:
         raise ValueError(f"image must be gray (H, W) or RGB (H, W, 3), got shape {image.shape}")
 
 
+def _point(name: str, value: ArrayLike) -> FloatArray:
+    """``value`` as a new float64 (x, y) array; ValueError naming ``name`` unless it is a
+    finite pair."""
+    p = np.array(value, dtype=np.float64)
+    if p.shape != (2,) or not np.isfinite(p).all():
+        raise ValueError(f"{name} must be a finite (x, y) pair, got {value!r}")
+    return p
+
+
 def _gray(image: np.ndarray) -> np.ndarray:
     """Gray (H, W) uint8 version of a validated gray or RGB image."""
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
@@ -84,9 +93,7 @@ class WindowTracker:
         """Store the template centred on the sub-pixel point ``center`` (x, y) of ``image``."""
         _check_image(image)
         gray = _gray(image)
-        c = np.array(center, dtype=np.float64)  # a copy: the caller's array may change
-        if c.shape != (2,) or not np.isfinite(c).all():
-            raise ValueError(f"center must be a finite (x, y) pair, got {center!r}")
+        c = _point("center", center)  # a copy: the caller's array may change
         if not self._fits(c, gray.shape):
             raise ValueError(
                 f"a {self.window}x{self.window} window at {tuple(c)} does not fit in the "
@@ -118,9 +125,7 @@ class WindowTracker:
         size = max(3, round(self.window * ratio))
         area = cv2.INTER_AREA if ratio < 1 else cv2.INTER_LINEAR
         scaled = cv2.resize(self._template, (size, size), interpolation=area)
-        guess_c = np.asarray(guess, dtype=np.float64)
-        if guess_c.shape != (2,) or not np.isfinite(guess_c).all():
-            raise ValueError(f"guess must be a finite (x, y) pair, got {guess!r}")
+        guess_c = _point("guess", guess)
         # Zooming in, keep the centre of the scaled template: at most two windows wide, and
         # small enough to fit the image around the guess (the point may be near a border).
         h, w = image.shape[:2]
