@@ -10,7 +10,7 @@ per module and writes ``build/mutation/report.json``; the survivors, with their 
     python scripts/mutation.py                      # every module (about an hour on 2 cores)
     python scripts/mutation.py agents/ibvs.py       # one module
     python scripts/mutation.py --report             # the scores of the last run, no re-run
-    python scripts/mutation.py --survivors          # only the survivors, on the tests as now
+    python scripts/mutation.py --survivors          # only the survivors, on today's code and tests
     python scripts/mutation.py --jobs 2 uvs_gym/vision/   # two mutants at a time
 
 Not part of CI (``make mutation``). See docs/testing.md for the last run's figures and the
@@ -121,20 +121,32 @@ def run_module(module: str, survivors: bool = False, jobs: int = 1) -> float:
     names: list[str] = []
     if survivors:
         names = [n for n, s in _statuses(module).items() if s not in KILLED]
+        # the tests and the module as they are now: mutmut mutates a changed file again, and
+        # forgets the results of the functions that changed (their mutants: "not checked")
         _copy_repo(workdir, "tests")
+        _copy_repo(workdir, module)
         (workdir / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)  # tests changed
         if not names:
             return 0.0
     else:
         _copy_repo(workdir)
     _write_config(workdir, module)
+    start = time.monotonic()
+    _mutmut(module, workdir, names, jobs)
+    if survivors:  # the mutants of the functions changed since the last run
+        fresh = [n for n, s in _statuses(module).items() if s == "not checked"]
+        if fresh:
+            _mutmut(module, workdir, fresh, jobs)
+    return time.monotonic() - start
+
+
+def _mutmut(module: str, workdir: Path, names: list[str], jobs: int) -> None:
+    """``mutmut run`` in ``workdir`` on ``names`` (all mutants if empty)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.setdefault("MUJOCO_GL", "egl")
     mutmut = Path(sys.executable).parent / "mutmut"
-    start = time.monotonic()
     print(f"== {module}: mutmut in {workdir} ({len(names) or 'all'} mutants)", flush=True)
     subprocess.run([str(mutmut), "run", "--max-children", str(jobs), *names], cwd=workdir, env=env)
-    return time.monotonic() - start
 
 
 def _statuses(module: str) -> dict[str, str]:
