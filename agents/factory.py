@@ -196,6 +196,13 @@ _PA10 = {
 # the error's non-affine part stays above 1.5 px and half the error, and IBVS takes 0.6/s so
 # that the sweep and the convergence after it fit in the 20 s (tuning seeds 0-79, model mode,
 # below 1 px: RLS 47 -> 58 of 80, IBVS 66 -> 79 of 80).
+# Tried for the model-free laws and not kept: a stall trigger (the error's mean over 1 s no
+# lower than 0.9 of the second before, the non-affine part of the mean error above 0.6 px)
+# with a probed escape (each tilt probed by 0.2 rad and held 40 frames, its non-affine
+# response averaged, then the Newton step that cancels the non-affine error). The probed
+# response matched the true one (cosine 0.95-0.99; the RLS estimate's singular values were
+# 1.6-27x the true ones, on 4 seeds),
+# but below 1 px: RLS 32 against 30 of seeds 40-79, Broyden 7 against 9 of seeds 60-79.
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
