@@ -201,8 +201,8 @@ _PA10 = {
 # with a probed escape (each tilt probed by 0.2 rad and held 40 frames, its non-affine
 # response averaged, then the Newton step that cancels the non-affine error). The probed
 # response matched the true one (cosine 0.95-0.99; the RLS estimate's singular values were
-# 1.6-27x the true ones, on 4 seeds),
-# but below 1 px: RLS 32 against 30 of seeds 40-79, Broyden 7 against 9 of seeds 60-79.
+# 1.6-27x the true ones, on 4 seeds), but below 1 px: RLS 32 against 30 of seeds 40-79,
+# Broyden 7 against 9 of seeds 60-79 (model mode).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
