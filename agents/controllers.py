@@ -97,10 +97,16 @@ def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
 
 
 def _check_weight(name: str, w: ArrayLike, allow_zero: bool = False) -> ArrayLike:
-    a = np.asarray(w, dtype=np.float64)
-    if a.ndim > 2 or not np.all(np.isfinite(a)):
+    """``w`` as given if it is a real, finite scalar, vector (a diagonal) or matrix whose
+    scalar or diagonal entries are > 0 (>= 0 with ``allow_zero``); a full matrix is taken as
+    given. ValueError naming ``name`` otherwise (a string or a bool is not a weight)."""
+    try:
+        a = np.asarray(w)
+    except ValueError:  # a ragged nesting
+        a = np.asarray(None)
+    if a.dtype.kind not in "iuf" or a.ndim > 2 or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite scalar, vector or matrix, got {w!r}")
-    if a.ndim == 0 and (a < 0 or (a == 0 and not allow_zero)):
+    if a.ndim < 2 and (np.any(a < 0) or (np.any(a == 0) and not allow_zero)):
         raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {w!r}")
     return w
 

@@ -132,7 +132,11 @@ def test_a_given_p0_starts_every_episode_and_is_checked_at_once() -> None:
     ],
 )
 @pytest.mark.parametrize(
-    "bad", [None, np.nan, np.inf, [1.0, np.nan], [[1.0, 0.0], [0.0, np.inf]], np.ones((2, 2, 2))]
+    "bad",
+    [
+        *(None, np.nan, np.inf, [1.0, np.nan], [[1.0, 0.0], [0.0, np.inf]], np.ones((2, 2, 2))),
+        *("0.5", ["0.5", "0.3"], True, [True, True], [[1.0, 0.0], [0.0]]),  # not real numbers
+    ],
 )
 def test_weights_are_finite_scalars_vectors_or_matrices(make: Any, message: str, bad: Any) -> None:
     with pytest.raises(ValueError, match=rf"^{message} must be a finite scalar, vector or matrix"):
@@ -148,7 +152,15 @@ def test_scalar_weights_are_positive_and_l_may_be_zero() -> None:
     for w in (-1e-9, -1.0):
         with pytest.raises(ValueError, match=r"^l must be >= 0, got "):
             OptimalAgent(RLSEstimator(), l=w, J0=J0)
-    for w in (1e-9, 0.5, 1.0, 3.0):
+    for w in ([0.5, 0.0], [0.5, -1.0]):  # a vector is a diagonal: each entry, the same
+        with pytest.raises(ValueError, match=r"^kp must be > 0, got "):
+            _agent(kp=w)
+        with pytest.raises(ValueError, match=r"^q must be > 0, got "):
+            OptimalAgent(RLSEstimator(), q=w, J0=J0)
+    with pytest.raises(ValueError, match=r"^l must be >= 0, got "):
+        OptimalAgent(RLSEstimator(), l=[0.5, -1e-9], J0=J0)
+    assert OptimalAgent(RLSEstimator(), l=[0.0, 0.5], J0=J0).l == [0.0, 0.5]
+    for w in (1e-9, 0.5, 1.0, 3.0, 2):
         assert _agent(kp=w).kp == w
         assert OptimalAgent(RLSEstimator(), q=w, l=w, J0=J0).q == w
     assert OptimalAgent(RLSEstimator(), l=0.0, J0=J0).l == 0.0
