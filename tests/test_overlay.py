@@ -50,7 +50,7 @@ def test_bad_image_or_scale_is_refused() -> None:
     ):
         with pytest.raises(ValueError, match="image"):
             draw_features(image, None, None)
-    for scale in (0, -1, 2.0):
+    for scale in (0, -1, 2.0, True, "2"):
         with pytest.raises(ValueError, match="scale"):
             draw_features(black(60), None, None, scale=scale)  # type: ignore[arg-type]
 

@@ -38,7 +38,7 @@ def draw_features(
     when ``numbered``) and ``segments`` (K, 2, 2) as lines; the input is never changed."""
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
-    if not isinstance(scale, int) or scale < 1:
+    if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
         raise ValueError(f"scale={scale!r} must be a positive integer")
     if scale == 1:
         out = image.copy()
