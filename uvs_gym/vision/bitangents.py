@@ -331,7 +331,7 @@ def subpixel_contour(
     # about that crossing, puts it (an integral over several samples: steadier than the
     # crossing between two of them, whose 4x-MSAA pixel values are quantised to quarters).
     dark = np.minimum(np.maximum((hi - prof) / np.maximum(hi - lo, 1e-6), 0.0), 1.0)
-    win = (np.abs(t - np.where(ok, cross, 0.0)) <= _EDGE_HALF_WIDTH + 1e-6).astype(np.float32)
+    win = np.abs(t - np.where(ok, cross, 0.0)) <= _EDGE_HALF_WIDTH + 1e-6  # dark * win: float32
     first, last = np.argmax(win, axis=0), len(t) - 1 - np.argmax(win[::-1], axis=0)
     area = (dark * win).sum(axis=0) - 0.5 * (dark[first, cols] + dark[last, cols])
     shift = t[first, 0] + area * _PROFILE_STEP

@@ -19,7 +19,8 @@ def canonical_homography(points4: ArrayLike, tol: float = 1e-9) -> FloatArray:
     (0, 0), (0, 1), (1, 1), (1, 0) in that order (eq. 4.8, 4.11: solve D R = S).
 
     Raises ValueError for a wrong shape, non-finite points or three (nearly) collinear points
-    (triangle area below `tol` times the squared point spread).
+    (|(b - a) x (c - a)|, twice their triangle's area, at most `tol` times the largest squared
+    distance of a point from the four's centroid).
     """
     p = np.asarray(points4, dtype=np.float64)
     if p.shape != (4, 2):
