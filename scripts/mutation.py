@@ -63,6 +63,9 @@ MODULES: dict[str, list[str]] = {
         "tests/test_shape_align_6d.py::test_the_order_survives_homographies_and_turns_up_to_180_deg",
         "tests/test_shape_align_6d.py::test_the_mismatch_is_a_projective_invariant_and_bad_input_is_refused",
         "tests/test_overlay.py",
+        "tests/test_vision_contour.py",
+        "tests/test_vision_invariants_extra.py",
+        "tests/test_vision_refine.py",
     ],
 }
 KILLED = {"killed", "caught by type check"}
