@@ -123,23 +123,31 @@ def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
     the contour has another number of concavities (thesis 4.3.2).
 
     The contour is registered on the taught canonical frame by the least-squares homography of
-    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for each of the k cyclic
-    relabellings of its concavities (the deepest concavity of one view need not be that of
-    another), each re-registered on its closest points of the curve SHIFT_ITERS times, the
-    best REFINE_ITERS more; the distance is then the symmetric mean point-to-curve distance.
+    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for the cyclic relabelling of
+    its concavities whose tangent points that homography maps closest to the taught ones (the
+    deepest concavity of one view need not be that of another; the right relabelling of the
+    taught shape fits its projective invariants at least 7 times better than the next, measured
+    on rendered views), re-registered on its closest points of the curve SHIFT_ITERS times,
+    then REFINE_ITERS more; the distance is then the symmetric mean point-to-curve distance.
     """
     c = _as_contour(contour)
     segments = bitangents(c)
     k = len(segments)
     if k != taught.n_concavities:
         return float("inf")
-    samples = _resample(_smoothed(c), SAMPLES)
     fits = []
     for shift in range(k):
         P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
-        fits.append(_refine(samples, _homography(P, taught.points), taught, SHIFT_ITERS))
-    best = min(fits, key=lambda fit: fit[0])
-    return min(best[0], _refine(samples, best[1], taught, REFINE_ITERS)[0])
+        H = _homography(P, taught.points)
+        if H is not None:
+            misfit = float(np.linalg.norm(_transform(P, H) - taught.points, axis=1).sum())
+            fits.append((misfit, shift, H))
+    if not fits:
+        return float("inf")
+    H = min(fits, key=lambda fit: fit[0])[2]
+    samples = _resample(_smoothed(c), SAMPLES)
+    first = _refine(samples, H, taught, SHIFT_ITERS)
+    return min(first[0], _refine(samples, first[1], taught, REFINE_ITERS)[0])
 
 
 def _refine(
