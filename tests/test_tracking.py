@@ -136,8 +136,9 @@ def test_bad_inputs_raise() -> None:
     for center in ((10.0, 120.0), (160.0, 225.0), (295.0, 120.0)):
         with pytest.raises(ValueError, match="does not fit"):
             trk.init(img, center)
-    with pytest.raises(ValueError, match="center"):
-        trk.init(img, (np.nan, 120.0))
+    for center in ((np.nan, 120.0), (160.0,), ((160.0, 120.0),)):
+        with pytest.raises(ValueError, match=r"^center must be a finite \(x, y\) pair"):
+            trk.init(img, center)
     trk.init(img, (24.5, 24.5))  # touches the top-left corner: fits
     with pytest.raises(ValueError, match="image"):
         trk.update(np.zeros((240, 320), np.int16))
