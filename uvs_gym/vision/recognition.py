@@ -123,12 +123,13 @@ def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
     the contour has another number of concavities (thesis 4.3.2).
 
     The contour is registered on the taught canonical frame by the least-squares homography of
-    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for the cyclic relabelling of
-    its concavities whose tangent points that homography maps closest to the taught ones (the
-    deepest concavity of one view need not be that of another; the right relabelling of the
-    taught shape fits its projective invariants at least 7 times better than the next, measured
-    on rendered views), re-registered on its closest points of the curve SHIFT_ITERS times,
-    then REFINE_ITERS more; the distance is then the symmetric mean point-to-curve distance.
+    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for the cyclic relabelling of its
+    concavities that this homography fits best (the root of the summed squared distances of
+    the mapped points to the taught ones, the fit's own criterion): the deepest concavity of
+    one view need not be that of another, and the right relabelling of the taught shape fits
+    at least 7 times better than the next (measured on rendered views). It is then
+    re-registered on its closest points of the curve SHIFT_ITERS times, then REFINE_ITERS
+    more; the distance is the symmetric mean point-to-curve distance.
     """
     c = _as_contour(contour)
     segments = bitangents(c)
@@ -140,7 +141,7 @@ def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
         P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
         H = _homography(P, taught.points)
         if H is not None:
-            misfit = float(np.linalg.norm(_transform(P, H) - taught.points, axis=1).sum())
+            misfit = float(np.linalg.norm(_transform(P, H) - taught.points))
             fits.append((misfit, shift, H))
     if not fits:
         return float("inf")
