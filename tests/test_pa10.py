@@ -131,3 +131,15 @@ def test_encoders_and_commands_address_the_actuated_joints(actuated: tuple[int, 
     )
     others = np.setdiff1d(np.arange(7), actuated)
     assert not np.isin(data.ctrl[robot.act_ids[others]], 0.5 + np.arange(len(actuated))).any()
+
+
+def test_a_thinned_outline_is_found_among_its_points_by_copy_or_else_by_nearest() -> None:
+    from uvs_gym.sim.shapes import _indices_of
+
+    points = three_concavity_shape().outline
+    picked = np.array([40, 7, 900, 7, 1500])  # unordered, one twice
+    copies = points[picked].astype(np.float32)
+    np.testing.assert_array_equal(_indices_of(points, copies), np.sort(picked))
+    nudged = copies + np.float32(3e-6)  # no longer copies: the nearest rows
+    nearest = np.linalg.norm(points[None] - nudged[:, None], axis=2).argmin(axis=1)
+    np.testing.assert_array_equal(_indices_of(points, nudged), np.sort(nearest))

@@ -66,9 +66,19 @@ def polar_vertices(spec: list[tuple[float, float, float]]) -> tuple[FloatArray, 
 
 
 def _indices_of(points: FloatArray, subset: NDArray[Any]) -> NDArray[np.intp]:
-    """Indices, in order, of the rows of ``points`` that ``subset`` (float32 copies) holds."""
-    nearest = np.linalg.norm(points[None] - subset[:, None], axis=2).argmin(axis=1)
-    return np.sort(nearest)
+    """Indices, in order, of the rows of ``points`` that ``subset`` (float32 copies) holds:
+    each row's own index when it is an exact copy (the first of equal rows), else the nearest
+    row's. A lookup, not an (M, N) distance table: a PA10 env builds its plates' meshes at
+    every construction."""
+    first: dict[bytes, int] = {}
+    for i, row in enumerate(points.astype(np.float32)):
+        first.setdefault(row.tobytes(), i)
+    rows = np.asarray(subset, dtype=np.float32)
+    found = [first.get(row.tobytes(), -1) for row in rows]
+    for k, i in enumerate(found):
+        if i < 0:  # not a copy of a row
+            found[k] = int(np.linalg.norm(points - rows[k], axis=1).argmin())
+    return np.sort(np.array(found, dtype=np.intp))
 
 
 @dataclass(frozen=True)
