@@ -74,11 +74,10 @@ def _indices_of(points: FloatArray, subset: NDArray[Any]) -> NDArray[np.intp]:
     for i, row in enumerate(points.astype(np.float32)):
         first.setdefault(row.tobytes(), i)
     rows = np.asarray(subset, dtype=np.float32)
-    found = [first.get(row.tobytes(), -1) for row in rows]
-    for k, i in enumerate(found):
-        if i < 0:  # not a copy of a row
-            found[k] = int(np.linalg.norm(points - rows[k], axis=1).argmin())
-    return np.sort(np.array(found, dtype=np.intp))
+    found = np.array([first.get(row.tobytes(), -1) for row in rows], dtype=np.intp)
+    other = found < 0  # not copies of a row: the nearest rows
+    found[other] = np.linalg.norm(points[None] - rows[other][:, None], axis=2).argmin(axis=1)
+    return np.sort(found)
 
 
 @dataclass(frozen=True)
