@@ -282,8 +282,13 @@ class _SubEnvView:
         self.action_space = venv.single_action_space
         self.observation_space = venv.single_observation_space
         self.spec = venv.spec
-        self.calibration = venv.get_attr("calibration")[0]  # IBVS: the first sub-env's
         self.unwrapped = self
+        self._venv = venv
+
+    @property
+    def calibration(self) -> Any:
+        """IBVS's: the first sub-env's current one."""
+        return self._venv.get_attr("calibration")[0]
 
 
 AgentFactory = Callable[..., Agent]  # factory(env, **params) -> Agent
@@ -438,9 +443,11 @@ def make(name: str, env: Any, **params: Any) -> Agent:
     chosen.update(params)
     est_kwargs, ctrl_kwargs = recipe.split(chosen)
     if recipe.controller is IBVSAgent:
-        calibration = getattr(getattr(env, "unwrapped", env), "calibration", None)
-        if calibration is None:
+        unwrapped = getattr(env, "unwrapped", env)
+        if getattr(unwrapped, "calibration", None) is None:
             raise ValueError("ibvs needs the env's calibration (env.unwrapped.calibration)")
+        # read again at each reset: calibration_error draws each episode's
+        calibration = functools.partial(getattr, unwrapped, "calibration")
         return IBVSAgent(calibration, action_space=space, dt=profile.camera_period_s, **ctrl_kwargs)
     assert recipe.estimator is not None and issubclass(recipe.controller, ModelFreeAgent)
     estimator = recipe.estimator(**est_kwargs)

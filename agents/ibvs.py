@@ -1,12 +1,13 @@
 """Calibrated image-based visual servoing (thesis 3.1, eq. 3.14-3.26).
 
 The only model-based agent: besides observations it reads the env's ``uvs_gym.Calibration``
-(so ``calibration_error`` degrades it, as a coarse calibration does on a real set-up).
+at each reset (so ``calibration_error`` degrades it, as a coarse calibration does on a real
+set-up).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -58,6 +59,10 @@ class IBVSAgent(Agent):
     last smooth one by more than ``jump_px`` (a zoom change, ``agents.controllers``) is not
     fed forward.
 
+    ``calibration``: a ``Calibration``, or a function returning the current one, called at
+    each episode's reset (``agents.make`` passes the env's: ``calibration_error`` draws a new
+    one at every reset, and the agent must servo with that episode's).
+
     ``flip_px``: for a static target, sweep the tilt once to the other side when the error
     is mostly non-affine above this many px (the mirrored tilt of a plate, ``agents.flip``);
     None (default): never.
@@ -65,7 +70,7 @@ class IBVSAgent(Agent):
 
     def __init__(
         self,
-        calibration: Calibration,
+        calibration: Calibration | Callable[[], Calibration],
         gain: float | FloatArray = 0.3,
         interaction: str = "current",
         *,
@@ -81,8 +86,7 @@ class IBVSAgent(Agent):
             raise ValueError(f"feedforward must be True or False, got {feedforward!r}")
         if feedforward and (dt is None or not (np.isfinite(dt) and dt > 0)):
             raise ValueError(f"feedforward needs the camera period dt > 0, got dt={dt!r}")
-        if not isinstance(calibration, Calibration):
-            raise ValueError(f"calibration must be a uvs_gym.Calibration, got {calibration!r}")
+        self._source = calibration if callable(calibration) else None
         if interaction not in INTERACTIONS:
             raise ValueError(
                 f"interaction={interaction!r} is not valid; choose one of {INTERACTIONS}"
@@ -90,17 +94,27 @@ class IBVSAgent(Agent):
         g = np.asarray(gain, dtype=np.float64)
         if not np.all(np.isfinite(g)) or (g.ndim == 0 and g <= 0) or g.ndim > 2:
             raise ValueError(f"gain must be a finite scalar > 0 or an n x n matrix, got {gain!r}")
-        self.calibration = calibration
+        self._use(calibration() if callable(calibration) else calibration)
         self.gain = g
         self.interaction = interaction
         self.rcond = float(rcond)
         self.feedforward = bool(feedforward)
         self.dt = None if dt is None else float(dt)
         self.jump_px = jump_px
-        self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
         self.flip_px = check_flip_px(flip_px)
 
+    def _use(self, calibration: object) -> None:
+        if not isinstance(calibration, Calibration):
+            raise ValueError(
+                "calibration must be a uvs_gym.Calibration or a function returning one, "
+                f"got {calibration!r}"
+            )
+        self.calibration = calibration
+        self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
+
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        if self._source is not None:
+            self._use(self._source())
         flip = None if self.flip_px is None else TiltFlip(self.flip_px)
         return _Target(flip=flip)  # the target's last position and step, for the feed-forward
 

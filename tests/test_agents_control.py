@@ -348,6 +348,41 @@ def test_ibvs_actions_are_clipped_and_tiny_singular_values_cut() -> None:
         IBVSAgent(_stage_calibration(), feedforward=True, dt=np.inf)
 
 
+@pytest.mark.parametrize("vector", [False, True])
+def test_ibvs_from_make_servos_with_each_episodes_calibration(vector: bool) -> None:
+    """``calibration_error`` draws a calibration at each reset: the agent ``make`` built before
+    the first reset servos with the current episode's (the first sub-env's, for a vector
+    env), not the nominal one it saw when built; a source that returns no Calibration is
+    refused."""
+    kwargs = {"calibration_error": 0.1, "zoom": 1.0}
+    env: Any = (
+        gym.make_vec("uvs_gym/MicroPosition-v0", 2, vectorization_mode="sync", **kwargs)
+        if vector
+        else gym.make("uvs_gym/MicroPosition-v0", **kwargs)
+    )
+    agent = agents.make("ibvs", env)
+    scales = set()
+    for seed in range(4):
+        obs, info = env.reset(seed=seed)
+        current = env.get_attr("calibration")[0] if vector else env.unwrapped.calibration
+        if vector:
+            obs = {k: v[0] for k, v in obs.items()}
+        agent.reset(obs, info)
+        assert agent.calibration is current
+        after = agents.make("ibvs", env)  # built now, when the current one is the env's
+        after.reset(obs, info)
+        np.testing.assert_array_equal(agent.act(obs, info), after.act(obs, info))
+        scales.add(round(current.K[0, 0] / env_nominal(env, vector).K[0, 0], 6))
+    assert scales == {0.9, 1.1}
+    env.close()
+    with pytest.raises(ValueError, match="a function returning one"):
+        IBVSAgent(lambda: "K")  # type: ignore[arg-type, return-value]
+
+
+def env_nominal(env: Any, vector: bool) -> Calibration:
+    return (env.envs[0] if vector else env).unwrapped.task.calibration()
+
+
 def test_ibvs_feed_forward_skips_a_target_jump() -> None:
     """A target step far off the last smooth one (a zoom change, ``jump_px``) is not fed
     forward: on that frame IBVS acts as without feed-forward."""
