@@ -27,14 +27,49 @@ Job = tuple[int, Run, int]  # (run index, run, seed)
 
 
 def _env(run: Run) -> gym.Env[Any, Any]:
-    """The run's env, after its plan's packages (which may register its ID and its agent:
-    a Ray worker has not imported them)."""
-    for module in run.packages:
-        importlib.import_module(module)
     kwargs = dict(run.env_kwargs)
     if run.max_episode_steps is not None:
         kwargs["max_episode_steps"] = run.max_episode_steps
     return gym.make(run.env_id, **kwargs)
+
+
+def _reuse_key(run: Run) -> bytes | None:
+    """What a run's env is rebuilt from (its ID, arguments and step limit), under which a
+    process keeps it for its next episode; None for an ID from outside uvs_gym, whose
+    ``reset(seed=...)`` has not been checked to forget the episodes before it."""
+    if not run.env_id.startswith("uvs_gym/"):
+        return None
+    return pickle.dumps(
+        (run.env_id, sorted(run.env_kwargs.items()), run.max_episode_steps, run.packages)
+    )
+
+
+# This process's last env and its key: consecutive episodes of runs with the same env (the
+# agents of one row, and their seeds) reuse it instead of building it and its renderer again.
+# A uvs_gym env's reset(seed=...) forgets every episode before it (tests/test_reset_history.py),
+# so the episodes do not depend on which ran where before them.
+_kept: dict[bytes, gym.Env[Any, Any]] = {}
+
+
+def _reused_env(run: Run) -> gym.Env[Any, Any]:
+    """The run's env, after its plan's packages (which may register its ID and its agent:
+    a Ray worker has not imported them): the one kept, if it was built for the same env."""
+    for module in run.packages:
+        importlib.import_module(module)
+    key = _reuse_key(run)
+    if key is not None and key in _kept:
+        return _kept[key]
+    release_envs()
+    env = _env(run)
+    if key is not None:
+        _kept[key] = env
+    return env
+
+
+def release_envs() -> None:
+    """Close the env this process keeps for its next episode, if any."""
+    while _kept:
+        _kept.popitem()[1].close()
 
 
 def cannot_run(runs: list[Run]) -> list[str]:
@@ -43,34 +78,39 @@ def cannot_run(runs: list[Run]) -> list[str]:
     step of the right shape: ``agents.check_agent``), prefixed with the plan line of the run;
     empty when all can. Built here, before anything runs."""
     problems = []
-    for run in runs:
-        where = f"{run.origin}: " if run.origin else ""
-        try:
-            env = _env(run)
-        except Exception as exc:
-            problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
-            continue
-        try:
-            agent = make(run.builds, env, **run.agent_params)
-            if run.builds not in AGENT_NAMES:
-                check_agent(run.agent, agent, env)
-        except Exception as exc:
-            problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
-        finally:
-            env.close()
+    try:
+        for run in runs:
+            where = f"{run.origin}: " if run.origin else ""
+            try:
+                env = _reused_env(run)
+            except Exception as exc:
+                problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
+                continue
+            try:
+                agent = make(run.builds, env, **run.agent_params)
+                if run.builds not in AGENT_NAMES:
+                    check_agent(run.agent, agent, env)
+            except Exception as exc:
+                problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
+            finally:
+                if _reuse_key(run) is None:
+                    env.close()
+    finally:
+        release_envs()
     return problems
 
 
 def run_job(job: Job) -> tuple[int, Episode]:
-    """One episode of one run; a failure to build the env or agent is an episode failure."""
+    """One episode of one run; a failure to build the env or agent is an episode failure.
+    The env is kept for this process's next episode (``_kept``), unless the episode failed."""
     index, run, seed = job
     try:
-        env = _env(run)
+        env = _reused_env(run)
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     try:
         agent = make(run.builds, env, **run.agent_params)
-        return index, run_episode(
+        episode = run_episode(
             env,
             agent,
             seed,
@@ -78,9 +118,11 @@ def run_job(job: Job) -> tuple[int, Episode]:
             true_features="distractors" in run.env_kwargs,  # recognition among look-alikes
         )
     except Exception as exc:
-        return index, _failed(seed, f"{type(exc).__name__}: {exc}")
-    finally:
+        episode = _failed(seed, f"{type(exc).__name__}: {exc}")
+    if episode.failed or _reuse_key(run) is None:
+        _kept.clear()  # holds at most this env
         env.close()
+    return index, episode
 
 
 def _failed(seed: int, message: str) -> Episode:
@@ -138,7 +180,10 @@ def _registered_for_workers() -> dict[str, AgentFactory]:
 
 def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
-        yield from map(run_job, jobs)
+        try:
+            yield from map(run_job, jobs)
+        finally:
+            release_envs()
         return
     agents = _registered_for_workers()
     # Workers start from a fork server, never forked from this process: it has loaded the
