@@ -4,7 +4,8 @@
   ``mj_step(model, data, nstep=frame_skip)`` call on the same model (target <= 1.25);
   Gymnasium's Reacher-v5 measured the same way for reference;
 - pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
-  (vision target <= 1 ms at 320x240);
+  (vision target <= 1 ms at 320x240), and an episode's start in a new env against one in an
+  env that ran an episode before (the study reuses envs);
 - agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
   (``sb3`` where a model is shipped) on each env, replayed on the observations of a real
   closed-loop rollout of that agent.
@@ -109,6 +110,29 @@ def pixel_costs(env_id: str, n: int) -> dict[str, float]:
         "vision_ms": vision * 1e3,
         "pixel_step_ms": step * 1e3,
         "agreement_rms_px": pixel_agreement(env_id),
+        **episode_setup(env_id),
+    }
+
+
+def episode_setup(env_id: str, episodes: int = 5) -> dict[str, float]:
+    """Milliseconds to start a pixel-mode episode in a new env (``gym.make`` and the first
+    ``reset``: the renderer's context is made and its shaders compiled) and in an env that
+    ran one before (``reset`` alone, as the study's workers do), medians, and their ratio."""
+    gym.make(env_id, features="pixels").close()  # imports and module caches warm
+    new, reused = [], []
+    for seed in range(episodes):
+        t0 = time.perf_counter()
+        env = gym.make(env_id, features="pixels")
+        env.reset(seed=seed)
+        new.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        env.reset(seed=seed + episodes)
+        reused.append(time.perf_counter() - t0)
+        env.close()
+    return {
+        "new_env_episode_start_ms": float(np.median(new)) * 1e3,
+        "reused_env_episode_start_ms": float(np.median(reused)) * 1e3,
+        "new_over_reused": float(np.median(new) / np.median(reused)),
     }
 
 
@@ -279,6 +303,13 @@ def main() -> None:
         print(
             f"{'Reacher-v5 (reference)':32s} {ref['step_us']:9.1f} {ref['mj_step_us']:10.2f} "
             f"{ref['frame_skip']:5d} {ref['ratio']:6.3f}"
+        )
+    print(f"\n{'pixel episode start, ms':32s} {'new env':>9s} {'reused':>9s} {'ratio':>6s}")
+    for env_id, r in results["envs"].items():
+        p = r["pixels"]
+        print(
+            f"{env_id:32s} {p['new_env_episode_start_ms']:9.1f} "
+            f"{p['reused_env_episode_start_ms']:9.1f} {p['new_over_reused']:6.1f}"
         )
     print(f"\n{'act us (per call)':32s} " + " ".join(f"{n:>20s}" for n in agents.AGENT_NAMES))
     for env_id, r in results["envs"].items():
