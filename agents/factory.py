@@ -202,7 +202,10 @@ _PA10 = {
 # response averaged, then the Newton step that cancels the non-affine error). The probed
 # response matched the true one (cosine 0.95-0.99; the RLS estimate's singular values were
 # 1.6-27x the true ones, on 4 seeds), but below 1 px: RLS 32 against 30 of seeds 40-79,
-# Broyden 7 against 9 of seeds 60-79 (model mode).
+# Broyden 7 against 9 of seeds 60-79 (model mode). Nor an earlier sweep (``flip_px`` 1.0, a
+# non-affine share of 0.3 instead of 1.5 and 0.5): RLS 66 against 60 of seeds 40-119 and
+# Broyden 22 against 18 of 40-79, but on seeds 200-219 RLS 16 against 14, Broyden and IBVS
+# unchanged at 8 and 20 (model mode, below 1 px at the end of 20 s).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
