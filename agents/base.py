@@ -64,6 +64,7 @@ class Agent(ABC):
         self._n_actions: int | None = None if action_space is None else action_space.shape[0]
         self._n_features: int | None = None
         self._state: Any = None
+        self._env_index = 0
 
     # -- what a subclass defines -------------------------------------------------------------
     @abstractmethod
@@ -76,10 +77,18 @@ class Agent(ABC):
     ) -> FloatArray:
         """The raw action for ``obs`` (updates ``state`` in place); clipped by the caller."""
 
+    @property
+    def env_index(self) -> int:
+        """The env whose observation the agent is handling: its index in the batch ``predict``
+        drives, 0 in ``reset`` and ``act`` (for an agent that reads its env, as IBVS reads
+        each sub-env's calibration)."""
+        return self._env_index
+
     # -- step-by-step interface ------------------------------------------------------------
     def reset(self, obs: Mapping[str, ArrayLike], info: Mapping[str, Any] | None = None) -> None:
         """Start an episode at ``obs`` (the first observation ``env.reset`` returned)."""
         o = self.check_observation(obs)
+        self._env_index = 0
         self._state = self._new_state(o, info)
 
     def act(
@@ -87,6 +96,7 @@ class Agent(ABC):
     ) -> NDArray[Any]:
         """The action (inside the action bounds, finite) for the observation ``obs``."""
         o = self.check_observation(obs)
+        self._env_index = 0
         if self._state is None:
             self._state = self._new_state(o, info)
         return self._finish(self._act(self._state, o, info))
@@ -121,6 +131,7 @@ class Agent(ABC):
             states = [None] * n_env
         actions = []
         for i in range(n_env):
+            self._env_index = i
             one = {k: (v[i] if batched else v) for k, v in batch.items()}
             o = self.check_observation(one)
             if starts[i] and states[i] is not None and self.autoreset_mode == NEXT_STEP:

@@ -290,8 +290,12 @@ class _SubEnvView:
 
     @property
     def calibration(self) -> Any:
-        """IBVS's: the first sub-env's current one."""
-        return self._venv.get_attr("calibration")[0]
+        """The first sub-env's current calibration."""
+        return self.calibration_of(0)
+
+    def calibration_of(self, index: int) -> Any:
+        """Sub-env ``index``'s current calibration (IBVS reads it at each episode's start)."""
+        return self._venv.get_attr("calibration")[index]
 
 
 AgentFactory = Callable[..., Agent]  # factory(env, **params) -> Agent
@@ -449,8 +453,10 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         unwrapped = getattr(env, "unwrapped", env)
         if getattr(unwrapped, "calibration", None) is None:
             raise ValueError("ibvs needs the env's calibration (env.unwrapped.calibration)")
-        # read again at each reset: calibration_error draws each episode's
-        calibration = functools.partial(getattr, unwrapped, "calibration")
+        # read at each episode's start (calibration_error draws each episode's), per sub-env
+        calibration = getattr(unwrapped, "calibration_of", None) or (
+            lambda index: unwrapped.calibration
+        )
         return IBVSAgent(calibration, action_space=space, dt=profile.camera_period_s, **ctrl_kwargs)
     assert recipe.estimator is not None and issubclass(recipe.controller, ModelFreeAgent)
     estimator = recipe.estimator(**est_kwargs)

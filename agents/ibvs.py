@@ -59,9 +59,10 @@ class IBVSAgent(Agent):
     last smooth one by more than ``jump_px`` (a zoom change, ``agents.controllers``) is not
     fed forward.
 
-    ``calibration``: a ``Calibration``, or a function returning the current one, called at
-    each episode's reset (``agents.make`` passes the env's: ``calibration_error`` draws a new
-    one at every reset, and the agent must servo with that episode's).
+    ``calibration``: a ``Calibration``, or a function of the env's index (``env_index``: 0 for
+    a single env, the sub-env's in a batch ``predict`` drives) returning its current one,
+    called at each episode's start (``agents.make`` passes the env's: ``calibration_error``
+    draws a new one at every reset, and each episode is servoed with its own).
 
     ``flip_px``: for a static target, sweep the tilt once to the other side when the error
     is mostly non-affine above this many px (the mirrored tilt of a plate, ``agents.flip``);
@@ -70,7 +71,7 @@ class IBVSAgent(Agent):
 
     def __init__(
         self,
-        calibration: Calibration | Callable[[], Calibration],
+        calibration: Calibration | Callable[[int], Calibration],
         gain: float | FloatArray = 0.3,
         interaction: str = "current",
         *,
@@ -94,7 +95,7 @@ class IBVSAgent(Agent):
         g = np.asarray(gain, dtype=np.float64)
         if not np.all(np.isfinite(g)) or (g.ndim == 0 and g <= 0) or g.ndim > 2:
             raise ValueError(f"gain must be a finite scalar > 0 or an n x n matrix, got {gain!r}")
-        self._use(calibration() if callable(calibration) else calibration)
+        self._use(calibration(0) if callable(calibration) else calibration)
         self.gain = g
         self.interaction = interaction
         self.rcond = float(rcond)
@@ -104,6 +105,7 @@ class IBVSAgent(Agent):
         self.flip_px = check_flip_px(flip_px)
 
     def _use(self, calibration: object) -> None:
+        """Make ``calibration`` the one the next episode starts with (``self.calibration``)."""
         if not isinstance(calibration, Calibration):
             raise ValueError(
                 "calibration must be a uvs_gym.Calibration or a function returning one, "
@@ -114,14 +116,19 @@ class IBVSAgent(Agent):
 
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         if self._source is not None:
-            self._use(self._source())
+            self._use(self._source(self.env_index))
         flip = None if self.flip_px is None else TiltFlip(self.flip_px)
-        return _Target(flip=flip)  # the target's last position and step, for the feed-forward
+        # the episode's calibration, and the target's last position and step (feed-forward)
+        return _Target(flip=flip, calibration=self.calibration, T=self._T)
 
     def image_jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """J_I T (2N x 6) at joint angles ``q``: feature motion per robot-frame screw
-        (V, Omega) (eq. 3.19-3.24)."""
-        c = self.calibration
+        (V, Omega) (eq. 3.19-3.24), with ``self.calibration``."""
+        return self._image_jacobian(self.calibration, self._T, q, s, s_star)
+
+    def _image_jacobian(
+        self, c: Calibration, T: FloatArray, q: FloatArray, s: FloatArray, s_star: FloatArray
+    ) -> FloatArray:
         if c.pixel_size_m is not None:  # orthographic microscope
             block = np.zeros((2, 6))
             block[:, :3] = c.R[:2] / c.pixel_size_m
@@ -137,10 +144,11 @@ class IBVSAgent(Agent):
             L = J_I(s_star)
         else:
             L = 0.5 * (J_I(s) + J_I(s_star))
-        return L @ self._T  # J_I T (eq. 3.23)
+        return L @ T  # J_I T (eq. 3.23)
 
     def jacobian(self, q: FloatArray, s: FloatArray, s_star: FloatArray) -> FloatArray:
-        """The calibrated composite Jacobian ds/dq = J_I T J_R (m x n)."""
+        """The calibrated composite Jacobian ds/dq = J_I T J_R (m x n), with
+        ``self.calibration``."""
         return self.image_jacobian(q, s, s_star) @ self.calibration.jacobian(q)
 
     def _act(
@@ -149,7 +157,8 @@ class IBVSAgent(Agent):
         q, s, s_star = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
         if s.size % 2:
             raise ValueError("IBVS needs point features (x1, y1, x2, y2, ...)")
-        J = self.jacobian(q, s, s_star)
+        c = state.calibration  # this episode's
+        J = self._image_jacobian(c, state.T, q, s, s_star) @ c.jacobian(q)
         gain = self.gain * np.eye(J.shape[1]) if self.gain.ndim == 0 else self.gain
         J_pinv = np.linalg.pinv(J, rcond=self.rcond)
         u = -gain @ J_pinv @ (s - s_star)  # eq. 3.26
@@ -166,8 +175,11 @@ class IBVSAgent(Agent):
 
 @dataclass
 class _Target:
-    """The desired features of the last frame and their last smooth step."""
+    """An episode's calibration, the desired features of its last frame and their last
+    smooth step."""
 
+    calibration: Calibration
+    T: FloatArray  # its robot-to-camera screw transform (eq. 3.22)
     last: FloatArray | None = None
     prev_step: FloatArray | None = None
     flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``, agents.flip)

@@ -376,7 +376,34 @@ def test_ibvs_from_make_servos_with_each_episodes_calibration(vector: bool) -> N
     assert scales == {0.9, 1.1}
     env.close()
     with pytest.raises(ValueError, match="a function returning one"):
-        IBVSAgent(lambda: "K")  # type: ignore[arg-type, return-value]
+        IBVSAgent(lambda index: "K")  # type: ignore[arg-type, return-value]
+
+
+def test_ibvs_on_a_batch_servos_each_sub_env_with_its_own_calibration() -> None:
+    """``predict`` on a vector env: each sub-env's episode is servoed with that sub-env's
+    current calibration (``calibration_error`` draws one per sub-env and reset), as an agent
+    made for the sub-env alone would."""
+    n = 4
+    venv = gym.make_vec(
+        "uvs_gym/MicroPosition-v0", n, vectorization_mode="sync", calibration_error=0.1, zoom=1.0
+    )
+    batch = agents.make("ibvs", venv)
+    for seed in (0, 10):
+        obs, _ = venv.reset(seed=seed)
+        scales = {round(e.unwrapped.calibration.K[0, 0], 6) for e in venv.envs}
+        assert len(scales) == 2  # the sub-envs' calibrations differ
+        alone = [agents.make("ibvs", sub) for sub in venv.envs]
+        state, start = None, np.ones(n, bool)
+        for frame in range(3):  # the episodes' start, then frames of the episodes under way
+            actions, state = batch.predict(obs, state, episode_start=start)
+            for i, agent in enumerate(alone):
+                one = {k: v[i] for k, v in obs.items()}
+                if frame == 0:
+                    agent.reset(one)
+                np.testing.assert_array_equal(actions[i], agent.act(one), err_msg=f"env {i}")
+            obs, *_ = venv.step(actions)
+            start = np.zeros(n, bool)
+    venv.close()
 
 
 def env_nominal(env: Any, vector: bool) -> Calibration:
