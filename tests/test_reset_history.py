@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import uvs_gym
+from tests.test_rollouts import record
 
 gym.register_envs(uvs_gym)
 
@@ -26,27 +27,7 @@ KWARGS: dict[str, dict[str, Any]] = {
 }
 PIXEL_EXTRA = {"uvs_gym/PA10ShapeAlign-v0": {"distractors": 2}}
 STEPS = 12
-NUMBERS = ("error_px", "true_error_px", "error_m", "features_valid", "time_s", "action_clipped")
-
-
-def _rollout(env: gym.Env[Any, Any], seed: int) -> dict[str, np.ndarray]:
-    """Observations, rewards and info values of an episode under actions drawn from ``seed``."""
-    obs, info = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    high = env.action_space.high
-    rows: dict[str, list[Any]] = {k: [] for k in ("q", "s", "g", "r", *NUMBERS)}
-    reward = 0.0
-    for step in range(STEPS + 1):
-        rows["q"].append(obs["observation"])
-        rows["s"].append(obs["achieved_goal"])
-        rows["g"].append(obs["desired_goal"])
-        rows["r"].append(reward)
-        for k in NUMBERS:
-            rows[k].append(info[k])
-        if step < STEPS:
-            action = (0.3 * high * rng.uniform(-1, 1, high.shape)).astype(np.float32)
-            obs, reward, _, _, info = env.step(action)
-    return {k: np.array(v) for k, v in rows.items()}
+SPEED = 0.3  # the random actions, a fraction of the action bounds
 
 
 @pytest.mark.parametrize("features", ["model", "pixels"])
@@ -56,13 +37,13 @@ def test_an_episode_after_others_is_the_one_a_fresh_env_gives(env_id: str, featu
     if features == "pixels":
         kwargs.update(PIXEL_EXTRA.get(env_id, {}))
     fresh = gym.make(env_id, **kwargs)
-    expected = _rollout(fresh, 0)
+    expected = record(fresh, 0, STEPS, SPEED)
     fresh.close()
     used = gym.make(env_id, **kwargs)
-    before = _rollout(used, 3)
+    before = record(used, 3, STEPS, SPEED)
     assert not np.array_equal(before["q"], expected["q"])  # a different episode went before
     assert before["time_s"][-1] > BUMP[0]  # and passed the bump or zoom change
-    again = _rollout(used, 0)
+    again = record(used, 0, STEPS, SPEED)
     used.close()
     for key, values in expected.items():
         np.testing.assert_array_equal(again[key], values, err_msg=key)

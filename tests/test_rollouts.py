@@ -33,11 +33,12 @@ KWARGS = {
 }
 
 
-def rollout(env_id: str) -> dict[str, np.ndarray]:
-    """Observations, rewards and info values of a seeded episode under seeded actions."""
-    env = gym.make(env_id, terminate_on_success=False, **KWARGS[env_id])
-    obs, info = env.reset(seed=SEED)
-    rng = np.random.default_rng(SEED)
+def record(env: gym.Env, seed: int, steps: int, speed: float) -> dict[str, np.ndarray]:
+    """Observations, rewards and info values of an episode from ``reset(seed=seed)`` under
+    actions drawn from ``seed``, up to ``speed`` times the action bounds, for ``steps`` steps
+    or until it ends."""
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
     high = env.action_space.high
     rows: dict[str, list] = {k: [] for k in ("q", "s", "g", "r", *INFO)}
 
@@ -50,14 +51,21 @@ def rollout(env_id: str) -> dict[str, np.ndarray]:
             rows[k].append(i[k])
 
     keep(obs, info, 0.0)
-    for _ in range(STEPS):
-        action = (0.05 * high * rng.uniform(-1, 1, high.shape)).astype(np.float32)
+    for _ in range(steps):
+        action = (speed * high * rng.uniform(-1, 1, high.shape)).astype(np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         keep(obs, info, reward)
         if terminated or truncated:
             break
-    env.close()
     return {k: np.array(v) for k, v in rows.items()}
+
+
+def rollout(env_id: str) -> dict[str, np.ndarray]:
+    """The recorded rollout of ``env_id``: a seeded episode under seeded actions."""
+    env = gym.make(env_id, terminate_on_success=False, **KWARGS[env_id])
+    out = record(env, SEED, STEPS, 0.05)
+    env.close()
+    return out
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)

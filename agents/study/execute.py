@@ -51,19 +51,20 @@ def _reuse_key(run: Run) -> bytes | None:
 _kept: dict[bytes, gym.Env[Any, Any]] = {}
 
 
-def _reused_env(run: Run) -> gym.Env[Any, Any]:
+def _reused_env(run: Run) -> tuple[gym.Env[Any, Any], bool]:
     """The run's env, after its plan's packages (which may register its ID and its agent:
-    a Ray worker has not imported them): the one kept, if it was built for the same env."""
+    a Ray worker has not imported them): the one kept, if it was built for the same env;
+    and whether it is kept for the next episode."""
     for module in run.packages:
         importlib.import_module(module)
     key = _reuse_key(run)
     if key is not None and key in _kept:
-        return _kept[key]
+        return _kept[key], True
     release_envs()
     env = _env(run)
     if key is not None:
         _kept[key] = env
-    return env
+    return env, key is not None
 
 
 def release_envs() -> None:
@@ -82,7 +83,7 @@ def cannot_run(runs: list[Run]) -> list[str]:
         for run in runs:
             where = f"{run.origin}: " if run.origin else ""
             try:
-                env = _reused_env(run)
+                env, kept = _reused_env(run)
             except Exception as exc:
                 problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
                 continue
@@ -93,7 +94,7 @@ def cannot_run(runs: list[Run]) -> list[str]:
             except Exception as exc:
                 problems.append(f"{where}{run.label}: {type(exc).__name__}: {exc}")
             finally:
-                if _reuse_key(run) is None:
+                if not kept:
                     env.close()
     finally:
         release_envs()
@@ -105,7 +106,7 @@ def run_job(job: Job) -> tuple[int, Episode]:
     The env is kept for this process's next episode (``_kept``), unless the episode failed."""
     index, run, seed = job
     try:
-        env = _reused_env(run)
+        env, kept = _reused_env(run)
     except Exception as exc:
         return index, _failed(seed, f"{type(exc).__name__}: {exc}")
     try:
@@ -119,7 +120,7 @@ def run_job(job: Job) -> tuple[int, Episode]:
         )
     except Exception as exc:
         episode = _failed(seed, f"{type(exc).__name__}: {exc}")
-    if episode.failed or _reuse_key(run) is None:
+    if episode.failed or not kept:
         _kept.clear()  # holds at most this env
         env.close()
     return index, episode
