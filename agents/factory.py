@@ -206,6 +206,19 @@ _PA10 = {
 # non-affine share of 0.3 instead of 1.5 and 0.5): RLS 66 against 60 of seeds 40-119 and
 # Broyden 22 against 18 of 40-79, but on seeds 200-219 RLS 16 against 14, Broyden and IBVS
 # unchanged at 8 and 20 (model mode, below 1 px at the end of 20 s).
+# What limits the model-free laws here is the estimate, not the law: fed the true Jacobian at
+# every frame (``scripts/held_out_6dof.py --reference``) the same law, probe and thresholds end
+# below 1 px on 39 of seeds 40-79 and 19 of 200-219 (RLS: 30 and 14). The per-joint probe
+# cannot resolve the two tilts (singular values 2-12 px/rad against 1100): its J0's weakest
+# are 2-6x too large and J0^+ J has a negative eigenvalue on 5 of seeds 40-45, and near the goal
+# the law barely moves along them, so RLS learns little there. Tried and not kept (model mode;
+# seeds 40-119, RLS baseline 60 of 80): a dither along the estimate's two weakest directions
+# while the planar part of the error lies outside its range (0.05-0.2 rad/s: 58-66), forgetting
+# per distance moved (42-56), the sweep's trigger on the mean error vector (56-62); seeds 40-79
+# (baseline 30 of 40): the estimate projected onto the 8 point motions of a homography (33;
+# Broyden 16), ``min_step_px`` 10 and 20 (32 and 32), and re-probing the three weakest
+# directions, modelled as 1 s still and 20 % error each (26-27; exact, free re-estimates of the
+# whole Jacobian at most once a second would give 38).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,

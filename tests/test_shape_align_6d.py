@@ -12,7 +12,7 @@ import agents
 from agents.flip import displacement_basis, outside, tilt_direction
 from agents.runner import run_episode
 from agents.subgoal import in_plane_turn, turn_limited_goal
-from tests.conftest import INFO_KEYS, checker_warnings
+from tests.conftest import INFO_KEYS, checker_warnings, load_script
 from uvs_gym.calibration import Calibration
 from uvs_gym.sim.shapes import three_concavity_shape
 from uvs_gym.vision import (
@@ -287,3 +287,27 @@ def test_displacements_of_similarities_affinities_and_the_tilt_direction() -> No
     others /= np.linalg.norm(others, axis=0)
     rate = outside(aff, J @ others).T @ outside(aff, e)  # d/dt of ||non-affine e||^2 / 2
     assert outside(aff, J @ v) @ outside(aff, e) <= rate.min() + 1e-9 < 0.0
+
+
+def test_the_true_jacobian_reference_reads_the_truth_and_the_cli_refuses_bad_input(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """scripts/held_out_6dof.py: its reference row servoes rls-gauss-newton's law on the env's
+    true Jacobian. On seed 46 the estimate stalls 2.9 px off while the truth aligns (measured),
+    so a reference that read anything but the truth at every frame would fail here."""
+    script = load_script("held_out_6dof")
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=script.STEPS)
+    reference = script.make_agent(script.REFERENCE, env)
+    estimated = run_episode(env, agents.make("rls-gauss-newton", env), 46)
+    true = run_episode(env, reference, 46)
+    assert estimated.final_true_error_px > 2.0 and true.final_true_error_px < 1.0
+    np.testing.assert_array_equal(reference.estimator.J, env.unwrapped.true_jacobian())
+    env.close()
+    for argv, message in (
+        (["--seeds", "5", "5"], "is empty"),
+        (["--agents", "nobody"], "unknown agent 'nobody'"),
+        (["--agents"], "no agents"),
+    ):
+        with pytest.raises(SystemExit):
+            script.main(argv)
+        assert message in capsys.readouterr().err
