@@ -25,7 +25,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from numpy.typing import ArrayLike
 from tqdm import tqdm
 
 import agents
@@ -43,8 +42,8 @@ REFERENCE = "true-jacobian reference"
 
 class TrueJacobian(JacobianEstimator):
     """An "estimator" that reads the env's true Jacobian at every frame (evaluation only: an
-    agent may never see it). Updates and restarts change nothing; it is one object for every
-    episode (a deep copy returns it), so it always reads the env it was made for."""
+    agent may never see it). Whatever the updates do, ``J`` is the truth; it is one object for
+    every episode (a deep copy returns it), so it always reads the env it was made for."""
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__()
@@ -57,23 +56,8 @@ class TrueJacobian(JacobianEstimator):
     def J(self) -> np.ndarray:
         return np.asarray(self._env.true_jacobian(), dtype=np.float64)  # type: ignore[attr-defined]
 
-    def reset(self, J0: ArrayLike, P0: ArrayLike | None = None) -> None:
-        """Nothing to start from: the truth needs no probe."""
-
-    def restart(self) -> None:
-        """Nothing to forget."""
-
-    def update(
-        self,
-        dq: ArrayLike,
-        de: ArrayLike,
-        de_dt: ArrayLike | None = None,
-        dt: float | None = None,
-    ) -> np.ndarray:
-        return self.J
-
-    def _step(self, J: Any, P: Any, h: Any, y: Any) -> tuple[Any, Any]:
-        raise AssertionError("TrueJacobian never steps")
+    def _step(self, J: Any, P: Any, h: Any, y: Any) -> tuple[np.ndarray, None]:
+        return self.J, None  # the base's update keeps its guards; the truth passes them
 
 
 def make_agent(name: str, env: gym.Env[Any, Any]) -> agents.Agent:
