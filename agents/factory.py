@@ -218,7 +218,15 @@ _PA10 = {
 # (baseline 30 of 40): the estimate projected onto the 8 point motions of a homography (33;
 # Broyden 16), ``min_step_px`` 10 and 20 (32 and 32), and re-probing the three weakest
 # directions, modelled as 1 s still and 20 % error each (26-27; exact, free re-estimates of the
-# whole Jacobian at most once a second would give 38).
+# whole Jacobian at most once a second would give 38). Re-estimating cannot reach 95 % on its
+# own: the true Jacobian put in once after the probe gives 31 of 40; put in at a stall (the
+# error's mean over 1 s above 1.2 px and no lower than 0.9 of the second before, after 5 s, at
+# most twice) 36 free and 34 with 1 s held still each. A real re-estimate at those stalls, a
+# 1.5 s multi-sine along J's singular directions (odd harmonics of 2/3 Hz, least squares on
+# the levels, +-0.05 rad at most), measured the weakest direction 3-17 px/rad off (true
+# 4.6-13 px/rad, on 4 readings) and gave 29 (+-0.15 rad: 2-31 px/rad off, 28); nor did
+# smoothing the estimator's e and q (29-31), restarting RLS's covariance at the stalls (29-30)
+# or the Kalman estimator (28).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
