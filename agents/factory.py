@@ -225,8 +225,9 @@ _PA10 = {
 # 1.5 s multi-sine along J's singular directions (odd harmonics of 2/3 Hz, least squares on
 # the levels, +-0.05 rad at most), measured the weakest direction 3-17 px/rad off (true
 # 4.6-13 px/rad, on 4 readings) and gave 29 (+-0.15 rad: 2-31 px/rad off, 28); nor did
-# smoothing the estimator's e and q (29-31), restarting RLS's covariance at the stalls (29-30)
-# or the Kalman estimator (28).
+# smoothing the estimator's e and q (29-31), restarting RLS's covariance at the stalls (29-30),
+# directional forgetting (Kulhavy's, only along h_theta, 0.8-0.98: 26) or the Kalman estimator
+# (28).
 _PA10_6DOF = {
     "interaction": "mean",
     "max_turn_deg": 20.0,
