@@ -70,6 +70,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.base import Agent
 from agents.estimators import JacobianEstimator
 from agents.flip import TiltFlip, check_flip_px
+from agents.planar import MIN_POINTS, homography_transport
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probe, difference_noise
 from agents.subgoal import turn_limited_goal
 
@@ -148,6 +149,7 @@ class ServoState:
     integral: Any = 0.0  # the integral of the (predicted) error, px s
     jump_px: float | None = None  # the innovation's jump threshold for this episode
     flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``)
+    model_s: FloatArray | None = None  # the features the estimate refers to (planar_points)
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""
@@ -188,6 +190,11 @@ class ModelFreeAgent(Agent):
         flip_px: for point features and a static target, sweep the tilt once to the other
             side when the error's non-affine part stays above this many px and half the
             error (the mirrored tilt of a plate, ``agents.flip``); None (default): never.
+        planar_points: the features are the image points (x, y pairs, at least 4) of one
+            plane: the estimate is carried along as they move, by the plane's homography
+            fields (``agents.planar``), to the middle of each secant before its update and
+            to the features seen after it, so a turn or shift of the plane in view needs no
+            re-learning; False (default): the estimate stays where it was learnt.
     """
 
     def __init__(
@@ -211,6 +218,7 @@ class ModelFreeAgent(Agent):
         jump_ratio: float = JUMP_RATIO,
         max_turn_deg: float | None = None,
         flip_px: float | None = None,
+        planar_points: bool = False,
     ) -> None:
         super().__init__(action_space)
         if not isinstance(estimator, JacobianEstimator):
@@ -224,8 +232,9 @@ class ModelFreeAgent(Agent):
         ):
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
-        if not isinstance(predictor, bool | np.bool_):
-            raise ValueError(f"predictor must be True or False, got {predictor!r}")
+        for label, flag in (("predictor", predictor), ("planar_points", planar_points)):
+            if not isinstance(flag, bool | np.bool_):
+                raise ValueError(f"{label} must be True or False, got {flag!r}")
         self.estimator_template = estimator
         self.dt = float(dt)
         self.J0 = None if J0 is None else np.array(J0, dtype=np.float64)
@@ -266,6 +275,7 @@ class ModelFreeAgent(Agent):
             )
         self.max_turn = None if max_turn_deg is None else float(np.deg2rad(max_turn_deg))
         self.flip_px = check_flip_px(flip_px)
+        self.planar_points = bool(planar_points)
 
     @property
     def estimator(self) -> JacobianEstimator:
@@ -274,6 +284,12 @@ class ModelFreeAgent(Agent):
 
     # -- per-episode state -----------------------------------------------------------------
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        m = obs["achieved_goal"].size
+        if self.planar_points and (m % 2 or m < 2 * MIN_POINTS):
+            raise ValueError(
+                f"planar_points needs point features, (x, y) pairs of at least {MIN_POINTS} "
+                f"points; this env has {m} feature values"
+            )
         est = copy.deepcopy(self.estimator_template)
         probe = None
         if self.J0 is not None:
@@ -297,6 +313,8 @@ class ModelFreeAgent(Agent):
             state.flip = TiltFlip(self.flip_px)
         if self.J0 is not None:
             self._set_thresholds(state, self.J0)
+            if self.planar_points:
+                state.model_s = obs["achieved_goal"].copy()
         return state
 
     def _set_thresholds(self, state: ServoState, J0: FloatArray, noise_px: float = 0.0) -> None:
@@ -339,11 +357,15 @@ class ModelFreeAgent(Agent):
             self._set_thresholds(state, J0, state.probe.noise_px)
             state.probe = None
             state.prev_e = None
+            if self.planar_points:
+                state.model_s = s.copy()  # J0: the probe's moves about the features now
         de_dt = None
         jump = False
         before: FloatArray | None = None
         h_t = self.dt
         if valid:
+            if state.model_s is not None:  # the secant runs from model_s to s
+                self._carry(state, 0.5 * (state.model_s + s))
             if state.prev_e is not None and state.prev_sd is not None:
                 h_t = t - state.prev_t
                 step_sd = sd - state.prev_sd
@@ -361,6 +383,8 @@ class ModelFreeAgent(Agent):
                     state.hold = self.feature_delay
             state.prev_e, state.prev_sd, state.prev_t = e, sd, t
             state.prev_seen = state.seen
+            if state.model_s is not None:
+                self._carry(state, s)
         if jump:
             de_dt = None  # a jump of s* is not a target velocity (module docstring)
         if state.hold > 0:
@@ -383,6 +407,16 @@ class ModelFreeAgent(Agent):
             if sweep is not None:
                 return sweep
         return self._law(J, e, sd, de_dt, state)
+
+    @staticmethod
+    def _carry(state: ServoState, s: FloatArray) -> None:
+        """Carry the estimate from the features ``state.model_s`` to ``s`` (planar_points;
+        where the points lie in a line there is no transport and the estimate stays)."""
+        assert state.model_s is not None
+        T = homography_transport(state.model_s, s)
+        if T is not None:
+            state.estimator.transport(T)
+        state.model_s = s.copy()
 
     def _q_seen(self, state: ServoState) -> FloatArray:
         """The encoders at the frame the features show (the oldest kept if beyond history)."""

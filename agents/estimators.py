@@ -161,6 +161,15 @@ class JacobianEstimator(ABC):
         if self._P0 is not None:
             self._P = self._bounded(self._P0.copy())
 
+    def transport(self, T: ArrayLike) -> None:
+        """Carry the estimate to other features: ``J <- T J`` (T m x m, finite; e.g.
+        ``agents.planar.homography_transport`` when the points move). The covariance lives
+        in the axes' space and is kept, as is a pending step (its ``Delta e`` is measured)."""
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before transport()")
+        m = self._J.shape[0]
+        self._J = _finite("T", T, (m, m)) @ self._J
+
     def _bounded(self, P: FloatArray) -> FloatArray:
         """Symmetric, eigenvalues clipped into [p_min, p_max] (positive definite, bounded)."""
         assert self._P0 is not None
