@@ -228,7 +228,17 @@ _PA10 = {
 # smoothing the estimator's e and q (29-31), restarting RLS's covariance at the stalls (29-30),
 # directional forgetting (Kulhavy's, only along h_theta, 0.8-0.98: 26) or the Kalman estimator
 # (28).
+# The six tangent points lie on one plane, so every estimate is carried along as they move by
+# the plane's homography fields (``planar_points``, ``agents.planar``): under the 90 deg turn
+# the points, and so J, rotate, and the per-point estimate had to re-learn its weak tilts on
+# the way. Measured on seeds 300-459 (model mode, none used before; below 1 px at 20 s), with
+# it against without: RLS 140 against 116 of 160 (McNemar p = 0.0005), Broyden 92 against 61
+# (p = 0.0004), Kalman 141 against 123 (p = 0.008); the optimal law 9 and 9. The prototype
+# that chose it (the estimate as B(s) M with M learnt) was tried on seeds 40-199: RLS 140
+# against 124 of 160. With it, ``flip_px`` 1.0 changes one of the 160 episodes and Broyden's
+# alpha = 1 gives 97 (p = 0.57 against 0.5).
 _PA10_6DOF = {
+    "planar_points": True,
     "interaction": "mean",
     "max_turn_deg": 20.0,
     "kp": 1.5,

@@ -241,15 +241,16 @@ def test_sb3_runs_its_shipped_model_on_the_6dof_task() -> None:
 
 
 def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
-    """Seed 23 (model mode): without the sweep RLS Gauss-Newton stalls about 2 px off, its
-    plate's normal about twice the taught tilt away (the mirror); with it, below 1 px."""
+    """Seed 16 (model mode): without the sweep RLS Gauss-Newton stalls 2.7 px off, its
+    plate's normal 38 deg from the goal's where the taught tilt is 16 deg (the mirror); with
+    it, 0.2 px."""
     env = gym.make(ENV_ID, terminate_on_success=False)
     u = env.unwrapped
     body = u.task.scene.plate_body
     finals, normals_off = [], []
     for flip_px in (None, 1.5):
         agent = agents.make("rls-gauss-newton", env, flip_px=flip_px)
-        episode = run_episode(env, agent, 23)
+        episode = run_episode(env, agent, 16)
         goal = u.robot.pose(u.task.taught_q, body)[1][:, 2]
         start = u.robot.pose(u.task.start, body)[1][:, 2]
         end = u.robot.pose(episode.q[-1], body)[1][:, 2]
