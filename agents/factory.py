@@ -236,7 +236,10 @@ _PA10 = {
 # (p = 0.0004), Kalman 141 against 123 (p = 0.008); the optimal law 9 and 9. The prototype
 # that chose it (the estimate as B(s) M with M learnt) was tried on seeds 40-199: RLS 140
 # against 124 of 160. With it, ``flip_px`` 1.0 changes one of the 160 episodes and Broyden's
-# alpha = 1 gives 97 (p = 0.57 against 0.5).
+# alpha = 1 gives 97 (p = 0.57 against 0.5). Nor kept: the Gauss-Newton step damped (J^+ as
+# J^T (J J^T + mu^2 I)^-1, mu = 2 px/rad) and scaled as a whole into the speed bounds, for
+# RLS's sudden large steps where its weakest singular value fell to 1-1.6 px/rad (true 3-5):
+# 134 against 132 of the fresh seeds 460-619 (p = 0.86).
 _PA10_6DOF = {
     "planar_points": True,
     "interaction": "mean",
