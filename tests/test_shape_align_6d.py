@@ -213,6 +213,17 @@ def test_a_model_free_agent_aligns_the_plate() -> None:
     env.close()
 
 
+def test_the_planar_transport_aligns_where_the_estimate_left_in_place_does_not() -> None:
+    """Seed 362 (model mode): RLS Gauss-Newton with its estimate carried along by the plate's
+    homography fields (``planar_points``, the 6-DOF default) ends 0.12 px off; the same agent
+    with the estimate left where it was learnt, 12.9 px (measured)."""
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    carried = run_episode(env, agents.make("rls-gauss-newton", env), 362)
+    left = run_episode(env, agents.make("rls-gauss-newton", env, planar_points=False), 362)
+    assert carried.final_true_error_px < 0.5 and left.final_true_error_px > 5.0
+    env.close()
+
+
 def test_the_sub_goal_limits_the_turn_left_to_the_law() -> None:
     """The turn-limited goal is s* turned about its centroid so that max_turn is left, and
     s* itself within it; the turn is recovered from rotated, shifted and scaled points."""
