@@ -239,7 +239,12 @@ _PA10 = {
 # alpha = 1 gives 97 (p = 0.57 against 0.5). Nor kept: the Gauss-Newton step damped (J^+ as
 # J^T (J J^T + mu^2 I)^-1, mu = 2 px/rad) and scaled as a whole into the speed bounds, for
 # RLS's sudden large steps where its weakest singular value fell to 1-1.6 px/rad (true 3-5):
-# 134 against 132 of the fresh seeds 460-619 (p = 0.86).
+# 134 against 132 of the fresh seeds 460-619 (p = 0.86). What is left is mostly the sweep's
+# direction: fed the true Jacobian in the sweep alone (the estimate everywhere else) RLS ends
+# below 1 px on 76 of seeds 300-379 against 68, and where it failed the estimate's sweep
+# direction was 50-100 deg off the true one (within 40 deg where it aligned; seeds 300-339).
+# Measuring it instead (each tilt moved 0.1 rad and back, the non-affine response averaged
+# over 5 frames, then the gradient of the non-affine error): 69 against 68, not kept.
 _PA10_6DOF = {
     "planar_points": True,
     "interaction": "mean",
