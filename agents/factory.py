@@ -241,8 +241,8 @@ _PA10 = {
 # RLS's sudden large steps where its weakest singular value fell to 1-1.6 px/rad (true 3-5):
 # 134 against 132 of the fresh seeds 460-619 (p = 0.86). What is left is mostly the sweep's
 # direction: fed the true Jacobian in the sweep alone (the estimate everywhere else) RLS ends
-# below 1 px on 76 of seeds 300-379 against 68, and where it failed the estimate's sweep
-# direction was 50-100 deg off the true one (within 40 deg where it aligned; seeds 300-339).
+# below 1 px on 76 of seeds 300-379 against 68. Of the 14 sweeps on seeds 300-339, the 7 that
+# aligned started within 42 deg of the true Jacobian's direction; 5 of the 7 that failed, 50-105.
 # Measuring it instead (each tilt moved 0.1 rad and back, the non-affine response averaged
 # over 5 frames, then the gradient of the non-affine error): 69 against 68, not kept.
 _PA10_6DOF = {
