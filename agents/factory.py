@@ -244,7 +244,9 @@ _PA10 = {
 # below 1 px on 76 of seeds 300-379 against 68. Of the 14 sweeps on seeds 300-339, the 7 that
 # aligned started within 42 deg of the true Jacobian's direction; 5 of the 7 that failed, 50-105.
 # Measuring it instead (each tilt moved 0.1 rad and back, the non-affine response averaged
-# over 5 frames, then the gradient of the non-affine error): 69 against 68, not kept.
+# over 5 frames, then the gradient of the non-affine error): 69 against 68; moved 0.2 rad and
+# averaged over 8 frames, the measured direction was within 35 deg of the true one on 12 of
+# the 14 sweeps, but the 4 s it takes left 69 again. Not kept.
 _PA10_6DOF = {
     "planar_points": True,
     "interaction": "mean",
