@@ -246,7 +246,9 @@ _PA10 = {
 # Measuring it instead (each tilt moved 0.1 rad and back, the non-affine response averaged
 # over 5 frames, then the gradient of the non-affine error): 69 against 68; moved 0.2 rad and
 # averaged over 8 frames, the measured direction was within 35 deg of the true one on 12 of
-# the 14 sweeps, but the 4 s it takes left 69 again. Not kept.
+# the 14 sweeps, but the 4 s it takes left 69 again. Not kept; nor the sweep's constants
+# (``agents.flip``: 0.9 or 1.6 rad at most, 0.6 rad/s, the sign checked after 0.25 rad):
+# 66-69 against 68.
 _PA10_6DOF = {
     "planar_points": True,
     "interaction": "mean",
