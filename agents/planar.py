@@ -71,8 +71,8 @@ def homography_transport(s_from: ArrayLike, s_to: ArrayLike) -> FloatArray | Non
     scale = float(np.sqrt(np.mean(np.sum((p0 - centre) ** 2, axis=1))))
     if not scale > 0:
         return None
-    B0 = homography_fields(p0.ravel(), centre, scale)
-    sv = np.linalg.svd(B0, compute_uv=False)
+    U, sv, Vt = np.linalg.svd(homography_fields(p0.ravel(), centre, scale), full_matrices=False)
     if sv[-1] <= DEGENERATE * sv[0]:
         return None
-    return np.asarray(homography_fields(p1.ravel(), centre, scale) @ np.linalg.pinv(B0))
+    B0_pinv = Vt.T @ ((1.0 / sv)[:, None] * U.T)  # numpy's pinv, from the one SVD
+    return np.asarray(homography_fields(p1.ravel(), centre, scale) @ B0_pinv)
