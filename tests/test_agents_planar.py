@@ -89,7 +89,7 @@ def test_the_transport_is_exact_while_the_screws_and_the_plane_stay(scene: tuple
 def test_transports_compose_and_bad_points_are_refused() -> None:
     rng = np.random.default_rng(3)
     s0, s1, s2 = (rng.uniform(40, 280, 12) for _ in range(3))
-    T01, T12, T02 = homography_transport(s0, s1), homography_transport(s1, s2), None
+    T01, T12 = homography_transport(s0, s1), homography_transport(s1, s2)
     T02 = homography_transport(s0, s2)
     assert T01 is not None and T12 is not None and T02 is not None
     np.testing.assert_allclose(T12 @ T01, T02, atol=1e-9 * np.abs(T02).max())
@@ -139,31 +139,38 @@ def _true_jacobian(q: np.ndarray, base: np.ndarray, centre: np.ndarray) -> np.nd
     return np.column_stack(cols)
 
 
+TURN_BASE = np.random.default_rng(2).uniform(80, 240, (5, 2))  # five points, turned below
+TURN_CENTRE = TURN_BASE.mean(0)
+
+
+def _turn(agent: GaussNewtonAgent) -> np.ndarray:
+    """Reset ``agent`` on the points at q = 0 and show them turned by 9 deg a frame for 10
+    frames (q1 = q2 = 0, every screw in place); the last q."""
+    goal = _turned(np.zeros(3), TURN_BASE, TURN_CENTRE)
+    for k in range(11):
+        q = np.array([np.deg2rad(9.0 * k), 0.0, 0.0])
+        obs = {
+            "observation": q,
+            "achieved_goal": _turned(q, TURN_BASE, TURN_CENTRE),
+            "desired_goal": goal,
+        }
+        agent.reset(obs, {}) if k == 0 else agent.act(obs, {"features_valid": True})
+    return q
+
+
 @pytest.mark.parametrize("estimator", [RLSEstimator, BroydenEstimator])
 def test_planar_points_carries_the_agents_estimate_through_a_turn(estimator: type) -> None:
     """The agent is handed the true J at the start and cannot update it (a huge
     ``min_step_px``); turned by 90 deg in 10 frames, with ``planar_points`` its estimate is
     the true J of the turned points, without it still the first one (off by its own size)."""
-    rng = np.random.default_rng(2)
-    base = rng.uniform(80, 240, (5, 2))
-    centre = base.mean(0)
-    goal = _turned(np.zeros(3), base, centre)
-    J0 = _true_jacobian(np.zeros(3), base, centre)
+    J0 = _true_jacobian(np.zeros(3), TURN_BASE, TURN_CENTRE)
     ends = {}
     for planar in (True, False):
         agent = GaussNewtonAgent(estimator(), J0=J0, min_step_px=1e9, planar_points=planar, kp=1.0)
-        q = np.zeros(3)
-        for k in range(11):
-            q = np.array([np.deg2rad(9.0 * k), 0.0, 0.0])
-            obs = {
-                "observation": q,
-                "achieved_goal": _turned(q, base, centre),
-                "desired_goal": goal,
-            }
-            agent.reset(obs, {}) if k == 0 else agent.act(obs, {"features_valid": True})
+        q = _turn(agent)
         assert agent.estimator.n_updates == 0
         ends[planar] = agent.estimator.J
-    J_end = _true_jacobian(q, base, centre)
+    J_end = _true_jacobian(q, TURN_BASE, TURN_CENTRE)
     size = np.abs(J_end).max()
     assert np.abs(ends[True] - J_end).max() < 1e-6 * size
     assert np.abs(ends[False] - J_end).max() > 0.5 * size
@@ -175,22 +182,15 @@ def test_each_secant_meets_the_estimate_carried_to_its_middle(estimator: type) -
     """Updated at every frame of the same turn, the estimate stays within 1 % of the true J:
     each secant is compared with J carried to its middle (the midpoint rule; at its end the
     estimate drifts 8 % off, measured)."""
-    rng = np.random.default_rng(2)
-    base = rng.uniform(80, 240, (5, 2))
-    centre = base.mean(0)
-    goal = _turned(np.zeros(3), base, centre)
     agent = GaussNewtonAgent(
         estimator(),
-        J0=_true_jacobian(np.zeros(3), base, centre),
+        J0=_true_jacobian(np.zeros(3), TURN_BASE, TURN_CENTRE),
         min_step_px=1e-3,
         planar_points=True,
     )
-    for k in range(11):
-        q = np.array([np.deg2rad(9.0 * k), 0.0, 0.0])
-        obs = {"observation": q, "achieved_goal": _turned(q, base, centre), "desired_goal": goal}
-        agent.reset(obs, {}) if k == 0 else agent.act(obs, {"features_valid": True})
+    q = _turn(agent)
     assert agent.estimator.n_updates == 9
-    J_end = _true_jacobian(q, base, centre)
+    J_end = _true_jacobian(q, TURN_BASE, TURN_CENTRE)
     assert np.abs(agent.estimator.J - J_end).max() < 0.01 * np.abs(J_end).max()
 
 
