@@ -255,8 +255,9 @@ _PA10 = {
 # 8 s 79; started from the true Jacobian after the probe instead of J0, 66 (J0 is not what is
 # wrong); the true start frozen for 3 s, 54, and for the whole episode (still transported),
 # 36. The plate's normal is 19-24 deg off the taught one at the start and, on the failures,
-# 32-49 deg off (the mirror) after 3 s. Of RLS's 20 failures on seeds 300-459, 18 swept once
-# and settled back 1.2-3.5 px off the goal, outside the true Jacobian's range. Not kept: a
+# 32-49 deg off (the mirror) after 3 s. Of RLS's 20 failures on seeds 300-459, 2 lost the
+# shape before any sweep and 18 swept once; 12 of those settled 1.2-3.5 px off (on 9 most of
+# the error outside the true Jacobian's range: a local minimum), 6 4-39 px. Not kept: a
 # second sweep once the trigger fires again (along the estimate's direction, or orthogonal to
 # the first in the tilts): 141 against 140 of 160; carrying each joint's homography rate by
 # the motion of the joints before it (exact for a serial arm's wrist joints, J's columns 4 and
