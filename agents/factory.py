@@ -21,7 +21,8 @@ alignment episodes last 20 s).
 The optimal controller's Q and L are weights, not rates: per direction of J with singular
 value sigma eq. 3.42 moves a fraction ``T^2 sigma^2 Q / (T^2 sigma^2 Q + L)`` of the error per
 frame; on the PA10 (sigma = 90-770 px/rad) the thesis-like small L is near dead-beat and
-oscillates with one frame of latency, so the factory takes Q = 1, L = 400 (rad/s)^-2 px^2.
+oscillates with one frame of latency, so the factory takes Q = 1, L = 400 (rad/s)^-2 px^2;
+in six DOF L = 4, or the plate's tilts (sigma = 2-12 px/rad) would barely move.
 
 Micro stage: the thesis's gains by the profile's zoom (the nearest of 1X and 4X on a log
 scale): Gauss-Newton Kp = 4/s at 1X and 2/s at 4X (Table 5.3), optimal Q = 0.9, L = 0.05 at 1X
@@ -264,8 +265,14 @@ _PA10 = {
 # 6 after 1 s 0.3 and 0.1 % off the truth against 5 and 15 %; joints 1 and 3, whose change
 # comes from the plane's, 20 % either way): 66 against 68; Kp 1.0 (138 against 140 of 160),
 # 0.75 and 1.25 (64 and 70 of 80); forgetting 0.96 (140 of 160), 0.94 and 0.99 (66 and 65).
+# The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
+# closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
+# the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
+# seeds 0-39 aligned; L = 0.4, 1, 2, 4, 10, 40: 28, 27, 32, 34, 21, 7; on seeds 40-119
+# L = 2, 4, 6: 47, 50, 47 of 80). On the fresh seeds 620-779: 94 of 160 against 9 at 400.
 _PA10_6DOF = {
     "planar_points": True,
+    "l": 4.0,
     "interaction": "mean",
     "max_turn_deg": 20.0,
     "kp": 1.5,
