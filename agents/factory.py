@@ -265,6 +265,14 @@ _PA10 = {
 # 6 after 1 s 0.3 and 0.1 % off the truth against 5 and 15 %; joints 1 and 3, whose change
 # comes from the plane's, 20 % either way): 66 against 68; Kp 1.0 (138 against 140 of 160),
 # 0.75 and 1.25 (64 and 70 of 80); forgetting 0.96 (140 of 160), 0.94 and 0.99 (66 and 65).
+# On the failures the law tilts the plate the wrong way within its first 0.2 s (seed 335: 18
+# deg from the frontal start, to 42 deg off the goal; the true Jacobian turns it 7 deg the
+# right way). Slowing that down did not help (seeds 300-379, against 68): the step damped as
+# J^T (J J^T + mu^2 I)^-1 with mu = 10, 20, 40 px/rad, 59, 42, 19; its norm clipped to 0.2
+# and 0.4 rad/s, 47 and 66; the similarity part of the error servoed alone (tilts held) until
+# it is below 1 or 3 times the rest, 62 and 69; the two affine-but-not-similar directions of
+# e and J weighted by 0 or 0.3 (so that the foreshortening, even in the tilt, drives no
+# step), 63 and 67.
 # The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
 # closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
