@@ -272,7 +272,10 @@ _PA10 = {
 # and 0.4 rad/s, 47 and 66; the similarity part of the error servoed alone (tilts held) until
 # it is below 1 or 3 times the rest, 62 and 69; the two affine-but-not-similar directions of
 # e and J weighted by 0 or 0.3 (so that the foreshortening, even in the tilt, drives no
-# step), 63 and 67.
+# step), 63 and 67. Nor the estimate carried to the (sub-)goal's points for the step, as
+# IBVS takes its matrix at the goal side (J at the goal: 139 against 140 of 160; the mean of
+# the two: 69 of 80), nor a return to the start pose (encoders only) and a second try of the
+# law, instead of the sweep (56 of 80) or once the sweep has failed (68).
 # The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
 # closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
