@@ -250,21 +250,22 @@ _PA10 = {
 # the 14 sweeps, but the 4 s it takes left 69 again. Not kept; nor the sweep's constants
 # (``agents.flip``: 0.9 or 1.6 rad at most, 0.6 rad/s, the sign checked after 0.25 rad):
 # 66-69 against 68.
-# Where the estimate goes wrong is the first seconds, while the plate moves fast from its
-# start towards the taught pose (seeds 300-379, model mode, RLS 68 of 80 as above): fed the
-# true Jacobian for the first 3 s only and then left to RLS, the law aligns 74, for the first
-# 8 s 79; started from the true Jacobian after the probe instead of J0, 66 (J0 is not what is
-# wrong); the true start frozen for 3 s, 54, and for the whole episode (still transported),
-# 36. The plate's normal is 19-24 deg off the taught one at the start and, on the failures,
-# 32-49 deg off (the mirror) after 3 s. Of RLS's 20 failures on seeds 300-459, 2 lost the
-# shape before any sweep and 18 swept once; 12 of those settled 1.2-3.5 px off (on 9 most of
-# the error outside the true Jacobian's range: a local minimum), 6 4-39 px. Not kept: a
-# second sweep once the trigger fires again (along the estimate's direction, or orthogonal to
-# the first in the tilts): 141 against 140 of 160; carrying each joint's homography rate by
-# the motion of the joints before it (exact for a serial arm's wrist joints, J's columns 4 and
-# 6 after 1 s 0.3 and 0.1 % off the truth against 5 and 15 %; joints 1 and 3, whose change
-# comes from the plane's, 20 % either way): 66 against 68; Kp 1.0 (138 against 140 of 160),
-# 0.75 and 1.25 (64 and 70 of 80); forgetting 0.96 (140 of 160), 0.94 and 0.99 (66 and 65).
+# Where the estimate goes wrong is the first seconds, while the plate moves fast from its start
+# towards the taught pose (seeds 300-379, model mode, RLS 68 of 80 as above): fed the true Jacobian
+# for the first 3 s only and then left to RLS, the law aligns 74, for the first 8 s 79 (for 3 s
+# along its four strongest right singular directions only, 71; along its two weakest only, 66);
+# started from the true Jacobian after the probe instead of J0, 66 (J0 is not what is wrong); the
+# true start frozen for 3 s, 54, and for the whole episode (still transported), 36. The plate's
+# normal is 19-24 deg off the taught one at the start and, on the failures, 32-49 deg off (the
+# mirror) after 3 s. Of RLS's 20 failures on seeds 300-459, 2 lost the shape before any sweep and 18
+# swept once; 12 of those settled 1.2-3.5 px off (on 9 most of the error outside the true Jacobian's
+# range: a local minimum), 6 4-39 px. Not kept: a second sweep once the trigger fires again (along
+# the estimate's direction, or orthogonal to the first in the tilts): 141 against 140 of 160;
+# carrying each joint's homography rate by the motion of the joints before it (exact for a serial
+# arm's wrist joints, J's columns 4 and 6 after 1 s 0.3 and 0.1 % off the truth against 5 and 15 %;
+# joints 1 and 3, whose change comes from the plane's, 20 % either way): 66 against 68; Kp 1.0 (138
+# against 140 of 160), 0.75 and 1.25 (64 and 70 of 80); forgetting 0.96 (140 of 160), 0.94 and 0.99
+# (66 and 65).
 # On the failures the law tilts the plate the wrong way within its first 0.2 s (seed 335: 18
 # deg from the frontal start, to 42 deg off the goal; the true Jacobian turns it 7 deg the
 # right way). Slowing that down did not help (seeds 300-379, against 68): the step damped as
