@@ -276,7 +276,10 @@ _PA10 = {
 # step), 63 and 67. Nor the estimate carried to the (sub-)goal's points for the step, as
 # IBVS takes its matrix at the goal side (J at the goal: 139 against 140 of 160; the mean of
 # the two: 69 of 80), nor a return to the start pose (encoders only) and a second try of the
-# law, instead of the sweep (56 of 80) or once the sweep has failed (68).
+# law, instead of the sweep (56 of 80) or once the sweep has failed (68). Broyden's secants
+# over at least 20 px (``min_step_px``; 10 and 40: 49 and 45 of seeds 300-379 against 45):
+# 104 against 92 of seeds 300-459, and on the fresh seeds 460-619 93 against 85 (McNemar
+# p = 0.28, no difference shown), not kept; for RLS 69 against 68 of 300-379.
 # The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
 # closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
