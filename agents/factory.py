@@ -279,7 +279,11 @@ _PA10 = {
 # law, instead of the sweep (56 of 80) or once the sweep has failed (68). Broyden's secants
 # over at least 20 px (``min_step_px``; 10 and 40: 49 and 45 of seeds 300-379 against 45):
 # 104 against 92 of seeds 300-459, and on the fresh seeds 460-619 93 against 85 (McNemar
-# p = 0.28, no difference shown), not kept; for RLS 69 against 68 of 300-379.
+# p = 0.28, no difference shown), not kept; for RLS 69 against 68 of 300-379. How exact the
+# estimate must be: the law on the true Jacobian plus a fixed random error of 0.5 % of its
+# norm (5.5 px/rad, about the tilts' singular values) aligns 78 of seeds 300-379, of 2 % 61
+# (without: 80); a tilt measured exactly once the similarity has converged (the true
+# Jacobian put in then, the similarity servoed alone before) 66.
 # The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
 # closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
