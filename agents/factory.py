@@ -287,7 +287,9 @@ _PA10 = {
 # pixel noise in the secants: without noise (``noise_px=0``) RLS aligns 77 of 80, at 0.05 px
 # 73, at 0.2 px 68; noise-free features with 0.2 px of noise added to the estimator's secants
 # alone, 64. Nor did a Kalman filter in levels help (the features in its state, so the
-# differenced noise is not taken as white): 66-71 of 80 for a model error of 0.03-0.3 sigma.
+# differenced noise is not taken as white): 66-71 of 80 for a model error of 0.03-0.3 sigma;
+# nor directional forgetting with the transport (0.8, 0.9, 0.95: 61, 57, 58): the weak
+# directions change with the tilt too and must be tracked, not kept.
 # The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
 # closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
