@@ -213,6 +213,16 @@ def test_a_model_free_agent_aligns_the_plate() -> None:
     env.close()
 
 
+def test_the_optimal_law_moves_the_tilts_with_its_six_dof_weight() -> None:
+    """Seed 4 (model mode): rls-optimal with the 6-DOF default L = 4 ends 0.26 px off; with
+    the planar arm's L = 400 the tilts (2-12 px/rad) barely move and it ends 8.8 px off."""
+    env = gym.make(ENV_ID, terminate_on_success=False)
+    six_dof = run_episode(env, agents.make("rls-optimal", env), 4)
+    planar = run_episode(env, agents.make("rls-optimal", env, l=400.0), 4)
+    assert six_dof.final_true_error_px < 0.5 and planar.final_true_error_px > 3.0
+    env.close()
+
+
 def test_the_planar_transport_aligns_where_the_estimate_left_in_place_does_not() -> None:
     """Seed 362 (model mode): RLS Gauss-Newton with its estimate carried along by the plate's
     homography fields (``planar_points``, the 6-DOF default) ends 0.12 px off; the same agent
