@@ -6,7 +6,9 @@ the env's ``uvs_gym.Calibration``. Thesis chapter 3:
 - :class:`Agent`: ``reset(obs, info)``, ``act(obs, info)`` and SB3's ``predict`` (single or
   batched observations, one internal state per env), so ``evaluate_policy`` runs any agent;
 - Jacobian estimators :class:`RLSEstimator` (eq. 3.54-3.55), :class:`BroydenEstimator`
-  (eq. 3.50), :class:`KalmanEstimator` (Qian & Su), initial Jacobian by probing (5.2.1);
+  (eq. 3.50), :class:`KalmanEstimator` (Qian & Su), initial Jacobian by probing (5.2.1), and
+  beyond the thesis :class:`ScrewEstimator` (``agents.screw``: a rigid plate's points moved by
+  joint screws and an unknown pinhole, fitted online);
 - controllers :class:`GaussNewtonAgent` (eq. 3.39), :class:`OptimalAgent` (eq. 3.42) and the
   calibrated :class:`IBVSAgent` (eq. 3.26);
 - the learned baseline :class:`SB3Agent` (``agents.sb3``: a trained Stable-Baselines3 policy
@@ -30,6 +32,7 @@ from agents.estimators import BroydenEstimator, KalmanEstimator, RLSEstimator, p
 from agents.factory import (
     AGENT_NAMES,
     CLASSICAL_AGENTS,
+    PLATE_ONLY,
     STUDY_AGENTS,
     THESIS_VARIANTS,
     agent_names,
@@ -38,6 +41,7 @@ from agents.factory import (
     register,
 )
 from agents.ibvs import IBVSAgent
+from agents.screw import ScrewEstimator
 
 if TYPE_CHECKING:
     from agents.sb3 import SB3Agent
@@ -45,6 +49,7 @@ if TYPE_CHECKING:
 __all__ = [
     "AGENT_NAMES",
     "CLASSICAL_AGENTS",
+    "PLATE_ONLY",
     "STUDY_AGENTS",
     "THESIS_VARIANTS",
     "Agent",
@@ -55,6 +60,7 @@ __all__ = [
     "OptimalAgent",
     "RLSEstimator",
     "SB3Agent",
+    "ScrewEstimator",
     "agent_names",
     "check_agent",
     "make",

@@ -341,6 +341,7 @@ class ModelFreeAgent(Agent):
         state.q_hist.append(q.copy())
         if valid:  # frames before the start show the start (the robot was at rest)
             state.seen = max(state.frame - self.feature_delay, 0)
+            state.estimator.observe(self._q_seen(state), s)
         t = state.t
         state.t += self.dt
         if state.probe is not None:
@@ -390,6 +391,7 @@ class ModelFreeAgent(Agent):
         if state.hold > 0:
             state.hold -= 1  # the features still show the old optics: wait for the camera
             return np.zeros(q.size)
+        state.estimator.move_to(q)
         J = state.estimator.J
         if self.predictor:
             e = e + J @ (q - self._q_seen(state))  # the features now, not d frames ago

@@ -53,6 +53,11 @@ features over it (``predictor``) and take the tracking schedule below; the ``-th
 run the thesis's laws as printed, without the prediction, at the thesis's gains (Kp = 0.6/s on
 the PA10, thesis 5.1.2).
 
+Beyond the thesis, ``screw-gauss-newton`` is the Gauss-Newton law on the Jacobian of a
+fitted plate model (``agents.screw``) with the 6-DOF settings below; it takes no
+``planar_points`` (its model follows the points itself), and the study runs it only where
+the features are the points of one plate (:data:`PLATE_ONLY`).
+
 Agents from outside the project: :func:`register` adds a name whose factory
 ``factory(env, **params)`` returns an :class:`~agents.base.Agent`; installed packages add
 names through the entry-point group ``uvs_gym.agents`` (each entry point a factory); and a
@@ -85,6 +90,7 @@ from agents.estimators import (
 )
 from agents.ibvs import IBVSAgent
 from agents.probing import SETTLE_FRAMES
+from agents.screw import ScrewEstimator
 from uvs_gym.profile import ServoingProfile, servoing_profile
 
 # Constructor arguments the factory fills itself, never a user parameter.
@@ -155,6 +161,7 @@ REGISTRY: dict[str, Recipe] = {
     "broyden-gauss-newton": Recipe(GaussNewtonAgent, BroydenEstimator),
     "kalman-gauss-newton": Recipe(GaussNewtonAgent, KalmanEstimator),
     "ibvs": Recipe(IBVSAgent),
+    "screw-gauss-newton": Recipe(GaussNewtonAgent, ScrewEstimator, {"planar_points": False}),
     "rls-gauss-newton-thesis": Recipe(GaussNewtonAgent, RLSEstimator, _THESIS_LAW, thesis=True),
     "rls-optimal-thesis": Recipe(OptimalAgent, RLSEstimator, _THESIS_LAW, thesis=True),
 }
@@ -167,8 +174,13 @@ CLASSICAL_AGENTS: tuple[str, ...] = tuple(REGISTRY)
 # "sb3": a trained Stable-Baselines3 policy (agents.sb3); without a ``path`` it loads the model
 # shipped for the env (agents/baselines: one per registered ID).
 AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, "sb3")
+# Agents that model the features as points of one plate (agents.screw): the study runs them
+# where the task is one (the 6-DOF alignment), not by default.
+PLATE_ONLY: tuple[str, ...] = ("screw-gauss-newton",)
 # The agents the study runs by default (the thesis variants run beside their law on trajectories).
-STUDY_AGENTS: tuple[str, ...] = tuple(a for a in AGENT_NAMES if a not in THESIS_VARIANTS.values())
+STUDY_AGENTS: tuple[str, ...] = tuple(
+    a for a in AGENT_NAMES if a not in THESIS_VARIANTS.values() and a not in PLATE_ONLY
+)
 PARAMS: dict[str, tuple[str, ...]] = {name: r.parameters for name, r in REGISTRY.items()}
 
 _PA10 = {
@@ -498,6 +510,18 @@ def check_agent(name: str, agent: Any, env: Any) -> None:
         raise ValueError(f"agent {name!r}: act returned a non-finite action {action}")
 
 
+def image_centre(env: Any) -> tuple[float, float] | None:
+    """The middle of the first feature point's bounds in the env's observation space (the
+    image centre where the bounds are symmetric about the image, as in every uvs_gym ID);
+    None where the space has no finite bounds for point features."""
+    space = getattr(env, "observation_space", None)
+    goal = space.spaces.get("achieved_goal") if isinstance(space, spaces.Dict) else None
+    if not isinstance(goal, spaces.Box) or goal.shape is None or goal.shape[0] < 2:
+        return None
+    middle = (np.asarray(goal.low[:2], float) + np.asarray(goal.high[:2], float)) / 2
+    return (float(middle[0]), float(middle[1])) if np.all(np.isfinite(middle)) else None
+
+
 def make(name: str, env: Any, **params: Any) -> Agent:
     """An agent ``name`` for ``env``: a built-in one (``AGENT_NAMES``, defaults from the
     env's profile) or one added from outside the project (:func:`factory_of`).
@@ -538,6 +562,8 @@ def make(name: str, env: Any, **params: Any) -> Agent:
     if "min_step" in params and "min_step_px" not in params:
         chosen.pop("min_step_px", None)  # an explicit min_step is not overridden per episode
     chosen.update(recipe.fixed)
+    if "principal_point" in recipe.parameters:
+        chosen["principal_point"] = image_centre(env)
     chosen.update(params)
     est_kwargs, ctrl_kwargs = recipe.split(chosen)
     if recipe.controller is IBVSAgent:

@@ -583,6 +583,7 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
         "ibvs",
         "rls-gauss-newton-thesis",
         "rls-optimal-thesis",
+        "screw-gauss-newton",
         "sb3",
     }
     assert set(agents.CLASSICAL_AGENTS) == set(agents.AGENT_NAMES) - {"sb3"}

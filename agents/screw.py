@@ -1,0 +1,465 @@
+"""A structured Jacobian: the features as points of one plane moved by a serial arm, fitted online.
+
+The secant estimators (RLS, Broyden, Kalman) learn each entry of J from feature differences.
+On a plate tilted in six DOF their weak directions (the tilts: 2-12 px/rad against 1100) are
+buried in the pixel noise of those differences, and J changes faster than a memory long
+enough to average the noise allows. This estimator learns the geometry instead, from the
+feature *levels*: any rigid motion of the plate is a product of exponentials of the joints'
+screws (Brockett's formula, about the configuration q_r of the episode's first frame),
+
+    g(q) = exp(xi_1 (q_1 - q_r1)) ... exp(xi_n (q_n - q_rn)),   xi_i = (w_i, v_i),
+
+with every screw in the camera frame (eye-to-hand: the camera is fixed, the plate moves). The
+points X_j of the plate lie on the plane ``b . X = 1`` (b = (a, c, 1): depth 1 on the optical
+axis fixes the scale monocular vision cannot see) and are seen at ``s_r`` at q_r through a
+pinhole of focal length f and principal point (cx, cy):
+
+    X_j = d_j / (b . d_j),   d_j = ((s_rj - c) / f, 1),
+    s_j(q) = pi(g(q) X_j),   pi(X) = f (X_x, X_y) / X_z + c       (thesis eq. 3.10-3.12).
+
+Nothing of this is calibrated: f, c, the plane, the reference image and the screws are all
+fitted (by Levenberg-Marquardt on every frame seen so far, to the noise level), and J = ds/dq
+is then the model's, exact in every direction the model fits. A rigid plate moved by revolute
+or prismatic joints is all it assumes (``model_features`` must be points of one plane).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.estimators import JacobianEstimator, _finite, _positive, condition_number
+
+FloatArray = NDArray[np.float64]
+
+FOCAL_GUESSES = (250.0, 500.0, 1000.0, 2000.0, 4000.0)  # px: the fit starts from the best
+MIN_FRAMES = 8  # frames of data before the geometry is fitted (the probe gives more)
+KEEP_FIRST = 60  # the first frames are always fitted (the probe moves each joint alone)
+STEP = 1e-6  # relative step of the numeric derivatives in the screws and the points
+LM_TRIALS = 8  # damping increases per Levenberg-Marquardt iteration
+MAX_COND = 2e3  # a fitted J worse conditioned is not used (the last J, at first J0, is kept)
+RIVAL_FRAMES = 90  # frames after the first fit that every start is followed for
+RIVAL_ITERATIONS = 5  # ... with at most this many iterations each per frame
+RIVAL_RATIO = 4.0  # ... unless its mean square residual is this many times the best's
+CONVERGED = 1e-3  # an iteration that lowers the mean square residual by less has converged
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """[w]x (3 x 3)."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def exp_twist(w: FloatArray, v: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(R (N, 3, 3), t (N, 3)) of ``exp([w v] theta)`` for each angle of ``theta`` (N,):
+    Rodrigues' formula for the rotation and its integral for the translation (|w| = 0: a
+    prismatic joint, R = I, t = v theta)."""
+    n = float(np.linalg.norm(w))
+    if n < 1e-12:
+        return np.broadcast_to(np.eye(3), (len(theta), 3, 3)), theta[:, None] * v
+    W = skew(w)
+    W2 = W @ W
+    phi = n * theta
+    s, c = np.sin(phi), np.cos(phi)
+    a = (s / n)[:, None, None]
+    b = ((1 - c) / n**2)[:, None, None]
+    R = np.eye(3) + a * W + b * W2
+    V = theta[:, None, None] * np.eye(3) + b * W + ((phi - s) / n**3)[:, None, None] * W2
+    return R, V @ v
+
+
+class PlateModel:
+    """The parameters' layout and the features they predict (module docstring).
+
+    ``p = [log f, cx, cy, a, c, w_1..w_n, v_1..v_n, s_r]`` for n joints and m/2 points.
+    """
+
+    def __init__(self, n_joints: int, n_features: int) -> None:
+        if n_features % 2 or n_features < 6:
+            raise ValueError(
+                f"the plate model needs (x, y) pairs of at least 3 points, got {n_features} values"
+            )
+        self.n, self.m = n_joints, n_features
+        self.size = 5 + 6 * n_joints + n_features
+
+    def unpack(
+        self, p: FloatArray
+    ) -> tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        n = self.n
+        f = float(np.exp(p[0]))
+        c = p[1:3]
+        b = np.array([p[3], p[4], 1.0])
+        W = p[5 : 5 + 3 * n].reshape(n, 3)
+        V = p[5 + 3 * n : 5 + 6 * n].reshape(n, 3)
+        return f, c, b, W, V, p[5 + 6 * n :]
+
+    def pack(
+        self, f: float, c: ArrayLike, b: ArrayLike, W: ArrayLike, V: ArrayLike, s_r: ArrayLike
+    ) -> FloatArray:
+        bb = np.asarray(b, dtype=float)
+        return np.r_[
+            np.log(f), np.asarray(c, float), bb[:2] / bb[2], np.ravel(W), np.ravel(V), np.ravel(s_r)
+        ]
+
+    @staticmethod
+    def points(f: float, c: FloatArray, b: FloatArray, s_r: FloatArray) -> FloatArray:
+        """The plate's points X_j (k x 3) at the reference configuration."""
+        P = s_r.reshape(-1, 2)
+        d = np.column_stack([(P - c) / f, np.ones(len(P))])
+        return d / (d @ b)[:, None]
+
+    def _chain(
+        self, W: FloatArray, V: FloatArray, dq: FloatArray, X0: FloatArray
+    ) -> tuple[list, list, list]:
+        """The screws' factors E_i, the points moved by the factors after each joint
+        (Y_i = E_{i+1} ... E_n X0) and the prefixes E_1 ... E_i."""
+        N = len(dq)
+        E = [exp_twist(W[i], V[i], dq[:, i]) for i in range(self.n)]
+        Y: list = [None] * (self.n + 1)
+        Y[self.n] = np.broadcast_to(X0, (N, *X0.shape))
+        for i in range(self.n - 1, -1, -1):
+            R, t = E[i]
+            Y[i] = np.einsum("nij,nkj->nki", R, Y[i + 1]) + t[:, None, :]
+        prefix = [(np.broadcast_to(np.eye(3), (N, 3, 3)), np.zeros((N, 3)))]
+        for R, t in E:
+            PR, Pt = prefix[-1]
+            prefix.append((PR @ R, Pt + np.einsum("nij,nj->ni", PR, t)))
+        return E, Y, prefix
+
+    @staticmethod
+    def _project(f: float, c: FloatArray, X: FloatArray) -> FloatArray:
+        return f * X[..., :2] / X[..., 2:3] + c
+
+    def predict(self, p: FloatArray, dq: FloatArray) -> FloatArray:
+        """The features (N x m) at the joint offsets ``dq`` (N x n) from q_r."""
+        f, c, b, W, V, s_r = self.unpack(p)
+        _, Y, _ = self._chain(W, V, dq, self.points(f, c, b, s_r))
+        return self._project(f, c, Y[0]).reshape(len(dq), self.m)
+
+    def predict_with_jacobian(self, p: FloatArray, dq: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The features (N m,) and their derivative in p (N m x size): the screws' by numeric
+        steps of their one factor (the others reused), the points' through the total motion,
+        the projection's analytically."""
+        f, c, b, W, V, s_r = self.unpack(p)
+        N, n = len(dq), self.n
+        X0 = self.points(f, c, b, s_r)
+        _, Y, prefix = self._chain(W, V, dq, X0)
+        X = Y[0]
+        dX = np.empty((*X.shape, self.size))
+        for i in range(n):
+            PR, Pt = prefix[i]
+            for k in range(6):
+                w, v = W[i].copy(), V[i].copy()
+                (w if k < 3 else v)[k % 3] += STEP
+                R, t = exp_twist(w, v, dq[:, i])
+                Z = np.einsum("nij,nkj->nki", R, Y[i + 1]) + t[:, None, :]
+                moved = np.einsum("nij,nkj->nki", PR, Z) + Pt[:, None, :]
+                col = 5 + 3 * i + k if k < 3 else 5 + 3 * n + 3 * i + k - 3
+                dX[..., col] = (moved - X) / STEP
+        R_total = prefix[n][0]
+        for col in (0, 1, 2, 3, 4, *range(5 + 6 * n, self.size)):
+            q = p.copy()
+            h = STEP * max(1.0, abs(p[col]))
+            q[col] += h
+            f2, c2, b2, _, _, s2 = self.unpack(q)
+            dX0 = (self.points(f2, c2, b2, s2) - X0) / h
+            dX[..., col] = np.einsum("nij,kj->nki", R_total, dX0)
+        z = X[..., 2:3]
+        uv = X[..., :2] / z  # (N, k, 2)
+        d_uv = f * (dX[..., :2, :] - uv[..., None] * dX[..., 2:3, :]) / z[..., None]
+        d_uv[..., 0] += f * uv  # d / d log f of the projection itself
+        d_uv[..., 0, 1] += 1.0  # d / d cx
+        d_uv[..., 1, 2] += 1.0  # d / d cy
+        pred = (f * uv + c).reshape(N * self.m)
+        return pred, d_uv.reshape(N * self.m, self.size)
+
+    def jacobian(self, p: FloatArray, dq: FloatArray) -> FloatArray:
+        """J = ds/dq (m x n) at the joint offset ``dq`` (n,), by central differences."""
+        h = 1e-5
+        steps = dq + h * np.eye(self.n)
+        back = dq - h * np.eye(self.n)
+        return ((self.predict(p, steps) - self.predict(p, back)) / (2 * h)).T
+
+    def linear_start(
+        self, f: float, c: FloatArray, dq: FloatArray, s: FloatArray, s_r: FloatArray
+    ) -> FloatArray:
+        """The screws for a frontal plate at focal length f: least squares on the features'
+        first-order motion ``s - s_r = sum_i dq_i A_i xi_i`` (A_i: a screw's image motion)."""
+        X0 = self.points(f, c, np.array([0.0, 0.0, 1.0]), s_r)
+        rows = []
+        for X in X0:
+            x, y, z = X
+            D = f * np.array([[1 / z, 0, -x / z**2], [0, 1 / z, -y / z**2]])
+            rows.append(np.hstack([-D @ skew(X), D]))  # point velocity w x X + v, projected
+        A = np.vstack(rows)  # (m, 6)
+        design = np.einsum("ni,mk->nmik", dq, A).reshape(len(dq) * self.m, 6 * self.n)
+        xi = np.linalg.lstsq(design, (s - s_r).ravel(), rcond=None)[0].reshape(self.n, 6)
+        return self.pack(f, c, [0.0, 0.0, 1.0], xi[:, :3], xi[:, 3:], s_r)
+
+
+@dataclass
+class _Fit:
+    """One start of the fit: its parameters and its Levenberg-Marquardt damping."""
+
+    p: FloatArray
+    damping: float
+
+
+class ScrewEstimator(JacobianEstimator):
+    """J from the plate model fitted to every frame seen (module docstring).
+
+    The agent hands it the feature levels with the encoders they show (:meth:`observe`);
+    after the probe (:meth:`start`) the fit starts from a frontal plate at each of
+    ``focal_guesses`` (the screws by linear least squares) and keeps the best; every
+    :meth:`update` then iterates Levenberg-Marquardt on all frames (the first ``KEEP_FIRST``
+    and an even spread of the rest, ``max_frames`` in all) until the residual's rms is within
+    ``tolerance`` times the pixel noise (the probe's, ``match_noise``) or an iteration lowers
+    its mean square by less than ``CONVERGED``, at most ``max_iterations`` times. The differences
+    ``dq, de`` of the secant estimators are not needed (the levels hold them).
+
+    Args:
+        max_frames: frames fitted at most (cost per update ~ max_frames).
+        max_iterations: Levenberg-Marquardt iterations per update at most.
+        tolerance: stop iterating when rms(residual) <= tolerance x noise.
+        focal_guesses: focal lengths (px) the first fit starts from.
+        principal_point: (cx, cy) px, the prior of the principal point (the image centre:
+            the factory takes the middle of the feature space's bounds); None: no prior, the
+            fit starts at the plate's mean (weakly determined: a shift of it is nearly a turn
+            of the camera, which the plane and the screws absorb).
+        principal_sigma_px: the prior's standard deviation, px.
+        min_step, max_cond, p_max: the shared guards (``agents.estimators``); an update whose
+            J is not finite or is worse conditioned than ``max_cond`` keeps the last J.
+    """
+
+    def __init__(
+        self,
+        max_frames: int = 200,
+        max_iterations: int = 10,
+        tolerance: float = 1.3,
+        focal_guesses: Sequence[float] = FOCAL_GUESSES,
+        principal_point: ArrayLike | None = None,
+        principal_sigma_px: float = 10.0,
+        min_step: float = 1e-6,
+        max_cond: float = MAX_COND,
+        p_max: float | None = None,
+    ) -> None:
+        super().__init__(min_step, max_cond, p_max)
+        if (
+            isinstance(max_frames, bool)
+            or not isinstance(max_frames, int)
+            or max_frames <= KEEP_FIRST
+        ):
+            raise ValueError(f"max_frames must be an int > {KEEP_FIRST}, got {max_frames!r}")
+        if (
+            isinstance(max_iterations, bool)
+            or not isinstance(max_iterations, int)
+            or max_iterations < 1
+        ):
+            raise ValueError(f"max_iterations must be an int >= 1, got {max_iterations!r}")
+        self.max_frames = max_frames
+        self.max_iterations = max_iterations
+        self.tolerance = _positive("tolerance", tolerance)
+        guesses = tuple(_positive("focal_guesses", g) for g in focal_guesses)
+        if not guesses:
+            raise ValueError("focal_guesses must hold at least one focal length")
+        self.focal_guesses = guesses
+        self.principal_point = (
+            None if principal_point is None else _finite("principal_point", principal_point, (2,))
+        )
+        self.principal_sigma_px = _positive("principal_sigma_px", principal_sigma_px)
+        self.noise_px = 0.2  # until match_noise: the pixel noise the residual is held to
+        self._rivals: list[_Fit] = []  # every start, followed for the first frames
+        self._rivals_until = 0
+        self._q_now: FloatArray | None = None  # the encoders J is taken at (move_to)
+        self._q: list[FloatArray] = []
+        self._s: list[FloatArray] = []
+        self._model: PlateModel | None = None
+        self._p: FloatArray | None = None
+        self._damping = 1e-3
+
+    @property
+    def params(self) -> FloatArray | None:
+        """The fitted parameters (``PlateModel`` layout), None before the first fit."""
+        return None if self._p is None else self._p.copy()
+
+    @property
+    def model(self) -> PlateModel | None:
+        return self._model
+
+    def match_noise(self, sigma_px: float) -> None:
+        if np.isfinite(sigma_px) and sigma_px > 0:
+            self.noise_px = float(sigma_px)
+
+    def observe(self, q: ArrayLike, s: ArrayLike) -> None:
+        qq, ss = _finite("q", q), _finite("s", s)
+        if qq.ndim != 1 or ss.ndim != 1:
+            raise ValueError(f"q and s must be vectors, got shapes {qq.shape}, {ss.shape}")
+        if self._q and (qq.shape != self._q[0].shape or ss.shape != self._s[0].shape):
+            raise ValueError(
+                f"q and s must keep their sizes {self._q[0].shape}, {self._s[0].shape}; "
+                f"got {qq.shape}, {ss.shape}"
+            )
+        if self._model is None:
+            self._model = PlateModel(qq.size, ss.size)
+        self._q.append(qq)
+        self._s.append(ss)
+
+    def move_to(self, q: ArrayLike) -> None:
+        """J at the encoders ``q`` (the law acts there, a latency after the features seen)."""
+        qq = _finite("q", q)
+        if self._p is not None and self._q and qq.shape == self._q[0].shape:
+            self._q_now = qq
+            self._set_J()
+
+    def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
+        self.reset(J0, None)
+        if len(self._q) >= MIN_FRAMES:
+            self._first_fit()
+
+    def restart(self) -> None:
+        """A discontinuity of the sensor: the frames before it are dropped and the fit goes
+        on from the current parameters on the frames that follow (the last one kept)."""
+        super().restart()
+        self._q, self._s = self._q[-1:], self._s[-1:]
+        self._rivals = []
+
+    def transport(self, T: ArrayLike) -> None:
+        raise ValueError(
+            "ScrewEstimator follows the points with its own model; do not combine it with "
+            "planar_points"
+        )
+
+    def update(
+        self,
+        dq: ArrayLike,
+        de: ArrayLike,
+        de_dt: ArrayLike | None = None,
+        dt: float | None = None,
+    ) -> FloatArray:
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before update()")
+        m, n = self._J.shape
+        _finite("dq", dq, (n,))
+        _finite("de", de, (m,))
+        if self._p is None:
+            if len(self._q) < MIN_FRAMES:
+                return self.J
+            self._first_fit()
+        elif self._rivals:
+            self._follow_rivals()
+        else:
+            self._fit(self.max_iterations)
+        self._set_J()
+        return self.J
+
+    def _fit(self, iterations: int) -> float:
+        """Iterate until the residual is at the noise or no longer falls; its mean square."""
+        last = mse = np.inf
+        for _ in range(iterations):
+            mse = self._iterate()
+            if mse <= (self.tolerance * self.noise_px) ** 2 or mse > (1 - CONVERGED) * last:
+                break  # at the noise, or no longer improving
+            last = mse
+        return mse
+
+    def _follow_rivals(self) -> None:
+        """Every start is fitted on for the first ``RIVAL_FRAMES`` (the probe cannot tell
+        them apart: the tilts and f show only once the plate moves); J is the best one's, a
+        start ``RIVAL_RATIO`` times worse than the best is dropped."""
+        scores = []
+        for rival in self._rivals:
+            self._p, self._damping = rival.p, rival.damping
+            scores.append(self._fit(RIVAL_ITERATIONS))
+            rival.p, rival.damping = self._p, self._damping
+        best = self._rivals[int(np.argmin(scores))]
+        self._p, self._damping = best.p, best.damping
+        limit = RIVAL_RATIO * float(min(scores))
+        kept = [r for r, m in zip(self._rivals, scores, strict=True) if m <= limit]
+        self._rivals = [] if len(self._q) >= self._rivals_until else kept
+
+    def _step(
+        self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray | None]:
+        raise NotImplementedError("ScrewEstimator fits the levels in update(), not secants")
+
+    def _data(self) -> tuple[FloatArray, FloatArray]:
+        q, s = np.asarray(self._q), np.asarray(self._s)
+        if len(q) > self.max_frames:
+            rest = np.linspace(KEEP_FIRST, len(q) - 1, self.max_frames - KEEP_FIRST)
+            idx = np.r_[np.arange(KEEP_FIRST), rest.astype(int)]
+            q, s = q[idx], s[idx]
+        return q - self._q[0], s
+
+    def _first_fit(self) -> None:
+        assert self._model is not None
+        dq, s = self._data()
+        s_r = s[0]
+        c = (  # the principal point starts at its prior, or without one at the plate
+            s.reshape(len(s), -1, 2).mean(axis=(0, 1))
+            if self.principal_point is None
+            else self.principal_point
+        )
+        starts, scores = [], []
+        for f in self.focal_guesses:
+            self._p = self._model.linear_start(f, c, dq, s, s_r)
+            self._damping = 1e-3
+            mse = np.inf
+            for _ in range(3 * self.max_iterations):
+                mse = self._iterate()
+            starts.append(_Fit(self._p, self._damping))
+            scores.append(mse)
+        best = starts[int(np.argmin(scores))]
+        self._p, self._damping = best.p, best.damping
+        self._rivals = starts
+        self._rivals_until = len(self._q) + RIVAL_FRAMES
+        self._set_J()
+
+    def _iterate(self) -> float:
+        """One Levenberg-Marquardt iteration on the data; the mean square residual after it."""
+        assert self._model is not None and self._p is not None
+        dq, s = self._data()
+        target = s.ravel()
+        pred, A = self._model.predict_with_jacobian(self._p, dq)
+        r = pred - target
+        size = r.size
+        if self.principal_point is not None:  # the prior's two rows, in px of noise
+            w = self.noise_px / self.principal_sigma_px
+            prior = np.zeros((2, self._p.size))
+            prior[0, 1] = prior[1, 2] = w
+            r = np.r_[r, w * (self._p[1:3] - self.principal_point)]
+            A = np.vstack([A, prior])
+        cost = float(r @ r)
+        H, g = A.T @ A, A.T @ r
+        for _ in range(LM_TRIALS):
+            step = np.linalg.solve(H + self._damping * np.diag(np.diag(H) + 1e-12), -g)
+            p = self._p + step
+            with np.errstate(all="ignore"):
+                c_new = self._cost(p, dq, target)
+            if np.isfinite(c_new) and c_new < cost:
+                self._p, cost = p, c_new
+                self._damping = max(self._damping / 3, 1e-9)
+                break
+            self._damping *= 4
+        return cost / size
+
+    def _cost(self, p: FloatArray, dq: FloatArray, target: FloatArray) -> float:
+        """The sum of squares of the data's residual and the principal point's prior."""
+        assert self._model is not None
+        r = self._model.predict(p, dq).ravel() - target
+        cost = float(r @ r)
+        if self.principal_point is not None:
+            d = (p[1:3] - self.principal_point) * (self.noise_px / self.principal_sigma_px)
+            cost += float(d @ d)
+        return cost
+
+    def _set_J(self) -> None:
+        assert self._model is not None and self._p is not None
+        q = self._q[-1] if self._q_now is None else self._q_now
+        J = self._model.jacobian(self._p, q - self._q[0])
+        if np.all(np.isfinite(J)) and condition_number(J) <= self.max_cond:
+            self._J = J
+            self.n_updates += 1
+        else:
+            self.n_rejected += 1

@@ -1,0 +1,123 @@
+"""The plate model (agents.screw): its kinematics, its derivatives, the online fit and the agent."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import uvs_gym  # noqa: F401 (registers the IDs)
+from agents.runner import run_episode
+from agents.screw import PlateModel, ScrewEstimator, exp_twist, skew
+
+
+def _expm(A: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring a Taylor series (test reference)."""
+    k = max(0, int(np.ceil(np.log2(max(np.linalg.norm(A), 1e-300)))) + 4)
+    B = A / 2**k
+    E, term = np.eye(len(A)), np.eye(len(A))
+    for i in range(1, 30):
+        term = term @ B / i
+        E = E + term
+    for _ in range(k):
+        E = E @ E
+    return E
+
+
+@pytest.mark.parametrize("w", [[0.3, -0.5, 0.8], [0.0, 0.0, 0.0], [1e-3, 0.0, 2.0]])
+def test_exp_twist_is_the_exponential_of_the_twist(w: list[float]) -> None:
+    w_, v = np.array(w), np.array([0.1, 0.4, -0.2])
+    theta = np.array([-2.0, 0.05, 1.3])
+    R, t = exp_twist(w_, v, theta)
+    for k, th in enumerate(theta):
+        twist = np.zeros((4, 4))
+        twist[:3, :3], twist[:3, 3] = skew(w_) * th, v * th
+        g = _expm(twist)
+        np.testing.assert_allclose(R[k], g[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(t[k], g[:3, 3], atol=1e-12)
+
+
+def _plate() -> tuple[PlateModel, np.ndarray]:
+    """A plate about 1 m in front of a camera of f = 800 px, tilted 10 deg, with 6 points,
+    moved by an arm of 6 revolute joints (three positioning, a wrist at the plate): its J's
+    singular values span 4.5-1600 px/rad, as the PA10's do."""
+    model = PlateModel(6, 12)
+    pts = np.array([[150, 100], [190, 105], [200, 140], [165, 150], [140, 130], [175, 120.0]])
+    W = np.array([[0, 1, 0], [1, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1.0]])
+    anchors = np.array(
+        [[0.3, 0, 1.8], [0, 0.3, 1.5], [0, -0.2, 1.3], [0, 0, 1.2], [0, 0, 1.05], [0, 0, 1.0]]
+    )
+    V = np.cross(anchors, W)  # a revolute joint through ``anchor``: v = -w x anchor
+    p = model.pack(800.0, [165.0, 115.0], [0.15, -0.1, 1.0], W, V, pts.ravel())
+    return model, p
+
+
+def test_the_analytic_derivative_matches_a_numeric_one() -> None:
+    rng = np.random.default_rng(1)
+    model, p = _plate()
+    dq = rng.normal(0, 0.3, (7, 6))
+    pred, A = model.predict_with_jacobian(p, dq)
+    np.testing.assert_allclose(pred, model.predict(p, dq).ravel(), atol=1e-9)
+    numeric = np.empty_like(A)
+    for k in range(p.size):
+        h = 1e-6 * max(1.0, abs(p[k]))
+        q = p.copy()
+        q[k] += h
+        numeric[:, k] = (model.predict(q, dq).ravel() - pred) / h
+    assert np.max(np.abs(A - numeric)) < 1e-4 * np.max(np.abs(numeric))
+
+
+def test_the_fit_recovers_the_camera_and_the_jacobian_from_noisy_levels() -> None:
+    rng = np.random.default_rng(2)
+    model, p = _plate()
+    est = ScrewEstimator()
+    n_probe = 40
+    probe = np.zeros((n_probe, 6))
+    for i in range(6):  # each joint out by 0.01 rad and held, as the probe does
+        probe[5 + 5 * i :, i] = 0.01
+    path = probe[-1] + np.cumsum(rng.normal(0, 0.02, (160, 6)), axis=0)
+    dq = np.vstack([probe, path])
+    s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
+    for k in range(n_probe):
+        est.observe(dq[k], s[k])
+    est.match_noise(0.2)
+    est.start(np.ones((12, 6)), None)
+    for k in range(n_probe, len(dq)):
+        est.observe(dq[k], s[k])
+        est.update(dq[k] - dq[k - 1], s[k] - s[k - 1])
+    J_true = model.jacobian(p, dq[-1])
+    assert np.linalg.norm(est.J - J_true) < 0.02 * np.linalg.norm(J_true)
+    fitted = est.params
+    assert fitted is not None and abs(np.exp(fitted[0]) - 800.0) < 40.0
+
+
+def test_restart_keeps_only_the_last_frame_and_bad_input_is_refused() -> None:
+    est = ScrewEstimator()
+    for k in range(3):
+        est.observe(np.zeros(6) + k, np.arange(12.0))
+    est.reset(np.ones((12, 6)))
+    est.restart()
+    assert len(est._q) == 1 and est._q[0][0] == 2
+    with pytest.raises(ValueError, match="q"):
+        est.observe(np.full(6, np.nan), np.arange(12.0))
+    with pytest.raises(ValueError, match="sizes"):
+        est.observe(np.zeros(5), np.arange(12.0))
+    with pytest.raises(ValueError, match="planar_points"):
+        est.transport(np.eye(12))
+    with pytest.raises(ValueError, match="3 points"):
+        PlateModel(6, 4)
+    for bad in (
+        {"max_frames": 10},
+        {"max_iterations": 0},
+        {"tolerance": -1.0},
+        {"focal_guesses": ()},
+    ):
+        with pytest.raises(ValueError):
+            ScrewEstimator(**bad)
+
+
+def test_the_screw_agent_aligns_the_six_dof_plate_where_rls_takes_the_mirror() -> None:
+    env = gym.make("uvs_gym/PA10ShapeAlign6D-v0", terminate_on_success=False, max_episode_steps=600)
+    screw = run_episode(env, agents.make("screw-gauss-newton", env), 335)
+    rls = run_episode(env, agents.make("rls-gauss-newton", env), 335)
+    assert screw.failed is None and screw.true_error_px[-1] < 0.5
+    assert rls.true_error_px[-1] > 1.0
