@@ -307,6 +307,19 @@ _PA10 = {
 # the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
 # seeds 0-39 aligned; L = 0.4, 1, 2, 4, 10, 40: 28, 27, 32, 34, 21, 7; on seeds 40-119
 # L = 2, 4, 6: 47, 50, 47 of 80). On the fresh seeds 620-779: 94 of 160 against 9 at 400.
+# The limit above is the secant estimate's, so ``screw-gauss-newton`` (agents.screw) fits the
+# geometry instead: the plate's points, plane and pinhole and the joints' screws, to the feature
+# levels of every frame, so the noise averages over the whole episode while J follows the tilt
+# exactly. Built on tuning seeds 300-379 (model mode, below 1 px at 20 s; RLS 68 of 80): a
+# prototype (principal point fixed at the image centre) aligned the 35 it ran of them; this
+# estimator with the principal point free 39 of 300-339, with a prior at the image centre
+# (10 px: a shift of it is nearly a turn of the camera, which the plane and the screws absorb,
+# and it wandered by 1000 px on seed 331) 70 of 80. Its failures, one fix each: J taken at the
+# encoders now, not at the frame the features show (seed 371); a fitted J worse conditioned
+# than 2e3 not used (after the probe a tilt can be unresolved, singular value 0.0 against the
+# true 3, and the law's first step saturated: seed 304); every focal start followed for 3 s
+# with 5 iterations a frame (the best one ran off to the affine limit, f -> 1e6, on seeds 329
+# and 373; with 2 iterations 373 still did): 79 of 80.
 _PA10_6DOF = {
     "planar_points": True,
     "l": 4.0,

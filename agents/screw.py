@@ -289,6 +289,8 @@ class ScrewEstimator(JacobianEstimator):
         return self._model
 
     def match_noise(self, sigma_px: float) -> None:
+        """The residual is held to this noise; a measured 0 (rendered features repeat exactly
+        while still) keeps the default 0.2 px, as the vision's error is never 0."""
         if np.isfinite(sigma_px) and sigma_px > 0:
             self.noise_px = float(sigma_px)
 

@@ -6,6 +6,7 @@ import pytest
 
 import agents
 import uvs_gym  # noqa: F401 (registers the IDs)
+from agents.factory import image_centre
 from agents.runner import run_episode
 from agents.screw import PlateModel, ScrewEstimator, exp_twist, skew
 
@@ -121,3 +122,53 @@ def test_the_screw_agent_aligns_the_six_dof_plate_where_rls_takes_the_mirror() -
     rls = run_episode(env, agents.make("rls-gauss-newton", env), 335)
     assert screw.failed is None and screw.true_error_px[-1] < 0.5
     assert rls.true_error_px[-1] > 1.0
+
+
+def _fitted(max_cond: float = 2e3) -> tuple[ScrewEstimator, PlateModel, np.ndarray, np.ndarray]:
+    """An estimator fed a probe and a short path of the test plate (0.2 px noise)."""
+    rng = np.random.default_rng(3)
+    model, p = _plate()
+    probe = np.zeros((40, 6))
+    for i in range(6):
+        probe[5 + 5 * i :, i] = 0.01
+    dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (60, 6)), axis=0)])
+    s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
+    est = ScrewEstimator(max_cond=max_cond)
+    for k in range(40):
+        est.observe(dq[k], s[k])
+    est.start(np.full((12, 6), 3.0) + np.eye(12, 6), None)
+    for k in range(40, len(dq)):
+        est.observe(dq[k], s[k])
+        est.update(dq[k] - dq[k - 1], s[k] - s[k - 1])
+    return est, model, p, dq
+
+
+def test_move_to_gives_the_model_jacobian_at_the_encoders_now() -> None:
+    est, model, _, dq = _fitted()
+    params = est.params
+    assert params is not None
+    q_now = dq[-1] + np.array([0.1, -0.05, 0.0, 0.2, 0.0, -0.1])
+    est.move_to(q_now)
+    np.testing.assert_allclose(est.J, model.jacobian(params, q_now - dq[0]), rtol=1e-9)
+    assert not np.allclose(est.J, model.jacobian(params, dq[-1] - dq[0]), rtol=1e-3)
+
+
+def test_a_fitted_jacobian_worse_conditioned_than_max_cond_is_not_used() -> None:
+    est, _, _, _ = _fitted(max_cond=10.0)  # the plate's J has a condition number of 100-360
+    J0 = np.full((12, 6), 3.0) + np.eye(12, 6)
+    np.testing.assert_array_equal(est.J, J0)
+    assert est.n_rejected > 0 and est.n_updates == 0
+    good, _, _, _ = _fitted()
+    assert good.n_updates > 0 and not np.allclose(good.J, J0)
+
+
+def test_the_factory_puts_the_principal_point_prior_at_the_image_centre() -> None:
+    env = gym.make("uvs_gym/PA10ShapeAlign6D-v0")
+    agent = agents.make("screw-gauss-newton", env)
+    est = agent.estimator
+    assert isinstance(est, ScrewEstimator)
+    np.testing.assert_array_equal(est.principal_point, [160.0, 120.0])
+    assert image_centre(gym.make("uvs_gym/MicroPosition-v0")) == (320.0, 240.0)
+    assert image_centre(object()) is None
+    moved = agents.make("screw-gauss-newton", env, principal_point=[150.0, 110.0]).estimator
+    np.testing.assert_array_equal(moved.principal_point, [150.0, 110.0])
