@@ -186,7 +186,8 @@ class PlateModel:
         self, f: float, c: FloatArray, dq: FloatArray, s: FloatArray, s_r: FloatArray
     ) -> FloatArray:
         """The screws for a frontal plate at focal length f: least squares on the features'
-        first-order motion ``s - s_r = sum_i dq_i A_i xi_i`` (A_i: a screw's image motion)."""
+        first-order motion ``s - s_r = sum_i dq_i A_i xi_i`` (A_i: a screw's image motion, the
+        point velocity ``w x X + v`` (eq. 3.7) through the projection's derivative, eq. 3.12)."""
         X0 = self.points(f, c, np.array([0.0, 0.0, 1.0]), s_r)
         rows = []
         for X in X0:

@@ -69,7 +69,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="NAME",
         help=f"agents, from {', '.join(agent_names())}, or module:callable (a factory "
         "factory(env, **params) -> Agent) (default: the plan's; the default study's are all "
-        "but the -thesis variants, which run beside their law on the trajectory tables)",
+        "but the -thesis variants, which run beside their law on the trajectory tables, and "
+        "screw-gauss-newton, which runs on the 6-DOF alignment)",
     )
     parser.add_argument(
         "--tasks",
