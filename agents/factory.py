@@ -319,7 +319,9 @@ _PA10 = {
 # than 2e3 not used (after the probe a tilt can be unresolved, singular value 0.0 against the
 # true 3, and the law's first step saturated: seed 304); every focal start followed for 3 s
 # with 5 iterations a frame (the best one ran off to the affine limit, f -> 1e6, on seeds 329
-# and 373; with 2 iterations 373 still did): 79 of 80.
+# and 373; with 2 iterations 373 still did): 79 of 80. Its misses stall 1-3 px off with the
+# error non-affine (seed 334: 1.02 px, the mirror below the sweep's trigger), but a lower
+# trigger for it (``flip_px`` 0.6) did worse: 60 against 62 of seeds 220-283 (not kept).
 _PA10_6DOF = {
     "planar_points": True,
     "l": 4.0,

@@ -10,8 +10,8 @@ screws (Brockett's formula, about the configuration q_r of the episode's first f
     g(q) = exp(xi_1 (q_1 - q_r1)) ... exp(xi_n (q_n - q_rn)),   xi_i = (w_i, v_i),
 
 with every screw in the camera frame (eye-to-hand: the camera is fixed, the plate moves). The
-points X_j of the plate lie on the plane ``b . X = 1`` (b = (a, c, 1): depth 1 on the optical
-axis fixes the scale monocular vision cannot see) and are seen at ``s_r`` at q_r through a
+points X_j of the plate lie on the plane ``b . X = 1`` (b = (b_x, b_y, 1): depth 1 on the
+optical axis fixes the scale monocular vision cannot see) and are seen at ``s_r`` at q_r through a
 pinhole of focal length f and principal point (cx, cy):
 
     X_j = d_j / (b . d_j),   d_j = ((s_rj - c) / f, 1),
@@ -20,7 +20,8 @@ pinhole of focal length f and principal point (cx, cy):
 Nothing of this is calibrated: f, c, the plane, the reference image and the screws are all
 fitted (by Levenberg-Marquardt on every frame seen so far, to the noise level), and J = ds/dq
 is then the model's, exact in every direction the model fits. A rigid plate moved by revolute
-or prismatic joints is all it assumes (``model_features`` must be points of one plane).
+or prismatic joints and seen by a fixed pinhole is all it assumes: the features must be the
+(x, y) image points, at least 3, of one plane.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def exp_twist(w: FloatArray, v: FloatArray, theta: FloatArray) -> tuple[FloatArr
 class PlateModel:
     """The parameters' layout and the features they predict (module docstring).
 
-    ``p = [log f, cx, cy, a, c, w_1..w_n, v_1..v_n, s_r]`` for n joints and m/2 points.
+    ``p = [log f, cx, cy, b_x, b_y, w_1..w_n, v_1..v_n, s_r]`` for n joints and m/2 points.
     """
 
     def __init__(self, n_joints: int, n_features: int) -> None:
@@ -287,6 +288,7 @@ class ScrewEstimator(JacobianEstimator):
 
     @property
     def model(self) -> PlateModel | None:
+        """The parameters' layout for this env's joints and points (None before a frame)."""
         return self._model
 
     def match_noise(self, sigma_px: float) -> None:
