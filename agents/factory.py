@@ -525,6 +525,13 @@ def check_agent(name: str, agent: Any, env: Any) -> None:
         raise ValueError(f"agent {name!r}: act returned a non-finite action {action}")
 
 
+def _feature_size(env: Any) -> int | None:
+    """The number of feature values of the env's observation space (None without one)."""
+    space = getattr(env, "observation_space", None)
+    goal = space.spaces.get("achieved_goal") if isinstance(space, spaces.Dict) else None
+    return int(goal.shape[0]) if isinstance(goal, spaces.Box) and goal.shape else None
+
+
 def image_centre(env: Any) -> tuple[float, float] | None:
     """The middle of the first feature point's bounds in the env's observation space (the
     image centre where the bounds are symmetric about the image, as in every uvs_gym ID);
@@ -591,6 +598,13 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         )
         return IBVSAgent(calibration, action_space=space, dt=profile.camera_period_s, **ctrl_kwargs)
     assert recipe.estimator is not None and issubclass(recipe.controller, ModelFreeAgent)
+    if recipe.estimator is ScrewEstimator:
+        size = _feature_size(env)
+        if size is None or size % 2 or size < 6:
+            raise ValueError(
+                f"{name} models the points of one plate: it needs (x, y) pairs of at least 3 "
+                f"points, and this env has {size} feature values"
+            )
     estimator = recipe.estimator(**est_kwargs)
     return recipe.controller(
         estimator, dt=profile.camera_period_s, action_space=space, **ctrl_kwargs

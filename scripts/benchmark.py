@@ -167,7 +167,7 @@ def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, floa
         env = gym.make(env_id, terminate_on_success=False, max_episode_steps=steps)
         obs, info = env.reset(seed=0)
         if name in agents.PLATE_ONLY and obs["achieved_goal"].size < 6:
-            env.close()  # not the points of a plate (a single marker): "-" in the table
+            env.close()  # one marker is no plate (agents.make refuses it): "-" in the table
             continue
         agent = agents.make(name, env)
         agent.reset(obs, info)

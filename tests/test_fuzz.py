@@ -150,6 +150,10 @@ def test_agents_on_random_observation_sequences(env_id: str, name: str) -> None:
     space = env.action_space
     m = obs0["achieved_goal"].size
     n = obs0["observation"].size
+    if name in agents.PLATE_ONLY and m < 6:  # one marker is no plate: refused when made
+        with pytest.raises(ValueError, match="points of one plate"):
+            agents.make(name, env)
+        return
 
     step = st.tuples(
         st.sampled_from(["move", "freeze", "dropout", "jump"]),

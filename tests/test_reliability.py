@@ -74,22 +74,26 @@ def test_same_seed_same_rollout_in_a_subproc_vec_env_worker() -> None:
 
 @pytest.mark.parametrize("name", agents.CLASSICAL_AGENTS)
 def test_agents_hold_their_estimate_on_invalid_frames(name: str) -> None:
-    """On frames with features_valid False (dropouts) the Jacobian estimate is not updated."""
-    env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)
+    """On frames with features_valid False (dropouts) the Jacobian estimate is not updated
+    (the plate model's parameters, on the plate it is for: its J follows the encoders)."""
+    plate = name in agents.PLATE_ONLY
+    env_id = "uvs_gym/PA10ShapeAlign6D-v0" if plate else "uvs_gym/MicroPosition-v0"
+    env = gym.make(env_id, terminate_on_success=False)
     agent = agents.make(name, env)
     obs, info = env.reset(seed=0)
     agent.reset(obs, info)
-    for _ in range(30):  # past the probing
+    for _ in range(60 if plate else 30):  # past the probing
         obs, _, _, _, info = env.step(agent.act(obs, info))
     estimator = getattr(agent, "estimator", None)
-    before = None if estimator is None else estimator.J.copy()
+    state = (lambda: estimator.params) if plate else (lambda: estimator.J)
+    before = None if estimator is None else state().copy()
     for _ in range(5):
         jumped = {**obs, "achieved_goal": obs["achieved_goal"] + 40.0}  # garbage
         action = agent.act(jumped, {**info, "features_valid": False})
         assert np.isfinite(action).all() and env.action_space.contains(action)
         obs, _, _, _, info = env.step(action)
     if before is not None:
-        np.testing.assert_array_equal(estimator.J, before)
+        np.testing.assert_array_equal(state(), before)
 
 
 def test_soak_short_form(tmp_path: Path) -> None:

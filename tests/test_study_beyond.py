@@ -26,7 +26,8 @@ def test_recognition_runs_in_pixel_mode_only_and_by_default_there() -> None:
         build_plan(("recognition",), ("ibvs",))
     assert "recognition" not in {r.task for r in build_plan()}  # model mode: left out
     six = [r for r in build_plan() if r.task == "shape-align-6d"]
-    assert {r.agent for r in six} == set(STUDY_AGENTS)  # every agent, sb3 with its model
+    # every agent, sb3 with its model, and the plate model that only this task is for
+    assert {r.agent for r in six} == set(STUDY_AGENTS) | set(agents.PLATE_ONLY)
     assert {r.env_id for r in six} == {"uvs_gym/PA10ShapeAlign6D-v0"}
     assert all(r.kind == "align" and r.max_episode_steps == 600 for r in six)
     runs = [r for r in build_plan(features="pixels") if r.task == "recognition"]
