@@ -107,6 +107,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(str(error))
     plan = args.plan
     args.tasks = args.tasks or list(plan.default_tasks(args.features))
+    named = args.agents  # None: each run's own agents (a run may name its own, the plan's)
     args.agents = args.agents or list(plan.agents)
     bad = [t for t in args.tasks if t not in plan.tasks]
     if bad:
@@ -137,10 +138,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--seeds must be distinct, got {args.seeds}")
     try:
         args.runs = plan.runs(
-            args.tasks, args.agents, args.features, args.quick, references=args.reference
+            args.tasks, named, args.features, args.quick, references=args.reference
         )
     except ValueError as exc:
         parser.error(str(exc))
+    args.agents += [a for a in dict.fromkeys(r.agent for r in args.runs) if a not in args.agents]
     problems = cannot_run(args.runs)
     if problems:
         parser.error("these runs cannot start:\n  " + "\n  ".join(problems))
