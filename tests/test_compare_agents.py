@@ -278,3 +278,14 @@ def test_the_command_line_exits_non_zero_with_the_message() -> None:
     )
     assert done.returncode == 2
     assert "--seeds must be >= 0" in done.stderr and "episodes" not in done.stdout
+
+
+def test_a_runs_own_agents_list_is_kept_unless_agents_are_named() -> None:
+    script = load_script("compare_agents")
+    default = script.parse_args(["--tasks", "shape-align-6d", "shape-align"])
+    six = {r.agent for r in default.runs if r.task == "shape-align-6d"}
+    planar = {r.agent for r in default.runs if r.task == "shape-align"}
+    assert "screw-gauss-newton" in six and "screw-gauss-newton" not in planar
+    assert "screw-gauss-newton" in default.agents  # the summary lists every agent that ran
+    named = script.parse_args(["--tasks", "shape-align-6d", "--agents", "ibvs"])
+    assert {r.agent for r in named.runs} == {"ibvs"} and named.agents == ["ibvs"]
