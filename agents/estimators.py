@@ -200,15 +200,8 @@ class JacobianEstimator(ABC):
         ``dq`` (n,), ``de`` (m,) and ``de_dt`` (m,) must be finite (ValueError otherwise);
         ``de_dt`` needs ``dt`` (h_t, s).
         """
-        if self._J is None:
-            raise RuntimeError("call reset(J0) before update()")
-        m, n = self._J.shape
-        h = _finite("dq", dq, (n,))
-        y = _finite("de", de, (m,))
-        if de_dt is not None:
-            if dt is None:
-                raise ValueError("de_dt needs dt (h_t)")
-            y = y - _finite("de_dt", de_dt, (m,)) * _positive("dt", dt)  # Delta e - de/dt h_t
+        h, y = self._secant(dq, de, de_dt, dt)
+        assert self._J is not None  # _secant raised otherwise
         if self._pending is not None:  # steps too small to use on their own, accumulated
             h, y = h + self._pending[0], y + self._pending[1]
             self._pending = None
@@ -228,6 +221,21 @@ class JacobianEstimator(ABC):
         self._J, self._P = J, P
         self.n_updates += 1
         return self.J
+
+    def _secant(
+        self, dq: ArrayLike, de: ArrayLike, de_dt: ArrayLike | None, dt: float | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(h, y)``: ``h = dq`` and ``y = Delta e - (de/dt) h_t``, checked (``update``)."""
+        if self._J is None:
+            raise RuntimeError("call reset(J0) before update()")
+        m, n = self._J.shape
+        h = _finite("dq", dq, (n,))
+        y = _finite("de", de, (m,))
+        if de_dt is not None:
+            if dt is None:
+                raise ValueError("de_dt needs dt (h_t)")
+            y = y - _finite("de_dt", de_dt, (m,)) * _positive("dt", dt)  # Delta e - de/dt h_t
+        return h, y
 
     @abstractmethod
     def _step(

@@ -343,11 +343,7 @@ class ScrewEstimator(JacobianEstimator):
         de_dt: ArrayLike | None = None,
         dt: float | None = None,
     ) -> FloatArray:
-        if self._J is None:
-            raise RuntimeError("call reset(J0) before update()")
-        m, n = self._J.shape
-        _finite("dq", dq, (n,))
-        _finite("de", de, (m,))
+        self._secant(dq, de, de_dt, dt)  # checked as every estimator's; the levels hold them
         if self._p is None:
             if len(self._q) < MIN_FRAMES:
                 return self.J
