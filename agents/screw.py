@@ -57,18 +57,29 @@ def exp_twist(w: FloatArray, v: FloatArray, theta: FloatArray) -> tuple[FloatArr
     """(R (N, 3, 3), t (N, 3)) of ``exp([w v] theta)`` for each angle of ``theta`` (N,):
     Rodrigues' formula for the rotation and its integral for the translation (|w| = 0: a
     prismatic joint, R = I, t = v theta)."""
-    n = float(np.linalg.norm(w))
-    if n < 1e-12:
-        return np.broadcast_to(np.eye(3), (len(theta), 3, 3)), theta[:, None] * v
-    W = skew(w)
-    W2 = W @ W
+    return exp_twists(np.asarray(w, float), np.asarray(v, float), np.asarray(theta, float))
+
+
+def exp_twists(W: FloatArray, V: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`exp_twist` for a batch: twists ``W, V`` (..., 3), angles ``theta`` (..., N)
+    (the leading axes broadcast); (R (..., N, 3, 3), t (..., N, 3))."""
+    n = np.linalg.norm(W, axis=-1)[..., None]
+    prismatic = n < 1e-12
+    n = np.where(prismatic, 1.0, n)
     phi = n * theta
     s, c = np.sin(phi), np.cos(phi)
-    a = (s / n)[:, None, None]
-    b = ((1 - c) / n**2)[:, None, None]
-    R = np.eye(3) + a * W + b * W2
-    V = theta[:, None, None] * np.eye(3) + b * W + ((phi - s) / n**3)[:, None, None] * W2
-    return R, V @ v
+    a = np.where(prismatic, theta, s / n)[..., None, None]
+    b = np.where(prismatic, theta**2 / 2, (1 - c) / n**2)[..., None, None]
+    d = np.where(prismatic, theta**3 / 6, (phi - s) / n**3)[..., None, None]
+    K = np.zeros((*W.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -W[..., 2], W[..., 1], -W[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = W[..., 2], -W[..., 1], W[..., 0]
+    K = K[..., None, :, :]
+    K2 = K @ K
+    eye = np.eye(3)
+    R = eye + a * K + b * K2
+    T = theta[..., None, None] * eye + b * K + d * K2
+    return R, (T @ V[..., None, :, None])[..., 0]
 
 
 class PlateModel:
@@ -113,21 +124,23 @@ class PlateModel:
 
     def _chain(
         self, W: FloatArray, V: FloatArray, dq: FloatArray, X0: FloatArray
-    ) -> tuple[list, list, list]:
-        """The screws' factors E_i, the points moved by the factors after each joint
-        (Y_i = E_{i+1} ... E_n X0) and the prefixes E_1 ... E_i."""
-        N = len(dq)
-        E = [exp_twist(W[i], V[i], dq[:, i]) for i in range(self.n)]
-        Y: list = [None] * (self.n + 1)
-        Y[self.n] = np.broadcast_to(X0, (N, *X0.shape))
-        for i in range(self.n - 1, -1, -1):
-            R, t = E[i]
-            Y[i] = np.einsum("nij,nkj->nki", R, Y[i + 1]) + t[:, None, :]
-        prefix = [(np.broadcast_to(np.eye(3), (N, 3, 3)), np.zeros((N, 3)))]
-        for R, t in E:
-            PR, Pt = prefix[-1]
-            prefix.append((PR @ R, Pt + np.einsum("nij,nj->ni", PR, t)))
-        return E, Y, prefix
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The points moved by the factors after each joint, ``Y[i] = E_i+1 ... E_n X0``
+        ((n + 1) x N x k x 3: Y[0] is the moved plate), and the prefixes ``E_1 ... E_i``
+        as rotations (n + 1) x N x 3 x 3 and translations (n + 1) x N x 3."""
+        N, n = len(dq), self.n
+        R, t = exp_twists(W[:, None, :], V[:, None, :], dq.T[..., None, :])  # (n, 1, N, ...)
+        R, t = R[:, 0], t[:, 0]
+        Y = np.empty((n + 1, N, *X0.shape))
+        Y[n] = X0
+        for i in range(n - 1, -1, -1):
+            Y[i] = Y[i + 1] @ R[i].swapaxes(-1, -2) + t[i][:, None, :]
+        PR, Pt = np.empty((n + 1, N, 3, 3)), np.empty((n + 1, N, 3))
+        PR[0], Pt[0] = np.eye(3), 0.0
+        for i in range(n):
+            PR[i + 1] = PR[i] @ R[i]
+            Pt[i + 1] = Pt[i] + (PR[i] @ t[i][..., None])[..., 0]
+        return Y, PR, Pt
 
     @staticmethod
     def _project(f: float, c: FloatArray, X: FloatArray) -> FloatArray:
@@ -136,37 +149,34 @@ class PlateModel:
     def predict(self, p: FloatArray, dq: FloatArray) -> FloatArray:
         """The features (N x m) at the joint offsets ``dq`` (N x n) from q_r."""
         f, c, b, W, V, s_r = self.unpack(p)
-        _, Y, _ = self._chain(W, V, dq, self.points(f, c, b, s_r))
+        Y, _, _ = self._chain(W, V, dq, self.points(f, c, b, s_r))
         return self._project(f, c, Y[0]).reshape(len(dq), self.m)
 
     def predict_with_jacobian(self, p: FloatArray, dq: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The features (N m,) and their derivative in p (N m x size): the screws' by numeric
-        steps of their one factor (the others reused), the points' through the total motion,
-        the projection's analytically."""
+        steps of their one factor (the others reused; all 6 n steps in one batch), the
+        points' through the total motion, the projection's analytically."""
         f, c, b, W, V, s_r = self.unpack(p)
         N, n = len(dq), self.n
         X0 = self.points(f, c, b, s_r)
-        _, Y, prefix = self._chain(W, V, dq, X0)
+        Y, PR, Pt = self._chain(W, V, dq, X0)
         X = Y[0]
         dX = np.empty((*X.shape, self.size))
-        for i in range(n):
-            PR, Pt = prefix[i]
-            for k in range(6):
-                w, v = W[i].copy(), V[i].copy()
-                (w if k < 3 else v)[k % 3] += STEP
-                R, t = exp_twist(w, v, dq[:, i])
-                Z = np.einsum("nij,nkj->nki", R, Y[i + 1]) + t[:, None, :]
-                moved = np.einsum("nij,nkj->nki", PR, Z) + Pt[:, None, :]
-                col = 5 + 3 * i + k if k < 3 else 5 + 3 * n + 3 * i + k - 3
-                dX[..., col] = (moved - X) / STEP
-        R_total = prefix[n][0]
-        for col in (0, 1, 2, 3, 4, *range(5 + 6 * n, self.size)):
+        bump = STEP * np.eye(6)  # one step per screw coordinate: (w, v)
+        R, t = exp_twists(W[:, None] + bump[:, :3], V[:, None] + bump[:, 3:], dq.T[:, None, :])
+        Z = Y[1:, None] @ R.swapaxes(-1, -2) + t[..., None, :]  # (n, 6, N, k, 3)
+        moved = Z @ PR[:n, None].swapaxes(-1, -2) + Pt[:n, None, :, None, :]
+        cols = np.r_[5 : 5 + 6 * n].reshape(2, n, 3).transpose(1, 0, 2).reshape(n, 6)
+        dX[..., cols] = np.moveaxis((moved - X) / STEP, (0, 1), (-2, -1))
+        rest = [0, 1, 2, 3, 4, *range(5 + 6 * n, self.size)]
+        dX0 = np.empty((*X0.shape, len(rest)))
+        for j, col in enumerate(rest):
             q = p.copy()
             h = STEP * max(1.0, abs(p[col]))
             q[col] += h
             f2, c2, b2, _, _, s2 = self.unpack(q)
-            dX0 = (self.points(f2, c2, b2, s2) - X0) / h
-            dX[..., col] = np.einsum("nij,kj->nki", R_total, dX0)
+            dX0[..., j] = (self.points(f2, c2, b2, s2) - X0) / h
+        dX[..., rest] = np.einsum("nij,kjc->nkic", PR[n], dX0)
         z = X[..., 2:3]
         uv = X[..., :2] / z  # (N, k, 2)
         d_uv = f * (dX[..., :2, :] - uv[..., None] * dX[..., 2:3, :]) / z[..., None]
