@@ -83,6 +83,10 @@ JUMP_RATIO = 2.0  # ... for innovations: plus this many times the predicted moti
 MAX_GAP = 30  # frames without valid features after which no secant spans the gap
 EXCITATION_SNR = 3.0  # an update's feature motion >= this x the noise of a difference
 JUMP_SNR = 4.0  # a feature jump's innovation >= this x the noise of a difference
+GOAL_EVERY = 15  # frames between asking the estimator for a joint goal (static targets)
+GOAL_TOL_RAD = 0.02  # a joint goal is reached within this in every joint
+GOAL_MAX_FRAMES = 150  # ... or given up after this many frames of moving to it
+MAX_GOALS = 2  # joint goals taken per episode at most
 
 
 def _weight(name: str, w: ArrayLike, size: int) -> FloatArray:
@@ -150,6 +154,9 @@ class ServoState:
     jump_px: float | None = None  # the innovation's jump threshold for this episode
     flip: TiltFlip | None = None  # the mirrored tilt's escape (``flip_px``)
     model_s: FloatArray | None = None  # the features the estimate refers to (planar_points)
+    goal_q: FloatArray | None = None  # the estimator's joint goal being moved to
+    goal_frames: int = 0  # frames moved towards it so far
+    n_goals: int = 0  # joint goals taken this episode
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""
@@ -195,6 +202,13 @@ class ModelFreeAgent(Agent):
             fields (``agents.planar``), to the middle of each secant before its update and
             to the features seen after it, so a turn or shift of the plane in view needs no
             re-learning; False (default): the estimate stays where it was learnt.
+
+    For a static target the agent asks the estimator every ``GOAL_EVERY`` frames for a joint
+    goal (``JacobianEstimator.joint_goal``: the secant estimators have none, the
+    ``ScrewEstimator`` names one where its model sees the law heading for a local minimum,
+    the mirrored tilt); it then moves there at the law's rate ``Kp (theta_goal - theta)`` until
+    every joint is within ``GOAL_TOL_RAD`` (or ``GOAL_MAX_FRAMES`` have passed), at most
+    ``MAX_GOALS`` times an episode, and servos on from there.
     """
 
     def __init__(
@@ -392,6 +406,10 @@ class ModelFreeAgent(Agent):
             state.hold -= 1  # the features still show the old optics: wait for the camera
             return np.zeros(q.size)
         state.estimator.move_to(q)
+        if de_dt is None and not jump:
+            u = self._joint_goal(state, q, sd)
+            if u is not None:
+                return u
         J = state.estimator.J
         if self.predictor:
             e = e + J @ (q - self._q_seen(state))  # the features now, not d frames ago
@@ -409,6 +427,25 @@ class ModelFreeAgent(Agent):
             if sweep is not None:
                 return sweep
         return self._law(J, e, sd, de_dt, state)
+
+    def _joint_goal(self, state: ServoState, q: FloatArray, sd: FloatArray) -> FloatArray | None:
+        """The move to the estimator's joint goal (``JacobianEstimator.joint_goal``, asked every
+        ``GOAL_EVERY`` frames), at the law's rate in joint space; None for the law."""
+        if state.goal_q is None and state.n_goals < MAX_GOALS and state.frame % GOAL_EVERY == 0:
+            state.goal_q = state.estimator.joint_goal(q, sd)
+            state.goal_frames = 0
+            state.n_goals += state.goal_q is not None
+        if state.goal_q is None:
+            return None
+        state.goal_frames += 1
+        if np.max(np.abs(state.goal_q - q)) < GOAL_TOL_RAD or state.goal_frames > GOAL_MAX_FRAMES:
+            state.goal_q = None
+            if state.flip is not None:
+                state.flip.errors.clear()  # the watch starts afresh where the move ended
+                state.flip.na.clear()
+            return None
+        gain = _weight("kp", getattr(self, "kp", 1.0), q.size)
+        return np.asarray(gain @ (state.goal_q - q))
 
     @staticmethod
     def _carry(state: ServoState, s: FloatArray) -> None:

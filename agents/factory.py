@@ -322,6 +322,12 @@ _PA10 = {
 # and 373; with 2 iterations 373 still did): 79 of 80. Its misses stall 1-3 px off with the
 # error non-affine (seed 334: 1.02 px, the mirror below the sweep's trigger), but a lower
 # trigger for it (``flip_px`` 0.6) did worse: 60 against 62 of seeds 220-283 (not kept).
+# Those stalls are the mirror, and the model sees it: on seeds 782 and 837 (stalled at 1.04 and
+# 2.62 px, 0.41 and 1.7 rad from the taught joints) the fitted model's minimum from the stall
+# was 1.05 and 2.64 px, and the other plate pose that shows s* (IPPE), reached by the fitted
+# screws, 0.09 px, 0.06 and 0.015 rad from the taught joints. So the agent asks every 0.5 s for
+# that joint goal (``ScrewEstimator.joint_goal``) and moves there first: 160 of 160 of seeds
+# 780-939 (tuning, model mode) against 151.
 _PA10_6DOF = {
     "planar_points": True,
     "l": 4.0,

@@ -22,13 +22,22 @@ fitted (by Levenberg-Marquardt on every frame seen so far, to the noise level), 
 is then the model's, exact in every direction the model fits. A rigid plate moved by revolute
 or prismatic joints and seen by a fixed pinhole is all it assumes: the features must be the
 (x, y) image points, at least 3, of one plane.
+
+The model is global, so it also tells where the law is heading. A plane seen by a pinhole
+shows the same image in two poses (the mirrored tilt), and a law descending ||s - s*|| from
+the wrong side stalls a few px off. :meth:`ScrewEstimator.joint_goal` finds both poses of the
+plate that show s* (OpenCV's IPPE on the fitted points and pinhole), the joint angles that
+reach each (inverse kinematics of the fitted screws) and the law's own minimum (Gauss-Newton
+on the model from the encoders now); where another minimum is predicted much better, the agent
+moves there in joint space first (``agents.controllers.ModelFreeAgent``) and servos from it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -46,6 +55,12 @@ RIVAL_FRAMES = 90  # frames after the first fit that every start is followed for
 RIVAL_ITERATIONS = 5  # ... with at most this many iterations each per frame
 RIVAL_RATIO = 4.0  # ... unless its mean square residual is this many times the best's
 CONVERGED = 1e-3  # an iteration that lowers the mean square residual by less has converged
+GOAL_ITERATIONS = 40  # Levenberg-Marquardt iterations of a joint goal's search at most
+GOAL_STEP_RAD = 0.3  # ... each step at most this far in any joint
+STEP_Q = 1e-6  # rad: the search's forward-difference step
+GOAL_PX = 0.5  # a joint goal is sought only where the law's own minimum is predicted worse
+GOAL_RATIO = 0.5  # ... and taken when it is predicted this much better
+GOAL_APART_RAD = 0.05  # ... and lies this far from the law's own (another basin)
 
 
 def skew(w: FloatArray) -> FloatArray:
@@ -193,6 +208,64 @@ class PlateModel:
         back = dq - h * np.eye(self.n)
         return ((self.predict(p, steps) - self.predict(p, back)) / (2 * h)).T
 
+    def solve(
+        self, p: FloatArray, dq: FloatArray, target: FloatArray, iterations: int = GOAL_ITERATIONS
+    ) -> tuple[FloatArray, float]:
+        """The joint offset nearest ``dq`` (Levenberg-Marquardt from it) whose predicted
+        features are closest to ``target`` (m,); (offset, ||predicted - target|| px there)."""
+        return self._least_squares(lambda x: self.predict(p, x[None])[0] - target, dq, iterations)
+
+    def plate_poses(self, p: FloatArray, target: FloatArray) -> list[FloatArray]:
+        """The plate's points (k x 3, camera frame) in each pose that shows ``target``: a
+        plane seen by a pinhole has two (OpenCV's IPPE, the mirrored tilt being the other)."""
+        f, c, b, _, _, s_r = self.unpack(p)
+        X0 = self.points(f, c, b, s_r)
+        K = np.array([[f, 0.0, c[0]], [0.0, f, c[1]], [0.0, 0.0, 1.0]])
+        image = target.reshape(-1, 2).astype(np.float64)
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(X0, image, K, None, flags=cv2.SOLVEPNP_IPPE)
+        poses = zip(rvecs[:n], tvecs[:n], strict=True)
+        return [X0 @ cv2.Rodrigues(r)[0].T + t.ravel() for r, t in poses]
+
+    def reach(
+        self, p: FloatArray, dq: FloatArray, points: FloatArray, iterations: int = GOAL_ITERATIONS
+    ) -> FloatArray:
+        """The joint offset (from ``dq``) that moves the plate's points onto ``points`` (k x 3):
+        the screws' inverse kinematics, on the points in space, where a tilt is as plain as a
+        shift (in the image it is a few px)."""
+        f, c, b, W, V, s_r = self.unpack(p)
+        X0 = self.points(f, c, b, s_r)
+        scale = f / float(np.mean(points[:, 2]))  # metres of depth 1 to px, as in the image
+
+        def residual(x: FloatArray) -> FloatArray:
+            Y, _, _ = self._chain(W, V, x[None], X0)
+            return scale * (Y[0, 0] - points).ravel()
+
+        return self._least_squares(residual, dq, iterations)[0]
+
+    def _least_squares(
+        self, residual: Callable[[FloatArray], FloatArray], x: FloatArray, iterations: int
+    ) -> tuple[FloatArray, float]:
+        """Levenberg-Marquardt on joint offsets (forward differences, steps of at most
+        ``GOAL_STEP_RAD`` per joint); (x, ||residual(x)||)."""
+        x = np.array(x, dtype=float)
+        r = residual(x)
+        cost, damping = float(r @ r), 1e-3
+        for _ in range(iterations):
+            A = np.column_stack([(residual(x + STEP_Q * d) - r) / STEP_Q for d in np.eye(x.size)])
+            H, g = A.T @ A, A.T @ r
+            for _ in range(LM_TRIALS):
+                step = np.linalg.solve(H + damping * np.diag(np.diag(H) + 1e-12), -g)
+                step *= min(1.0, GOAL_STEP_RAD / max(float(np.max(np.abs(step))), 1e-300))
+                r_new = residual(x + step)
+                if np.all(np.isfinite(r_new)) and float(r_new @ r_new) < cost:
+                    x, r, cost = x + step, r_new, float(r_new @ r_new)
+                    damping = max(damping / 3, 1e-9)
+                    break
+                damping *= 4
+            else:
+                break  # no step lowers the cost: converged
+        return x, float(np.sqrt(cost))
+
     def linear_start(
         self, f: float, c: FloatArray, dq: FloatArray, s: FloatArray, s_r: FloatArray
     ) -> FloatArray:
@@ -327,6 +400,30 @@ class ScrewEstimator(JacobianEstimator):
         if self._p is not None and self._q and qq.shape == self._q[0].shape:
             self._q_now = qq
             self._set_J()
+
+    def joint_goal(self, q: ArrayLike, s_goal: ArrayLike) -> FloatArray | None:
+        """Encoders to move to before servoing on, where the model puts the best match of
+        ``s_goal`` in another basin than the one the law at ``q`` descends into (the mirrored
+        tilt): the law's minimum is the model's from ``q`` (``PlateModel.solve``); the other
+        is found from each plate pose that shows ``s_goal`` (``plate_poses``), reached by the
+        screws (``reach``) and refined in the image. None while the fit is young (its starts
+        still followed) or where the law's own minimum is predicted within ``GOAL_PX``."""
+        if self._p is None or self._model is None or self._rivals or not self._q:
+            return None
+        qq, goal = _finite("q", q, self._q[0].shape), _finite("s_goal", s_goal, self._s[0].shape)
+        model, p, q_r = self._model, self._p, self._q[0]
+        own, own_px = model.solve(p, qq - q_r, goal)
+        if own_px <= GOAL_PX:
+            return None
+        best, best_px = own, own_px
+        for points in model.plate_poses(p, goal):
+            x, px = model.solve(p, model.reach(p, qq - q_r, points), goal)
+            if px < best_px:
+                best, best_px = x, px
+        apart = float(np.max(np.abs(best - own)))
+        if best_px < GOAL_RATIO * own_px and apart > GOAL_APART_RAD:
+            return np.asarray(q_r + best)
+        return None
 
     def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
         self.reset(J0, None)

@@ -124,14 +124,17 @@ def test_the_screw_agent_aligns_the_six_dof_plate_where_rls_takes_the_mirror() -
     assert rls.true_error_px[-1] > 1.0
 
 
-def _fitted(max_cond: float = 2e3) -> tuple[ScrewEstimator, PlateModel, np.ndarray, np.ndarray]:
-    """An estimator fed a probe and a short path of the test plate (0.2 px noise)."""
+def _fitted(
+    max_cond: float = 2e3, path: int = 60
+) -> tuple[ScrewEstimator, PlateModel, np.ndarray, np.ndarray]:
+    """An estimator fed a probe and ``path`` frames of the test plate (0.2 px noise); past
+    100 its followed starts are done."""
     rng = np.random.default_rng(3)
     model, p = _plate()
     probe = np.zeros((40, 6))
     for i in range(6):
         probe[5 + 5 * i :, i] = 0.01
-    dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (60, 6)), axis=0)])
+    dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (path, 6)), axis=0)])
     s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
     est = ScrewEstimator(max_cond=max_cond)
     for k in range(40):
@@ -172,3 +175,63 @@ def test_the_factory_puts_the_principal_point_prior_at_the_image_centre() -> Non
     assert image_centre(object()) is None
     moved = agents.make("screw-gauss-newton", env, principal_point=[150.0, 110.0]).estimator
     np.testing.assert_array_equal(moved.principal_point, [150.0, 110.0])
+
+
+GOAL = np.array([0.05, -0.1, 0.08, 0.3, -0.25, 0.6])  # the test plate's goal offset
+
+
+def test_the_plate_poses_of_a_goal_are_its_own_and_the_mirror_a_local_minimum() -> None:
+    model, p = _plate()
+    s_goal = model.predict(p, GOAL[None])[0]
+    reached = [model.reach(p, GOAL + 0.2, points) for points in model.plate_poses(p, s_goal)]
+    errors = [np.linalg.norm(model.predict(p, x[None])[0] - s_goal) for x in reached]
+    own, mirror = np.argsort(errors)
+    np.testing.assert_allclose(reached[own], GOAL, atol=1e-6)
+    assert errors[own] < 1e-6
+    stays, px = model.solve(p, reached[mirror], s_goal)
+    assert np.max(np.abs(stays - reached[mirror])) < 0.05 and 1.0 < px < 2.0
+    assert np.max(np.abs(reached[mirror] - GOAL)) > 1.0  # another pose: 1.8 rad away
+
+
+def test_the_joint_goal_leads_out_of_the_mirror_and_nowhere_from_the_goals_basin() -> None:
+    est, model, p, _ = _fitted(path=100)
+    s_goal = model.predict(p, GOAL[None])[0]
+    mirror = model.reach(p, GOAL, model.plate_poses(p, s_goal)[1])
+    if np.max(np.abs(mirror - GOAL)) < 0.1:  # the poses' order is OpenCV's: take the other
+        mirror = model.reach(p, GOAL, model.plate_poses(p, s_goal)[0])
+    goal = est.joint_goal(mirror, s_goal)
+    assert goal is not None and np.max(np.abs(goal - GOAL)) < 0.05
+    assert est.joint_goal(GOAL + 0.05, s_goal) is None
+    assert ScrewEstimator().joint_goal(GOAL, s_goal) is None  # nothing fitted yet
+    with pytest.raises(ValueError, match="s_goal"):
+        est.joint_goal(GOAL, s_goal[:10])
+
+
+class _GoalOnce(agents.RLSEstimator):
+    """RLS that names one joint goal, the first time it is asked."""
+
+    def __init__(self, goal: np.ndarray) -> None:
+        super().__init__()
+        self.goal: np.ndarray | None = goal
+
+    def joint_goal(self, q: np.ndarray, s_goal: np.ndarray) -> np.ndarray | None:
+        goal, self.goal = self.goal, None
+        return goal
+
+
+def test_the_agent_moves_to_a_joint_goal_at_its_rate_then_servos() -> None:
+    J0 = np.array([[100.0, 0.0], [0.0, 100.0]])
+    agent = agents.GaussNewtonAgent(_GoalOnce(np.array([0.5, -0.2])), kp=2.0, J0=J0)
+
+    def obs(q: list[float]) -> dict[str, np.ndarray]:  # features that J0 moves
+        return {
+            "observation": np.array(q),
+            "achieved_goal": np.array([10.0, 0.0]) + J0 @ q,
+            "desired_goal": np.zeros(2),
+        }
+
+    agent.reset(obs([0.0, 0.0]))
+    np.testing.assert_allclose(agent.act(obs([0.0, 0.0])), [1.0, -0.4])  # 2/s x (goal - q)
+    np.testing.assert_allclose(agent.act(obs([0.3, -0.1])), [0.4, -0.2])
+    law = -2.0 * np.linalg.solve(J0, [59.0, -19.0])  # reached: eq. 3.39 on e = s - s*
+    np.testing.assert_allclose(agent.act(obs([0.49, -0.19])), law)
