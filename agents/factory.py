@@ -327,7 +327,12 @@ _PA10 = {
 # was 1.05 and 2.64 px, and the other plate pose that shows s* (IPPE), reached by the fitted
 # screws, 0.09 px, 0.06 and 0.015 rad from the taught joints. So the agent asks every 0.5 s for
 # that joint goal (``ScrewEstimator.joint_goal``) and moves there first: 160 of 160 of seeds
-# 780-939 (tuning, model mode) against 151.
+# 780-939 (tuning, model mode) against 151. On the fresh seeds 1020-1179 that gave 156 of 160
+# against 149; the four misses lost the plate in the first 2-5 s with or without it (RLS and
+# IBVS kept it): the fit's f ran from 1100 to 180000 px within 0.5 s (seed 1152) and its rms
+# residual rose to 1-3 px while the plate moved fast. Held within 4x the guesses' range, one of
+# the four aligned; with a fit that starts afresh from every guess when its rms stays above 3x
+# the noise (at most every 10 frames), all four.
 _PA10_6DOF = {
     "planar_points": True,
     "l": 4.0,

@@ -46,14 +46,18 @@ from agents.estimators import JacobianEstimator, _finite, _positive, condition_n
 FloatArray = NDArray[np.float64]
 
 FOCAL_GUESSES = (250.0, 500.0, 1000.0, 2000.0, 4000.0)  # px: the fit starts from the best
+FOCAL_RANGE = 4.0  # the fitted f stays within this factor of the guesses' range
 MIN_FRAMES = 8  # frames of data before the geometry is fitted (the probe gives more)
 KEEP_FIRST = 60  # the first frames are always fitted (the probe moves each joint alone)
 STEP = 1e-6  # relative step of the numeric derivatives in the screws and the points
 LM_TRIALS = 8  # damping increases per Levenberg-Marquardt iteration
+MAX_DAMPING = 1e10  # ... up to this (a step that small changes nothing)
 MAX_COND = 2e3  # a fitted J worse conditioned is not used (the last J, at first J0, is kept)
 RIVAL_FRAMES = 90  # frames after the first fit that every start is followed for
 RIVAL_ITERATIONS = 5  # ... with at most this many iterations each per frame
 RIVAL_RATIO = 4.0  # ... unless its mean square residual is this many times the best's
+REFIT_RATIO = 3.0  # a fit whose rms residual stays above this x the noise starts afresh
+REFIT_FRAMES = 10  # ... at most once in this many frames
 CONVERGED = 1e-3  # an iteration that lowers the mean square residual by less has converged
 GOAL_ITERATIONS = 40  # Levenberg-Marquardt iterations of a joint goal's search at most
 GOAL_STEP_RAD = 0.3  # ... each step at most this far in any joint
@@ -304,6 +308,11 @@ class ScrewEstimator(JacobianEstimator):
     its mean square by less than ``CONVERGED``, at most ``max_iterations`` times. The differences
     ``dq, de`` of the secant estimators are not needed (the levels hold them).
 
+    Two guards keep the fit out of the wrong basin while the plate moves fast after the probe:
+    f stays within ``FOCAL_RANGE`` times the guesses' range (through the affine limit, f ->
+    inf, the plane's tilt and J flip), and a fit whose rms residual is above ``REFIT_RATIO``
+    times the noise starts again from every guess (at most once in ``REFIT_FRAMES`` frames).
+
     Args:
         max_frames: frames fitted at most (cost per update ~ max_frames).
         max_iterations: Levenberg-Marquardt iterations per update at most.
@@ -350,6 +359,7 @@ class ScrewEstimator(JacobianEstimator):
         if not guesses:
             raise ValueError("focal_guesses must hold at least one focal length")
         self.focal_guesses = guesses
+        self._log_f = (np.log(min(guesses) / FOCAL_RANGE), np.log(max(guesses) * FOCAL_RANGE))
         self.principal_point = (
             None if principal_point is None else _finite("principal_point", principal_point, (2,))
         )
@@ -357,6 +367,7 @@ class ScrewEstimator(JacobianEstimator):
         self.noise_px = 0.2  # until match_noise: the pixel noise the residual is held to
         self._rivals: list[_Fit] = []  # every start, followed for the first frames
         self._rivals_until = 0
+        self._refit_at = 0  # the frame count at the last first fit
         self._q_now: FloatArray | None = None  # the encoders J is taken at (move_to)
         self._q: list[FloatArray] = []
         self._s: list[FloatArray] = []
@@ -455,10 +466,11 @@ class ScrewEstimator(JacobianEstimator):
             if len(self._q) < MIN_FRAMES:
                 return self.J
             self._first_fit()
-        elif self._rivals:
-            self._follow_rivals()
         else:
-            self._fit(self.max_iterations)
+            mse = self._follow_rivals() if self._rivals else self._fit(self.max_iterations)
+            stuck = REFIT_RATIO > 0 and mse > (REFIT_RATIO * self.noise_px) ** 2
+            if stuck and len(self._q) - self._refit_at >= REFIT_FRAMES:
+                self._first_fit()  # far above the noise: a wrong basin; every start afresh
         self._set_J()
         return self.J
 
@@ -472,7 +484,7 @@ class ScrewEstimator(JacobianEstimator):
             last = mse
         return mse
 
-    def _follow_rivals(self) -> None:
+    def _follow_rivals(self) -> float:
         """Every start is fitted on for the first ``RIVAL_FRAMES`` (the probe cannot tell
         them apart: the tilts and f show only once the plate moves); J is the best one's, a
         start ``RIVAL_RATIO`` times worse than the best is dropped."""
@@ -486,6 +498,7 @@ class ScrewEstimator(JacobianEstimator):
         limit = RIVAL_RATIO * float(min(scores))
         kept = [r for r, m in zip(self._rivals, scores, strict=True) if m <= limit]
         self._rivals = [] if len(self._q) >= self._rivals_until else kept
+        return float(min(scores))
 
     def _step(
         self, J: FloatArray, P: FloatArray | None, h: FloatArray, y: FloatArray
@@ -522,6 +535,7 @@ class ScrewEstimator(JacobianEstimator):
         self._p, self._damping = best.p, best.damping
         self._rivals = starts
         self._rivals_until = len(self._q) + RIVAL_FRAMES
+        self._refit_at = len(self._q)
         self._set_J()
 
     def _iterate(self) -> float:
@@ -543,13 +557,14 @@ class ScrewEstimator(JacobianEstimator):
         for _ in range(LM_TRIALS):
             step = np.linalg.solve(H + self._damping * np.diag(np.diag(H) + 1e-12), -g)
             p = self._p + step
+            p[0] = np.clip(p[0], *self._log_f)  # not through the affine limit (f -> inf)
             with np.errstate(all="ignore"):
                 c_new = self._cost(p, dq, target)
             if np.isfinite(c_new) and c_new < cost:
                 self._p, cost = p, c_new
                 self._damping = max(self._damping / 3, 1e-9)
                 break
-            self._damping *= 4
+            self._damping = min(self._damping * 4, MAX_DAMPING)
         return cost / size
 
     def _cost(self, p: FloatArray, dq: FloatArray, target: FloatArray) -> float:

@@ -8,7 +8,14 @@ import agents
 import uvs_gym  # noqa: F401 (registers the IDs)
 from agents.factory import image_centre
 from agents.runner import run_episode
-from agents.screw import PlateModel, ScrewEstimator, exp_twist, skew
+from agents.screw import (
+    FOCAL_RANGE,
+    REFIT_FRAMES,
+    PlateModel,
+    ScrewEstimator,
+    exp_twist,
+    skew,
+)
 
 
 def _expm(A: np.ndarray) -> np.ndarray:
@@ -235,3 +242,42 @@ def test_the_agent_moves_to_a_joint_goal_at_its_rate_then_servos() -> None:
     np.testing.assert_allclose(agent.act(obs([0.3, -0.1])), [0.4, -0.2])
     law = -2.0 * np.linalg.solve(J0, [59.0, -19.0])  # reached: eq. 3.39 on e = s - s*
     np.testing.assert_allclose(agent.act(obs([0.49, -0.19])), law)
+
+
+def test_the_fitted_focal_length_is_held_within_the_guesses_range() -> None:
+    """An iteration never leaves ``FOCAL_RANGE`` times the guesses' range (through the affine
+    limit, f -> inf, the fit would flip the plane's tilt and J with it): from one guess of
+    4000 px, 1000-16000 px, though the test plate's camera has 800 (unbounded, the fit
+    ends at 770)."""
+    rng = np.random.default_rng(5)
+    model, p = _plate()
+    probe = np.zeros((40, 6))
+    for i in range(6):
+        probe[5 + 5 * i :, i] = 0.01
+    dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (60, 6)), axis=0)])
+    s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
+    est = ScrewEstimator(focal_guesses=(4000.0,))
+    for k in range(40):
+        est.observe(dq[k], s[k])
+    est.start(np.ones((12, 6)), None)
+    focal = []
+    for k in range(40, len(dq)):
+        est.observe(dq[k], s[k])
+        est.update(dq[k] - dq[k - 1], s[k] - s[k - 1])
+        fitted = est.params
+        assert fitted is not None
+        focal.append(float(np.exp(fitted[0])))
+    tol = 1 + 1e-9
+    assert 4000.0 / FOCAL_RANGE / tol <= min(focal) and max(focal) <= 4000.0 * FOCAL_RANGE * tol
+
+
+def test_a_fit_stuck_far_above_the_noise_starts_again_from_every_guess() -> None:
+    est, model, p, dq = _fitted(path=100)
+    assert not est._rivals  # its starts are no longer followed
+    wrong = p.copy()
+    wrong[5 + 6 * 6 :] += np.tile([30.0, -20.0], 6)  # another reference image: not this plate
+    for k in range(REFIT_FRAMES):
+        q = dq[-1] + 0.01 * (k + 1)
+        est.observe(q, model.predict(wrong, q[None])[0])
+        est.update(np.full(6, 0.01), np.zeros(12))
+    assert est._rivals  # every focal guess is followed again
