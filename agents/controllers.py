@@ -422,8 +422,7 @@ class ModelFreeAgent(Agent):
             goal = turn_limited_goal(e + sd, sd, self.max_turn)  # agents.subgoal
             e, sd = e + sd - goal, goal
         if state.flip is not None and de_dt is None and e.size % 2 == 0:
-            gain = _weight("kp", getattr(self, "kp", 1.0), q.size)  # optimal law: 1/s
-            sweep = state.flip.step(q, e + sd, e, J, gain)  # agents.flip
+            sweep = state.flip.step(q, e + sd, e, J, self._rate(q.size))  # agents.flip
             if sweep is not None:
                 return sweep
         return self._law(J, e, sd, de_dt, state)
@@ -444,8 +443,11 @@ class ModelFreeAgent(Agent):
                 state.flip.errors.clear()  # the watch starts afresh where the move ended
                 state.flip.na.clear()
             return None
-        gain = _weight("kp", getattr(self, "kp", 1.0), q.size)
-        return np.asarray(gain @ (state.goal_q - q))
+        return np.asarray(self._rate(q.size) @ (state.goal_q - q))
+
+    def _rate(self, n: int) -> FloatArray:
+        """The law's joint-space rate (n x n): Kp, or 1/s for a law without one (optimal)."""
+        return _weight("kp", getattr(self, "kp", 1.0), n)
 
     @staticmethod
     def _carry(state: ServoState, s: FloatArray) -> None:
