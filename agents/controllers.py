@@ -37,14 +37,18 @@ Discontinuities (a zoom change of the microscope). A zoom change scales the imag
 centre: the desired features jump at once (the goal is a physical point) and the measured ones
 ``feature_delay`` frames later (camera latency). Neither is a motion of the target, so:
 
-- *target jump*: when the target's step ``s*_k - s*_{k-1}`` differs from its last smooth step
-  by more than ``jump_px`` (default 5 px in one frame; the trajectory tasks' midway targets move
-  1 px per frame and turn corners by less than 2 px), the jump is not used as a velocity: no
+- *target jump*: when the target's step per frame ``s*_k - s*_{k-1}`` (divided by the frames
+  elapsed, after dropped frames) differs from its last smooth step by more than ``jump_px``
+  (default 5 px) plus twice that step's length (a turn of the motion, a polyline's corner
+  included, stays within it), the step is a candidate jump (``target_step_kind``): no
   dynamic term in the control law (and s*_{k+1} = s*_k for the optimal law) on that frame,
   and, for the ``feature_delay`` frames in which the error mixes old-zoom features with the
   new-zoom target, the agent holds the stage (zero velocity) instead of servoing on an error
-  that is not there. The estimator still gets the exact dynamic term (it removes the target's
-  step from ``Delta e``, which is right whatever its size);
+  that is not there. The next step decides: nearer the candidate than the motion before it,
+  the target has taken a new velocity (it started, or sped up; the hold ends and the
+  detector re-anchors on it); nearer the motion before, the candidate was an isolated
+  discontinuity and stays a jump. The estimator still gets the exact dynamic term (it
+  removes the target's step from ``Delta e``, which is right whatever its size);
 - *feature jump*: an innovation ``||Delta e - (de/dt) h_t - J h_theta||`` above
   ``jump_px + jump_ratio ||J h_theta||`` (more than 5 px plus twice the predicted motion: far
   beyond pixel noise) is taken for a jump of the sensor, not information about J: that update
@@ -61,7 +65,7 @@ import copy
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from gymnasium import spaces
@@ -118,16 +122,48 @@ def _check_weight(name: str, w: ArrayLike, allow_zero: bool = False) -> ArrayLik
 
 class _StepMemory(Protocol):
     prev_step: FloatArray | None
+    pending_step: FloatArray | None
+
+
+StepKind = Literal["smooth", "jump", "retracted"]
+
+
+def target_step_kind(step: FloatArray, memory: _StepMemory, jump_px: float | None) -> StepKind:
+    """Classify the target's per-frame step ``s*_k - s*_{k-1}`` (the dynamic term of eq. 3.56
+    times -h_t) against its recent motion, kept in ``memory``:
+
+    - ``"jump"``: the step differs from the last smooth one (``memory.prev_step``, zero at
+      first) by more than ``jump_px + JUMP_RATIO ||prev_step||`` (a turn of the motion, even
+      a reversal, stays within it). It is kept as a candidate (``memory.pending_step``) until
+      the next step decides it;
+    - ``"retracted"``: the step after a candidate lies nearer the candidate than the motion
+      before it: the target keeps its new motion (it started, sped up or turned), so the
+      candidate was a velocity, not a jump; the detector re-anchors on the new motion;
+    - ``"smooth"``: otherwise; a smooth step becomes the reference. A candidate followed by a
+      step nearer the motion before it was an isolated discontinuity (a zoom change; a
+      reference that jumps to a new segment) and stays a jump.
+
+    ``jump_px`` None: every step is smooth.
+    """
+    pending, memory.pending_step = memory.pending_step, None
+    if jump_px is None:
+        memory.prev_step = step
+        return "smooth"
+    prev = np.zeros_like(step) if memory.prev_step is None else memory.prev_step
+    if pending is not None and np.linalg.norm(step - pending) < np.linalg.norm(step - prev):
+        memory.prev_step = step
+        return "retracted"
+    if float(np.linalg.norm(step - prev)) > jump_px + JUMP_RATIO * float(np.linalg.norm(prev)):
+        memory.pending_step = step
+        return "jump"
+    memory.prev_step = step
+    return "smooth"
 
 
 def target_jump(step: FloatArray, memory: _StepMemory, jump_px: float | None) -> bool:
-    """True when the target's step ``s*_k - s*_{k-1}`` differs from the last smooth one
-    (``memory.prev_step``, zero at first) by more than ``jump_px``; a smooth step is kept."""
-    prev = np.zeros_like(step) if memory.prev_step is None else memory.prev_step
-    jump = jump_px is not None and float(np.linalg.norm(step - prev)) > jump_px
-    if not jump:
-        memory.prev_step = step
-    return jump
+    """True when the target's step is a jump candidate (:func:`target_step_kind`), which is
+    then no velocity to feed forward."""
+    return target_step_kind(step, memory, jump_px) == "jump"
 
 
 @dataclass
@@ -145,7 +181,8 @@ class ServoState:
     prev_sd: FloatArray | None = None  # s*_{k-1}
     prev_t: float = 0.0
     t: float = 0.0  # time since the episode start (frames x T)
-    prev_step: FloatArray | None = None  # s*_{k-1} - s*_{k-2} of the last smooth frame
+    prev_step: FloatArray | None = None  # the target's last smooth step per frame
+    pending_step: FloatArray | None = None  # ... a candidate jump the next step decides
     hold: int = 0  # frames left to hold still after a target jump
     n_target_jumps: int = 0  # target jumps seen this episode
     n_feature_jumps: int = 0  # feature jumps (estimator restarts) this episode
@@ -324,7 +361,7 @@ class ModelFreeAgent(Agent):
         state = ServoState(est, probe, deque(maxlen=self.feature_delay + MAX_GAP + 1))
         state.jump_px = self.jump_px
         if self.flip_px is not None:
-            state.flip = TiltFlip(self.flip_px)
+            state.flip = TiltFlip(self.flip_px, self.dt)
         if self.J0 is not None:
             self._set_thresholds(state, self.J0)
             if self.planar_points:
@@ -386,8 +423,15 @@ class ModelFreeAgent(Agent):
                 step_sd = sd - state.prev_sd
                 if np.any(step_sd != 0):
                     de_dt = -step_sd / h_t  # eq. 3.56
-                before = state.prev_step
-                jump = target_jump(step_sd, state, self.jump_px)
+                # per frame: after dropped frames the step spans them all
+                step_sd = step_sd / max(round(h_t / self.dt), 1)
+                before, candidate = state.prev_step, state.pending_step
+                kind = target_step_kind(step_sd, state, self.jump_px)
+                jump = kind == "jump"
+                if kind == "retracted":  # the candidate was the target's new velocity
+                    before = candidate
+                    state.n_target_jumps -= 1
+                    state.hold = 0
                 # h_theta over the frames the feature change came from (camera frames, so a
                 # dropped frame or the latency never pairs it with another joint step)
                 q_now, q_then = state.q_at(state.seen), state.q_at(state.prev_seen)
@@ -414,7 +458,7 @@ class ModelFreeAgent(Agent):
         if self.predictor:
             e = e + J @ (q - self._q_seen(state))  # the features now, not d frames ago
             if de_dt is not None and before is not None:  # the target's next step, extrapolated
-                de_dt = de_dt + (de_dt + before / h_t)  # -(2 step_k - step_{k-1}) / h_t
+                de_dt = de_dt + (de_dt + before / self.dt)  # -(2 step_k - step_{k-1}) / T
         if self.ki:
             state.integral = state.integral + e * self.dt
             e = e + self.ki * state.integral

@@ -1072,19 +1072,21 @@ def test_a_probe_that_moved_nothing_leaves_the_estimators_default_covariance() -
 
 
 def test_a_target_jump_is_measured_from_the_last_smooth_step() -> None:
-    """target_jump: the step s*_k - s*_{k-1} against the last smooth one (zero at first);
-    a smooth step is kept as the reference, a jump is not; jump_px None never jumps."""
-    memory = SimpleNamespace(prev_step=None)
+    """target_jump: the step s*_k - s*_{k-1} against the last smooth one (zero at first),
+    beyond jump_px + 2 x its length; a smooth step is kept as the reference, a candidate jump
+    is not (the next step decides it, agents.controllers.target_step_kind); jump_px None
+    never jumps."""
+    memory = SimpleNamespace(prev_step=None, pending_step=None)
     assert not target_jump(np.array([3.0, 4.0]), memory, 5.0)  # |step - 0| = 5: not above
     np.testing.assert_array_equal(memory.prev_step, [3.0, 4.0])
-    assert not target_jump(np.array([7.0, 7.0]), memory, 5.0)  # 5 from the last: kept
-    np.testing.assert_array_equal(memory.prev_step, [7.0, 7.0])
-    assert target_jump(np.array([7.0, 12.1]), memory, 5.0)  # 5.1 from the last: a jump
-    np.testing.assert_array_equal(memory.prev_step, [7.0, 7.0])  # ... not kept
-    assert not target_jump(np.array([8.0, 8.0]), memory, 5.0)  # measured from [7, 7]
-    first = SimpleNamespace(prev_step=None)
+    assert not target_jump(np.array([3.0, 18.9]), memory, 5.0)  # 14.9 < 5 + 2 x 5: kept
+    np.testing.assert_array_equal(memory.prev_step, [3.0, 18.9])
+    assert target_jump(np.array([3.0, 62.5]), memory, 5.0)  # 43.6 > 5 + 2 x 19.1: a jump
+    np.testing.assert_array_equal(memory.prev_step, [3.0, 18.9])  # ... not kept
+    assert not target_jump(np.array([3.0, 19.0]), memory, 5.0)  # measured from [3, 18.9]
+    first = SimpleNamespace(prev_step=None, pending_step=None)
     assert target_jump(np.array([0.0, 5.1]), first, 5.0) and first.prev_step is None
-    never = SimpleNamespace(prev_step=None)
+    never = SimpleNamespace(prev_step=None, pending_step=None)
     for step in ([0.0, 100.0], [-300.0, 0.0]):
         assert not target_jump(np.array(step), never, None)
         np.testing.assert_array_equal(never.prev_step, step)
