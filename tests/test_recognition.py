@@ -19,10 +19,15 @@ from uvs_gym.vision import (
     shape_signature,
     signature_distance,
 )
-from uvs_gym.vision.bitangents import _MEMO_SIZE
+from uvs_gym.vision.bitangents import _MEMO_SIZE, bitangents
 from uvs_gym.vision.recognition import (
     MEMO_SIZE,
+    REFINE_ITERS,
+    RELABEL_ABS,
+    RELABEL_REL,
+    SAMPLES,
     SCORE_SCALE,
+    SHIFT_ITERS,
     _closest,
     _homography,
     _refine,
@@ -269,6 +274,120 @@ def test_a_shape_with_two_concavities_has_a_signature() -> None:
         np.array([[0.9, -0.3, 40.0], [0.3, 0.9, -20.0], [1e-4, 0.0, 1.0]]),
     )[:, 0]
     assert signature_distance(turned, taught) < 0.002
+
+
+def polar_outline(radius: F, theta: F, centre: tuple[float, float] = (0.0, 0.0)) -> F:
+    """The closed outline of the radii ``radius`` at the angles ``theta``."""
+    return np.column_stack([centre[0] + radius * np.cos(theta), centre[1] + radius * np.sin(theta)])
+
+
+ANGLES = -np.linspace(0.0, 2 * np.pi, 3000, endpoint=False)
+# two lobes (m) made unlike by a cos(theta) term: one relabelling fits, the other is 180 deg off
+TWO_LOBES = polar_outline(0.1 * (1 + 0.4 * np.cos(2 * ANGLES) + 0.1 * np.cos(ANGLES + 0.4)), ANGLES)
+
+
+def three_lobes(asymmetry: float, turn: float) -> F:
+    """Three lobes (px) of 3-fold symmetric outline, but for an ``asymmetry`` term turned by
+    ``turn``, and in the three concavities narrow notches 0, 6 and 14 px deep, which stay
+    inside the bitangents: the tangent points are those of the lobes, the notches tell the
+    concavities apart."""
+    notch_angles = np.pi / 3 + 2 * np.pi / 3 * np.arange(3)
+    offsets = np.angle(np.exp(1j * (ANGLES[:, None] - notch_angles)))  # wrapped to +-pi
+    notches = (np.array([0.0, 6.0, 14.0]) * np.exp(-((offsets / 0.12) ** 2))).sum(axis=1)
+    lobes = 1 + 0.3 * np.cos(3 * ANGLES) + asymmetry * np.cos(ANGLES - turn + 0.7)
+    return polar_outline(80 * lobes - notches, ANGLES, (160.0, 120.0))
+
+
+def every_relabelling(contour: F, taught: ShapeSignature) -> list[tuple[float, float]]:
+    """Reference: (misfit, refined distance) of every cyclic relabelling of the contour's
+    concavities, none skipped: the least-squares homography of its tangent points onto the
+    taught ones, the root of their summed squared distances after it, and SHIFT_ITERS then
+    REFINE_ITERS more Gauss-Newton steps from it, the smaller distance of the two."""
+    segments = bitangents(contour)
+    assert len(segments) == taught.n_concavities
+    samples = _resample(_smoothed(contour), SAMPLES)
+    out = []
+    for shift in range(len(segments)):
+        P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
+        H = _homography(P, taught.points)
+        assert H is not None
+        mapped = cv2.perspectiveTransform(P.reshape(-1, 1, 2), H)[:, 0]
+        first = _refine(samples, H, taught, SHIFT_ITERS)
+        refined = _refine(samples, first[1], taught, REFINE_ITERS)[0]
+        out.append((float(np.linalg.norm(mapped - taught.points)), min(first[0], refined)))
+    return out
+
+
+@pytest.mark.parametrize(("noise_px", "limit"), [(0.0, 0.001), (0.5, 0.005)])
+def test_every_relabelling_of_two_concavities_is_refined(noise_px: float, limit: float) -> None:
+    """4 tangent points are fitted exactly by either relabelling of two concavities (their
+    misfits differ by rounding only), and the wrong one, 180 deg off the unlike lobes,
+    registers at least 2.5 times worse: in 6 views the distance is the right one's, the
+    smallest of the two refined."""
+    rng = np.random.default_rng(3)
+    taught = shape_signature(view(TWO_LOBES, rng, noise_px))
+    for _ in range(6):
+        seen = view(TWO_LOBES, rng, noise_px)
+        (fit, right), (other_fit, wrong) = sorted(
+            every_relabelling(seen, taught), key=lambda f: f[1]
+        )
+        assert max(fit, other_fit) < 0.1 * RELABEL_ABS  # exact fits: no ranking
+        assert right < limit and wrong > 2.5 * right
+        assert signature_distance(seen, taught) == pytest.approx(right, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("asymmetry", "noise_px", "seed"),
+    [(0.0015, 0.0, 0), (0.03, 0.5, 2), (0.03, 0.5, 0)],
+)
+def test_a_relabelling_that_fits_a_little_worse_is_refined(
+    asymmetry: float, noise_px: float, seed: int
+) -> None:
+    """`three_lobes` seen with its lobes turned by 120 deg, its notches not: the relabelling
+    that matches the lobes fits the tangent points best (exactly without noise), the right one,
+    matching the notches, a little worse (by the asymmetry), yet it registers at least 1.4
+    times better. It is refined too, and the distance is the smallest of every relabelling's."""
+    taught = shape_signature(three_lobes(asymmetry, 0.0))
+    plane = np.array([[0.9, -0.3, 40.0], [0.3, 0.9, -20.0], [1e-4, 0.0, 1.0]])
+    seen = cv2.perspectiveTransform(three_lobes(asymmetry, 2 * np.pi / 3).reshape(-1, 1, 2), plane)
+    seen = seen[:, 0] + np.random.default_rng(seed).normal(0.0, noise_px, (len(seen), 2))
+    fits = every_relabelling(seen, taught)
+    misfits, distances = np.array(fits).T
+    best_fit, right = int(misfits.argmin()), int(distances.argmin())
+    assert best_fit != right and misfits[best_fit] < 0.95 * misfits[right]  # not a tie
+    assert misfits[right] < 0.9 * ((1 + RELABEL_REL) * misfits[best_fit] + RELABEL_ABS)
+    assert distances[best_fit] > 1.4 * distances[right]
+    assert signature_distance(seen, taught) == pytest.approx(distances[right], rel=1e-9)
+
+
+def test_only_relabellings_that_fit_about_as_well_as_the_best_are_refined(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Both relabellings of two concavities are refined; of the plate's three, those whose
+    misfit is beyond (1 + RELABEL_REL) times the best plus RELABEL_ABS are not."""
+    starts: list[int] = []
+    refine = recognition._refine
+
+    def spy(samples: F, H: F | None, taught: ShapeSignature, iters: int) -> tuple[float, F | None]:
+        starts.append(iters == SHIFT_ITERS)
+        return refine(samples, H, taught, iters)
+
+    monkeypatch.setattr(recognition, "_refine", spy)
+    rng = np.random.default_rng(4)
+    taught = shape_signature(view(TWO_LOBES, rng))
+    signature_distance(view(TWO_LOBES, rng), taught)
+    assert sum(starts) == 2
+    taught = shape_signature(view(TAUGHT, rng, 0.0))
+    left_out = 0
+    for _ in range(4):
+        seen = view(TAUGHT, rng, 0.0)
+        misfits = np.array([misfit for misfit, _ in every_relabelling(seen, taught)])
+        near = misfits <= (1 + RELABEL_REL) * misfits.min() + RELABEL_ABS
+        starts.clear()
+        signature_distance(seen, taught)
+        assert sum(starts) == near.sum()
+        left_out += len(near) - int(near.sum())
+    assert left_out >= 4  # of 12
 
 
 def test_shape_contours_memo_reads_the_whole_height_of_a_tall_image() -> None:

@@ -4,9 +4,10 @@ The taught contour is mapped to its canonical frame by T_c, the homography that 
 tangent points of its first two bitangents to the unit-square corners (eq. 4.10-4.11, thesis
 Fig. 4.6). A candidate is brought into that frame by the least-squares homography of its 2k
 tangent points onto the taught ones (eq. 4.8-4.9; tangent points are projective invariants,
-4.2.1), for each cyclic relabelling of its concavities, then refined on the taught canonical
-curve. Views of the same plate then coincide up to noise; a look-alike keeps a distance.
-Position, size and colour play no part.
+4.2.1), for each cyclic relabelling of its concavities; each relabelling that fits about as
+well as the best one is then refined on the taught canonical curve. Views of the same plate
+then coincide up to noise; a look-alike keeps a distance. Position, size and colour play no
+part.
 """
 
 from __future__ import annotations
@@ -25,8 +26,16 @@ FloatArray = NDArray[np.float64]
 
 CURVE_POINTS = 240  # samples of the taught canonical curve, evenly spaced along it
 SAMPLES = 120  # samples of a candidate contour
-SHIFT_ITERS = 4  # re-registrations on the taught canonical curve for each relabelling ...
-REFINE_ITERS = 2  # ... and then for the best
+SHIFT_ITERS = 4  # re-registrations on the taught canonical curve of a relabelling ...
+REFINE_ITERS = 2  # ... and then more, keeping the better of the two distances
+# A relabelling is refined when its misfit (unit-square sides) is at most (1 + RELABEL_REL)
+# times the best one plus RELABEL_ABS. Relative: at 0.5 px noise the misfits are noise
+# themselves (median 0.02), and the right relabelling of the plate was seen fitting 1.35 times
+# worse than the best. Absolute: 4 points are fitted exactly (misfit 1e-7, the solver's
+# precision), and 1e-3 (0.03-0.15 px in canonical frames 25-150 px across) is below what
+# 0.5 px noise puts on tangent points: misfits that close cannot rank the relabellings.
+RELABEL_REL = 1.0
+RELABEL_ABS = 1e-3
 SMOOTH_PX = 3  # half-width (px) of the moving average along a contour before comparing
 MEMO_SIZE = 64
 SCORE_SCALE = 0.01  # canonical-frame distance (unit-square sides) at which the score is 1/2
@@ -118,37 +127,52 @@ def _distance(samples: FloatArray, H: FloatArray, taught: ShapeSignature) -> flo
     return 0.5 * float(there.mean() + back.mean())
 
 
+def _relabelling_fits(
+    segments: FloatArray, taught: ShapeSignature
+) -> list[tuple[float, FloatArray]]:
+    """(misfit, H) for each cyclic relabelling of the concavities ``segments`` (k, 2, 2) that
+    OpenCV registers: H the least-squares homography of its 2k tangent points onto the taught
+    ones (eq. 4.8-4.9), the misfit the root of the summed squared distances of the mapped
+    points to the taught ones (the fit's own criterion)."""
+    fits = []
+    for shift in range(len(segments)):
+        P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
+        H = _homography(P, taught.points)
+        if H is not None:
+            fits.append((float(np.linalg.norm(_transform(P, H) - taught.points)), H))
+    return fits
+
+
+def _registered_distance(samples: FloatArray, H: FloatArray, taught: ShapeSignature) -> float:
+    """The distance of ``samples`` registered from ``H`` on the taught curve: SHIFT_ITERS
+    Gauss-Newton steps, then REFINE_ITERS more, the smaller of the two distances."""
+    first = _refine(samples, H, taught, SHIFT_ITERS)
+    return min(first[0], _refine(samples, first[1], taught, REFINE_ITERS)[0])
+
+
 def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
     """Distance (unit-square sides) between a contour and the taught canonical curve; inf when
     the contour has another number of concavities (thesis 4.3.2).
 
-    The contour is registered on the taught canonical frame by the least-squares homography of
-    its 2k tangent points onto the taught ones (eq. 4.8-4.9), for the cyclic relabelling of its
-    concavities that this homography fits best (the root of the summed squared distances of
-    the mapped points to the taught ones, the fit's own criterion): the deepest concavity of
-    one view need not be that of another, and the right relabelling of the taught shape fits
-    at least 7 times better than the next (measured on rendered views). It is then
-    re-registered on its closest points of the curve SHIFT_ITERS times, then REFINE_ITERS
-    more; the distance is the symmetric mean point-to-curve distance.
+    The deepest concavity of one view need not be that of another, so each cyclic relabelling
+    of the contour's concavities is registered on the taught canonical frame by the
+    least-squares homography of its 2k tangent points onto the taught ones (eq. 4.8-4.9).
+    Every relabelling whose misfit is within the tolerance of the best one (at most
+    (1 + RELABEL_REL) times it plus RELABEL_ABS) is re-registered on its closest points of the
+    curve (`_registered_distance`), and the distance is the smallest of theirs: a symmetric
+    mean point-to-curve distance. With 2k = 4 points every fit is exact, so every relabelling
+    is refined; rounding never chooses.
     """
     c = _as_contour(contour)
     segments = bitangents(c)
-    k = len(segments)
-    if k != taught.n_concavities:
+    if len(segments) != taught.n_concavities:
         return float("inf")
-    fits = []
-    for shift in range(k):
-        P = np.roll(segments, -shift, axis=0).reshape(-1, 2)
-        H = _homography(P, taught.points)
-        if H is not None:
-            misfit = float(np.linalg.norm(_transform(P, H) - taught.points))
-            fits.append((misfit, shift, H))
+    fits = _relabelling_fits(segments, taught)
     if not fits:
         return float("inf")
-    H = min(fits, key=lambda fit: fit[0])[2]
+    bound = (1.0 + RELABEL_REL) * min(misfit for misfit, _ in fits) + RELABEL_ABS
     samples = _resample(_smoothed(c), SAMPLES)
-    first = _refine(samples, H, taught, SHIFT_ITERS)
-    return min(first[0], _refine(samples, first[1], taught, REFINE_ITERS)[0])
+    return min(_registered_distance(samples, H, taught) for misfit, H in fits if misfit <= bound)
 
 
 def _refine(
