@@ -22,11 +22,14 @@ the error, the agent sweeps the tilt once, from the image and its Jacobian alone
 - sign check: after ``CHECK_RAD`` the robot holds still and the non-affine error is averaged;
   if it grew, the sweep turns round;
 - end: where the non-similarity error, having risen over the frontal view, falls back below
-  its start, or after ``MAX_SWEEP_RAD``; the law takes over from there.
+  its start, or after ``MAX_SWEEP_RAD``; the law takes over from there. Where the tilt does
+  not respond (a joint at its bound, features that do not move: alpha stalls), the sweep
+  ends after :func:`frame_limit` frames, ``SWEEP_MARGIN`` times the longest planned sweep.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +43,23 @@ SWEEP_RATE = 0.4  # joint-space speed of the sweep, rad/s
 CHECK_RAD = 0.15  # the sweep's sign is checked after this much of it, held still for
 CHECK_FRAMES = 12  # this many frames (the second half averaged)
 MAX_SWEEP_RAD = 1.2  # the sweep ends after this much on either side
+# The longest planned sweep: out to CHECK_RAD, turned round, back through the start and on
+# to MAX_SWEEP_RAD on the other side, at SWEEP_RATE (3.75 s), plus the check's hold.
+PLANNED_SWEEP_RAD = 2 * CHECK_RAD + MAX_SWEEP_RAD
+SWEEP_MARGIN = 2.0  # the sweep ends after this many times its planned duration
+
+
+def frame_limit(dt: float) -> int:
+    """The most frames a sweep takes at camera period ``dt`` s: ``SWEEP_MARGIN`` times the
+    longest planned sweep (``PLANNED_SWEEP_RAD`` at ``SWEEP_RATE``) plus ``CHECK_FRAMES``;
+    ValueError unless ``dt`` is a finite number > 0."""
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, int | float | np.number)
+        or not (np.isfinite(dt) and dt > 0)
+    ):
+        raise ValueError(f"dt must be a finite camera period > 0 in s, got {dt!r}")
+    return math.ceil(SWEEP_MARGIN * PLANNED_SWEEP_RAD / SWEEP_RATE / dt) + CHECK_FRAMES
 
 
 def displacement_basis(s: FloatArray, affine: bool) -> FloatArray:
@@ -86,9 +106,10 @@ def check_flip_px(flip_px: float | None) -> float | None:
 
 @dataclass
 class TiltFlip:
-    """The watch and the sweep of one episode (module docstring)."""
+    """The watch and the sweep of one episode (module docstring) at camera period ``dt`` s."""
 
     flip_px: float
+    dt: float
     errors: list[float] = field(default_factory=list)  # ||e|| per frame
     na: list[float] = field(default_factory=list)  # its non-affine part per frame
     check: list[float] = field(default_factory=list)  # the non-affine part at CHECK_RAD
@@ -101,6 +122,12 @@ class TiltFlip:
     start_na: float = 0.0  # non-affine error at the start
     start_ns: float = 0.0  # non-similarity error at the start
     peak_ns: float = 0.0
+    frames: int = 0  # frames of the sweep so far
+    ended: str | None = None  # why it ended: "fallen", "far side" or "frame limit"
+    limit: int = field(init=False)  # frame_limit(dt)
+
+    def __post_init__(self) -> None:
+        self.limit = frame_limit(self.dt)
 
     def mirrored(self, s: FloatArray, e: FloatArray) -> bool:
         """Record the error ``e`` at features ``s``; True (while watching) once the mean of
@@ -127,6 +154,10 @@ class TiltFlip:
     ) -> FloatArray | None:
         """The sweep's joint velocity (``kp``: the law's n x n gain); None once it is over."""
         assert self.v is not None and self.last_q is not None
+        self.frames += 1
+        if self.frames > self.limit:  # alpha stalled: the tilt does not respond
+            self._end("frame limit")
+            return None
         sim, aff = displacement_basis(s, False), displacement_basis(s, True)
         self.alpha += self.sign * float(self.v @ (q - self.last_q))  # how far along the sweep
         self.last_q = q.copy()
@@ -148,11 +179,15 @@ class TiltFlip:
                 self.alpha, self.peak_ns = -alpha, 0.0
         fallen = self.turned and self.peak_ns > 2 * self.start_ns and ns < self.start_ns
         if fallen or alpha > MAX_SWEEP_RAD:
-            self.phase = "done"
+            self._end("fallen" if fallen else "far side")
             return None
         others = np.eye(len(q)) - np.outer(self.v, self.v)
         hold = -kp @ np.linalg.pinv(sim @ (sim.T @ J) @ others, rcond=1e-6) @ (sim @ (sim.T @ e))
         return np.asarray(self.sign * SWEEP_RATE * self.v + hold)
+
+    def _end(self, reason: str) -> None:
+        """End the sweep for ``reason`` (:attr:`ended`); the agent's law takes over."""
+        self.phase, self.ended = "done", reason
 
     def step(
         self, q: FloatArray, s: FloatArray, e: FloatArray, J: FloatArray, kp: FloatArray

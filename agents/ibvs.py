@@ -85,8 +85,11 @@ class IBVSAgent(Agent):
         super().__init__(action_space)
         if not isinstance(feedforward, bool | np.bool_):
             raise ValueError(f"feedforward must be True or False, got {feedforward!r}")
-        if feedforward and (dt is None or not (np.isfinite(dt) and dt > 0)):
-            raise ValueError(f"feedforward needs the camera period dt > 0, got dt={dt!r}")
+        needs_dt = feedforward or flip_px is not None
+        if needs_dt and (dt is None or not (np.isfinite(dt) and dt > 0)):
+            raise ValueError(
+                f"feedforward and flip_px need the camera period dt > 0, got dt={dt!r}"
+            )
         self._source = calibration if callable(calibration) else None
         if interaction not in INTERACTIONS:
             raise ValueError(
@@ -117,7 +120,10 @@ class IBVSAgent(Agent):
     def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         if self._source is not None:
             self._use(self._source(self.env_index))
-        flip = None if self.flip_px is None else TiltFlip(self.flip_px)
+        flip = None
+        if self.flip_px is not None:
+            assert self.dt is not None  # __init__ requires it with flip_px
+            flip = TiltFlip(self.flip_px, self.dt)
         # the episode's calibration, and the target's last position and step (feed-forward)
         return _Target(flip=flip, calibration=self.calibration, T=self._T)
 
