@@ -80,7 +80,7 @@ def _concavities(c: FloatArray, min_depth: float) -> Concavities:
         return nothing
     if defects is None:
         return nothing
-    d = defects.reshape(-1, 4)
+    d = np.asarray(defects, dtype=np.intp).reshape(-1, 4)  # (start, end, farthest, depth*256)
     depth = np.asarray(d[:, 3], dtype=np.float64) / 256.0
     sel = (depth >= min_depth) & (depth > 0.0)
     start, end = keep[d[sel, 0]], keep[d[sel, 1]]
