@@ -20,6 +20,10 @@ Guards a real robot needs (the same in all three, thresholds are constructor arg
 - *covariance* (RLS, Kalman): symmetrised after every update, eigenvalues clipped into
   ``[p_max * 1e-12, p_max]`` (``p_max`` default ``1e3 x`` the largest eigenvalue of P0), so it
   stays symmetric, bounded and positive definite; a non-finite one is reset to P0.
+
+``guards=False`` turns the excitation, conditioning and covariance guards off: every update is
+the equation as printed (the thesis-literal agents, ``agents.factory.THESIS_KEEPS``); only an
+update that would make J non-finite is still rejected (a NaN would end the episode).
 """
 
 from __future__ import annotations
@@ -95,7 +99,11 @@ class JacobianEstimator(ABC):
         min_step: float = MIN_STEP,
         max_cond: float = MAX_COND,
         p_max: float | None = None,
+        guards: bool = True,
     ) -> None:
+        if not isinstance(guards, bool | np.bool_):
+            raise ValueError(f"guards must be True or False, got {guards!r}")
+        self.guards = bool(guards)
         self.min_step = _positive("min_step", min_step)
         self.max_cond = _positive("max_cond", max_cond)
         self.p_max = None if p_max is None else _positive("p_max", p_max)
@@ -186,8 +194,11 @@ class JacobianEstimator(ABC):
         self._J = _finite("T", T, (m, m)) @ self._J
 
     def _bounded(self, P: FloatArray) -> FloatArray:
-        """Symmetric, eigenvalues clipped into [p_min, p_max] (positive definite, bounded)."""
+        """Symmetric, eigenvalues clipped into [p_min, p_max] (positive definite, bounded);
+        ``P`` itself without the guards."""
         assert self._P0 is not None
+        if not self.guards:
+            return P
         p_max = self.p_max or P_MAX_RATIO * float(np.linalg.eigvalsh(self._P0)[-1])
         w, V = np.linalg.eigh(0.5 * (P + P.T))
         w = np.clip(w, P_MIN_RATIO * p_max, p_max)
@@ -211,7 +222,7 @@ class JacobianEstimator(ABC):
         if self._pending is not None:  # steps too small to use on their own, accumulated
             h, y = h + self._pending[0], y + self._pending[1]
             self._pending = None
-        if float(np.linalg.norm(h)) < self.min_step:
+        if self.guards and float(np.linalg.norm(h)) < self.min_step:
             self._pending = (h, y)  # the joints barely moved: hold, keep the secant
             return self.J
         with np.errstate(all="ignore"):  # overflow is caught below: the update is rejected
@@ -221,7 +232,8 @@ class JacobianEstimator(ABC):
                 P = self._P0.copy() if self._P0 is not None else None
             if P is not None:
                 P = self._bounded(P)
-        if not np.all(np.isfinite(J)) or condition_number(J) > self.max_cond:
+        ill = self.guards and condition_number(J) > self.max_cond
+        if not np.all(np.isfinite(J)) or ill:
             self.n_rejected += 1  # keep the last good estimate and its covariance
             return self.J
         self._J, self._P = J, P
@@ -261,6 +273,7 @@ class RLSEstimator(JacobianEstimator):
             memory.
         p0: P0 = p0 I when ``reset`` gets no P0 (units: 1 / axis unit^2, so p0 ~ 1 / step^2).
         min_step, max_cond, p_max: guards (module docstring).
+        guards: False = eq. 3.54-3.55 as printed, every update taken (module docstring).
     """
 
     def __init__(
@@ -270,8 +283,9 @@ class RLSEstimator(JacobianEstimator):
         min_step: float = MIN_STEP,
         max_cond: float = MAX_COND,
         p_max: float | None = None,
+        guards: bool = True,
     ) -> None:
-        super().__init__(min_step, max_cond, p_max)
+        super().__init__(min_step, max_cond, p_max, guards)
         if not (0.0 < forgetting <= 1.0):
             raise ValueError(f"forgetting must be in (0, 1], got {forgetting!r}")
         self.forgetting = float(forgetting)

@@ -49,9 +49,16 @@ Moving targets (PA10Trajectory, MicroTrajectory): Gauss-Newton feeds the target'
 read literally and Kp in 1/s only 2 % of the target velocity is fed forward and the PA10 lags
 the 30 px/s circle by 30 px. IBVS gets the calibrated feed-forward of the target's motion.
 ``feature_delay`` is the profile's ``latency_frames``, and the model-free laws predict the
-features over it (``predictor``) and take the tracking schedule below; the ``-thesis`` names
-run the thesis's laws as printed, without the prediction, at the thesis's gains (Kp = 0.6/s on
-the PA10, thesis 5.1.2).
+features over it (``predictor``) and take the tracking schedule below.
+
+The ``-thesis`` names run eq. 3.39 (``rls-gauss-newton-thesis``: the dynamic term scaled by
+``Kp h_t``) and eq. 3.42 (``rls-optimal-thesis``) with the RLS of eq. 3.54-3.55 as printed, at
+the thesis's gains (Kp = 0.6/s on the PA10, thesis 5.1.2): no prediction over the latency, no
+integral, no target-jump detector, no covariance clip, condition or excitation guard. What
+they keep, because the simulation needs it to run at all, is :data:`THESIS_KEEPS`: the probe
+for J0 and P0; secants aligned with the camera latency and spanning dropped frames; a
+non-finite update refused; commands clipped to the speed limits; and for eq. 3.42 the next
+target predicted from the last two.
 
 Beyond the thesis, ``screw-gauss-newton`` is the Gauss-Newton law on the Jacobian of a
 fitted plate model (``agents.screw``) with the 6-DOF settings below; it takes no
@@ -154,7 +161,39 @@ class Recipe:
         )
 
 
-_THESIS_LAW = {"predictor": False, "ki": 0.0}  # the law as printed: no prediction, no integral
+# The laws and RLS as printed (eq. 3.39, 3.42, 3.54-3.55): no prediction over the latency, no
+# integral, no target-jump detector or estimator restart, no turn-limited sub-goal or tilt
+# sweep, the estimate not carried by the points' homography, RLS without its guards; and for
+# eq. 3.39 the dynamic term scaled by Kp h_t, not fed forward in full.
+_THESIS_LAW: dict[str, Any] = {
+    "predictor": False,
+    "ki": 0.0,
+    "jump_px": None,
+    "max_turn_deg": None,
+    "flip_px": None,
+    "planar_points": False,
+    "guards": False,
+}
+# What the -thesis agents keep beyond the printed equations, one "kept: reason" line each
+# (the report prints them in its header).
+_KEEPS_BOTH = (
+    "J0 by probing each axis in turn (thesis 5.2.1), P0 = (DQ^T DQ)^-1 of the probe moves: "
+    "the laws need a first estimate, and the thesis gives no P0",
+    "secants paired by camera frame over the latency, h_theta = theta_{k-d} - theta_{k-1-d}: "
+    "the features show the arm d frames late (the thesis's cameras had no latency), and "
+    "paired with the newest joint step RLS would learn a wrong J",
+    "a secant across dropped frames spans them (at most 30): the thesis's cameras drop none",
+    "an RLS update that makes J non-finite is rejected: a NaN would end the episode",
+    "commands clipped into the action space: the arm's and stages' speed limits",
+)
+THESIS_KEEPS: dict[str, tuple[str, ...]] = {
+    "rls-gauss-newton-thesis": _KEEPS_BOTH,
+    "rls-optimal-thesis": (
+        *_KEEPS_BOTH,
+        "s*_{k+1} of eq. 3.42 predicted as 2 s*_k - s*_{k-1}: the agent sees only the current "
+        "target (the prediction is exact at constant velocity)",
+    ),
+}
 REGISTRY: dict[str, Recipe] = {
     "rls-gauss-newton": Recipe(GaussNewtonAgent, RLSEstimator),
     "rls-optimal": Recipe(OptimalAgent, RLSEstimator),
@@ -162,7 +201,9 @@ REGISTRY: dict[str, Recipe] = {
     "kalman-gauss-newton": Recipe(GaussNewtonAgent, KalmanEstimator),
     "ibvs": Recipe(IBVSAgent),
     "screw-gauss-newton": Recipe(GaussNewtonAgent, ScrewEstimator, {"planar_points": False}),
-    "rls-gauss-newton-thesis": Recipe(GaussNewtonAgent, RLSEstimator, _THESIS_LAW, thesis=True),
+    "rls-gauss-newton-thesis": Recipe(
+        GaussNewtonAgent, RLSEstimator, {**_THESIS_LAW, "feedforward": False}, thesis=True
+    ),
     "rls-optimal-thesis": Recipe(OptimalAgent, RLSEstimator, _THESIS_LAW, thesis=True),
 }
 # The thesis-literal variant of each default law (the study runs it beside it on trajectories).
