@@ -390,6 +390,33 @@ def test_only_relabellings_that_fit_about_as_well_as_the_best_are_refined(
     assert left_out >= 4  # of 12
 
 
+def test_the_tolerance_is_relative_to_the_best_misfit_plus_an_absolute_term(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The plate's three relabellings, given misfits 0.1 % inside and 0.1 % outside the bound
+    (1 + RELABEL_REL) m + RELABEL_ABS of the best one's m, and m: the one outside is not
+    refined, the two others are."""
+    rng = np.random.default_rng(6)
+    taught = shape_signature(view(TAUGHT, rng))
+    seen = view(TAUGHT, rng)
+    fits = recognition._relabelling_fits(bitangents(seen), taught)
+    assert len(fits) == 3
+    bound = (1 + RELABEL_REL) * 0.02 + RELABEL_ABS
+    misfits = [0.999 * bound, 1.001 * bound, 0.02]
+    given = [(m, H) for m, (_, H) in zip(misfits, fits, strict=True)]
+    monkeypatch.setattr(recognition, "_relabelling_fits", lambda segments, taught: given)
+    refined: list[int] = []
+    registered = recognition._registered_distance
+
+    def spy(samples: F, H: F, taught: ShapeSignature) -> float:
+        refined.append(next(i for i, (_, G) in enumerate(fits) if G is H))
+        return registered(samples, H, taught)
+
+    monkeypatch.setattr(recognition, "_registered_distance", spy)
+    signature_distance(seen, taught)
+    assert refined == [0, 2]
+
+
 def test_shape_contours_memo_reads_the_whole_height_of_a_tall_image() -> None:
     """A portrait image (taller than wide), the plate low in it: brightening the light side of
     its edge below the image's width is a change the memo sees."""
