@@ -120,13 +120,16 @@ def _lap(trajectory: str, n_p: float, seed: int) -> tuple[float, float, int]:
     return float(np.mean(lap)), float(np.mean(zeros)), agent.copy_state().n_target_jumps
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_speed_sweeps_180_px_s_circle_is_tracked(seed: int) -> None:
-    """The study's fastest speed row (v_mid 180 px/s, n_p = 6): the old detector froze the
-    arm at the start (57 px, the mean chord of a parked robot, 79 % zero actions)."""
-    accuracy, zero_share, jumps = _lap("circle", 6.0, seed)
+@pytest.mark.parametrize(("n_p", "seed"), [(6.0, 0), (6.0, 1), (8.0, 0), (12.0, 0)])
+def test_the_pa10_circle_at_6_to_12_px_per_frame_is_tracked(n_p: float, seed: int) -> None:
+    """The PA10 circle at 6, 8 and 12 px per frame (the study's fastest speed row is n_p = 6,
+    v_mid 180 px/s): fewer than 5 % zero actions on the lap, no target jump; at n_p = 6 the
+    lap's accuracy is below 10 px (the old detector froze the arm at the start: 57 px, the
+    mean chord of a parked robot, and 98 % zero actions)."""
+    accuracy, zero_share, jumps = _lap("circle", n_p, seed)
     assert zero_share < 0.05 and jumps == 0, (zero_share, jumps)
-    assert accuracy < 10.0, accuracy
+    if n_p == 6.0:
+        assert accuracy < 10.0, accuracy
 
 
 def test_the_square_at_n_p_4_is_not_frozen_at_its_corners() -> None:
