@@ -147,7 +147,7 @@ def test_rescale_interpolates_zooming_in_and_averages_zooming_out(
 
 # ----------------------------------------------------------------------------- registration
 def test_the_best_relabelling_is_refined_again(monkeypatch: pytest.MonkeyPatch) -> None:
-    """signature_distance refines the best of the relabellings REFINE_ITERS more times: with
+    """signature_distance refines each relabelling it keeps REFINE_ITERS more times: with
     no steps per relabelling, that refinement alone brings a noise-free projective view of the
     taught plate to under half the tangent-point registration's distance."""
     outline = three_concavity_shape().outline  # (m)
