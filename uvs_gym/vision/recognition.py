@@ -161,7 +161,7 @@ def signature_distance(contour: ArrayLike, taught: ShapeSignature) -> float:
     (1 + RELABEL_REL) times it plus RELABEL_ABS) is re-registered on its closest points of the
     curve (`_registered_distance`), and the distance is the smallest of theirs: a symmetric
     mean point-to-curve distance. With 2k = 4 points every fit is exact, so every relabelling
-    is refined; rounding never chooses.
+    is refined: rounding never chooses between exact fits.
     """
     c = _as_contour(contour)
     segments = bitangents(c)
