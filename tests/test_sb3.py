@@ -168,7 +168,7 @@ def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) ->
 # its mean error below ``bound`` px (measured: PA10 circle 1.66 px; stage circle 6.2-8.0 px on
 # seeds 0-4, where RLS-Gauss-Newton tracks at 1.05 px).
 SHIPPED = [
-    (PA10, {}, 0.8),
+    (PA10, {"max_episode_steps": 300}, 0.8),  # the 10 s it was measured on
     (MICRO, {"zoom": 1.0}, 0.2),
     (MICRO, {"zoom": 4.0}, 0.8),
     ("uvs_gym/PA10Trajectory-v0", {"trajectory": "circle"}, 3.0),

@@ -24,6 +24,7 @@ from uvs_gym.vision import (
 )
 
 ENV_ID = "uvs_gym/PA10ShapeAlign6D-v0"
+STEPS = 600  # 20 s: the episodes measured below (the study's; the registered limit is 60 s)
 OUTLINE = three_concavity_shape().outline * 1e3  # mm
 TANGENTS = (bitangents(OUTLINE * 10) / 10).reshape(-1, 2)  # the plate's 6 points, in order
 
@@ -98,7 +99,7 @@ def test_spaces_info_and_the_six_joint_calibration() -> None:
     assert env.action_space.shape == (6,)
     np.testing.assert_allclose(env.action_space.high, [1, 1, 2, 2, 2 * np.pi, 2 * np.pi])
     assert obs["achieved_goal"].shape == obs["desired_goal"].shape == (12,)
-    assert env.spec is not None and env.spec.max_episode_steps == 600
+    assert env.spec is not None and env.spec.max_episode_steps == 1800
     u = env.unwrapped
     cal = u.calibration
     assert isinstance(cal, Calibration)
@@ -206,7 +207,7 @@ def test_a_model_free_agent_aligns_the_plate() -> None:
     """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 27). With
     the arm's planar defaults (no ``_PA10_6DOF`` entries: Kp = 0.6/s, forgetting 0.96, no
     turn-limited sub-goal) it ends 5.6 px off (measured)."""
-    env = gym.make(ENV_ID, terminate_on_success=False)
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=STEPS)
     episode = run_episode(env, agents.make("rls-gauss-newton", env), 27)
     assert episode.failed is None and episode.true_error_px[0] > 50.0
     assert episode.final_true_error_px < 1.0
@@ -216,7 +217,7 @@ def test_a_model_free_agent_aligns_the_plate() -> None:
 def test_the_optimal_law_moves_the_tilts_with_its_six_dof_weight() -> None:
     """Seed 4 (model mode): rls-optimal with the 6-DOF default L = 4 ends 0.26 px off; with
     the planar arm's L = 400 the tilts (2-12 px/rad) barely move and it ends 8.8 px off."""
-    env = gym.make(ENV_ID, terminate_on_success=False)
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=STEPS)
     six_dof = run_episode(env, agents.make("rls-optimal", env), 4)
     planar = run_episode(env, agents.make("rls-optimal", env, l=400.0), 4)
     assert six_dof.final_true_error_px < 0.5 and planar.final_true_error_px > 3.0
@@ -227,7 +228,7 @@ def test_the_planar_transport_aligns_where_the_estimate_left_in_place_does_not()
     """Seed 362 (model mode): RLS Gauss-Newton with its estimate carried along by the plate's
     homography fields (``planar_points``, the 6-DOF default) ends 0.12 px off; the same agent
     with the estimate left where it was learnt, 12.9 px (measured)."""
-    env = gym.make(ENV_ID, terminate_on_success=False)
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=STEPS)
     carried = run_episode(env, agents.make("rls-gauss-newton", env), 362)
     left = run_episode(env, agents.make("rls-gauss-newton", env, planar_points=False), 362)
     assert carried.final_true_error_px < 0.5 and left.final_true_error_px > 5.0
@@ -265,7 +266,7 @@ def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
     """Seed 16 (model mode): without the sweep RLS Gauss-Newton stalls 2.7 px off, its
     plate's normal 38 deg from the goal's where the taught tilt is 16 deg (the mirror); with
     it, 0.2 px."""
-    env = gym.make(ENV_ID, terminate_on_success=False)
+    env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=STEPS)
     u = env.unwrapped
     body = u.task.scene.plate_body
     finals, normals_off = [], []

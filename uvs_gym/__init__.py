@@ -20,10 +20,14 @@ from uvs_gym.profile import ServoingProfile, servoing_profile
 
 __version__ = "0.1.0"
 
-# id -> (entry point, registered step limit; None where the task ends its own episode)
+# id -> (entry point, registered step limit; None where the task ends its own episode).
+# Each limit lets the default agents (agents.STUDY_AGENTS, default kwargs, gym.make) reach
+# success with a margin (docs/api.md has the times measured): 600 (20 s) on PA10ShapeAlign,
+# where IBVS at the thesis's 0.3/s needs up to 13 s; 1800 (60 s) in six DOF, where Broyden
+# needed up to 45 s; the stage's 200 (6 s) against at most 1.5 s (sb3 excepted: docs/api.md).
 _ENTRY_POINTS: dict[str, tuple[str, int | None]] = {
-    "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 300),
-    "uvs_gym/PA10ShapeAlign6D-v0": ("uvs_gym.envs.shape_align_6d:PA10ShapeAlign6DEnv", 600),
+    "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 600),
+    "uvs_gym/PA10ShapeAlign6D-v0": ("uvs_gym.envs.shape_align_6d:PA10ShapeAlign6DEnv", 1800),
     "uvs_gym/PA10Trajectory-v0": ("uvs_gym.envs.pa10_trajectory:PA10TrajectoryEnv", None),
     "uvs_gym/MicroPosition-v0": ("uvs_gym.envs.micro_position:MicroPositionEnv", 200),
     "uvs_gym/MicroTrajectory-v0": ("uvs_gym.envs.micro_trajectory:MicroTrajectoryEnv", None),

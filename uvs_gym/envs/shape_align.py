@@ -440,7 +440,7 @@ class PA10ShapeAlignEnv(ShapeEnv):
     - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
 
     ### Truncation
-    After 300 steps (10 s), by the registered time limit.
+    After 600 steps (20 s), by the registered time limit.
 
     ## Arguments
     ``gym.make("uvs_gym/PA10ShapeAlign-v0", **kwargs)`` takes:

@@ -218,7 +218,7 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
 
     ### Truncation
-    After 600 steps (20 s), by the registered time limit.
+    After 1800 steps (60 s), by the registered time limit.
 
     ## Arguments
     ``gym.make("uvs_gym/PA10ShapeAlign6D-v0", **kwargs)`` takes:
