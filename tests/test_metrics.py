@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import ArrayLike
 
-from uvs_gym.metrics import accuracy_precision, settling_time
+from uvs_gym.metrics import TRACKING_SUCCESS_PX, accuracy_precision, settling_time, tracking_success
 
 TAU = 0.4
 TS = TAU * math.log(1 / 0.03)  # 3 % settling time of 1 - exp(-t / tau)
@@ -125,3 +125,32 @@ def test_errors_name_the_argument() -> None:
         accuracy_precision([1.0, np.inf])
     with np.errstate(over="ignore"), pytest.raises(ValueError, match=r"^y - final must be finite"):
         settling_time([0.0, 1.0], [-1e308, 0.0], final=1e308)  # overflows to inf
+
+
+def test_tracking_success_is_a_completed_lap_tracked_within_the_bound() -> None:
+    lap = np.r_[np.full(10, 50.0), np.full(40, 2.0)]  # the approach, then the lap
+    on = np.r_[np.zeros(10, bool), np.ones(40, bool)]
+    assert tracking_success(lap, on, completed=True)
+    assert not tracking_success(lap, on, completed=False)  # lost or cut short
+    assert not tracking_success(lap, None, completed=True)  # every frame: 11.6 px
+    assert tracking_success(lap, None, completed=True, bound_px=12.0)
+    assert not tracking_success(np.r_[lap[:-1], np.inf], on, completed=True)  # lost on the lap
+    assert not tracking_success(lap, np.zeros(50, bool), completed=True)  # no lap frames
+    assert TRACKING_SUCCESS_PX == 10.0
+
+
+@pytest.mark.parametrize(
+    ("errors", "on_path", "bound", "match"),
+    [
+        ([], None, 10.0, "errors_px"),
+        ([[1.0, 2.0]], None, 10.0, "errors_px"),
+        ([1.0, 2.0], [True], 10.0, "on_path"),
+        ([1.0, 2.0], None, 0.0, "bound_px"),
+        ([1.0, 2.0], None, np.nan, "bound_px"),
+    ],
+)
+def test_tracking_success_rejects_bad_input(
+    errors: ArrayLike, on_path: ArrayLike | None, bound: float, match: str
+) -> None:
+    with pytest.raises(ValueError, match=match):
+        tracking_success(errors, on_path, True, bound)

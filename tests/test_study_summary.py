@@ -13,6 +13,7 @@ from agents.runner import Episode
 from agents.study.plan import Run
 from agents.study.summary import episode_metrics, summarize
 from agents.study.thesis import thesis_entry
+from uvs_gym.metrics import TRACKING_SUCCESS_PX
 
 FPS = 30.0
 M_PER_PX = 6e-6
@@ -114,23 +115,39 @@ def test_after_a_zoom_change_settling_is_once_the_error_stays_below_1_px() -> No
     assert before["settling_time_s"] is None and not before["success"]
 
 
-def test_trajectory_metrics_are_over_the_lap_and_success_is_the_lap_completed() -> None:
+def test_trajectory_metrics_are_over_the_lap_and_success_is_the_lap_tracked() -> None:
     """Trajectory: accuracy and precision over the frames on the trajectory; success = the
-    episode ran to its end (truncated) with the feature in view."""
+    episode ran to its end (truncated) with the feature in view and the lap's accuracy below
+    TRACKING_SUCCESS_PX; lap_completed = the first two alone."""
     run = Run("micro-trajectory", "x", {}, "rls-gauss-newton", "trajectory")
     error = np.r_[np.full(30, 40.0), np.linspace(1.0, 3.0, 90)]
     on = np.r_[np.zeros(30, bool), np.ones(90, bool)]
     m = episode_metrics(run, _episode(error, on_trajectory=on, truncated=True))
     assert m["accuracy_px"] == pytest.approx(2.0, rel=1e-12)
     assert m["precision_px"] == pytest.approx(np.linspace(1.0, 3.0, 90).std(), rel=1e-12)
-    assert m["success"]
-    assert not episode_metrics(run, _episode(error, on_trajectory=on))["success"]
+    assert m["success"] and m["lap_completed"]
+    unfinished = episode_metrics(run, _episode(error, on_trajectory=on))
+    assert not unfinished["success"] and not unfinished["lap_completed"]
     lost = _episode(error, on_trajectory=on, truncated=True, features_lost=True)
     assert not episode_metrics(run, lost)["success"]
+    assert not episode_metrics(run, lost)["lap_completed"]
     everywhere = episode_metrics(run, _episode(error, truncated=True))  # no mask: every frame
     assert everywhere["accuracy_px"] == pytest.approx(error.mean(), rel=1e-12)
+    assert not everywhere["success"] and everywhere["lap_completed"]  # 40 px frames count
+    far = _episode(np.r_[error[:30], np.full(90, TRACKING_SUCCESS_PX)], on_trajectory=on)
+    far.truncated = True
+    assert episode_metrics(run, far)["lap_completed"]
+    assert not episode_metrics(run, far)["success"]  # "below" the bound: at it is no success
     off = episode_metrics(run, _episode(error, on_trajectory=np.zeros(120, bool), truncated=True))
-    assert off == {"success": False, "failed": None, "final_true_error_px": 3.0}  # no lap
+    assert off == {
+        "success": False,
+        "failed": None,
+        "final_true_error_px": 3.0,
+        "lap_completed": True,
+    }  # no lap frames: nothing to measure
+    row = summarize(run, [_episode(error, on_trajectory=on, truncated=True), lost])
+    assert row["success_rate"] == 0.5 and row["per_seed"]["lap_completed"] == [True, False]
+    assert "lap_completed" not in summarize(ALIGN, [_episode(error)])["per_seed"]
 
 
 def test_probing_time_is_the_leading_frames_without_an_estimate() -> None:

@@ -7,6 +7,12 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
+# A lap is tracked when its accuracy is below this: the thesis's trajectory tasks "were
+# achieved with 10 pixels accuracy" on average (5.1.2 A; Table 5.1: 7.65-11.23 px on the
+# PA10; Tables 5.5-5.6: 0.6-4.0 px at the microscope). A feature held still is off by about
+# the reference's size (4r/pi = 57 px on the PA10's r = 45 px circle).
+TRACKING_SUCCESS_PX = 10.0
+
 
 def _norms(a: ArrayLike, name: str) -> FloatArray:
     """Per-sample norms of (T,) scalars (absolute values) or (T, d) vectors (row norms)."""
@@ -63,3 +69,30 @@ def settling_time(
     outside = np.flatnonzero(dev > band * step)  # never empty: y[0] is a whole step away
     k = int(outside[-1]) + 1
     return float(ta[k]) if k < len(ta) else None
+
+
+def tracking_success(
+    errors_px: ArrayLike,
+    on_path: ArrayLike | None,
+    completed: bool,
+    bound_px: float = TRACKING_SUCCESS_PX,
+) -> bool:
+    """Whether a trajectory episode succeeded: its lap ``completed`` with the feature in
+    view, and its accuracy (the mean tracking error norm over the lap's frames, thesis
+    5.1.2) below ``bound_px``. The one definition of trajectory success in the project.
+
+    ``errors_px``: (T,) tracking errors, px; ``on_path``: (T,) True on the frames of the lap
+    (None: all frames). A non-finite error on the lap (the feature lost) is no success.
+    """
+    e = np.asarray(errors_px, dtype=np.float64)
+    if e.ndim != 1 or e.size == 0:
+        raise ValueError(f"errors_px must be a non-empty (T,) array, got shape {e.shape}")
+    frames = np.ones(len(e), bool) if on_path is None else np.asarray(on_path, dtype=bool)
+    if frames.shape != e.shape:
+        raise ValueError(f"on_path must have the shape of errors_px {e.shape}, got {frames.shape}")
+    if not (np.isfinite(bound_px) and bound_px > 0):
+        raise ValueError(f"bound_px must be a positive number, got {bound_px}")
+    lap = e[frames]
+    if not completed or lap.size == 0 or not np.isfinite(lap).all():
+        return False
+    return bool(accuracy_precision(lap)[0] < bound_px)

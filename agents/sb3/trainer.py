@@ -32,7 +32,7 @@ import numpy as np
 
 from agents.distributed import ray_map
 from agents.jsonio import strict, write_json
-from agents.runner import run_episode
+from agents.runner import Episode, run_episode
 from agents.sb3.agent import SB3Agent
 from agents.sb3.callbacks import (
     Clock,
@@ -62,6 +62,8 @@ from agents.sb3.files import (
     vecnormalize_path_for,
 )
 from agents.sb3.wrappers import make_env
+from uvs_gym.metrics import tracking_success
+from uvs_gym.profile import servoing_profile
 
 
 # -- building ---------------------------------------------------------------------------------
@@ -154,6 +156,7 @@ def evaluate(
     env = check_env(env_id, env_kwargs or {})
     agent = SB3Agent(model_path, env)
     episodes = [run_episode(env, agent, seed) for seed in seeds]
+    tracking = servoing_profile(env).task == "trajectory"
     env.close()
     failed = [e.failed for e in episodes if e.failed]
     if failed:
@@ -163,7 +166,7 @@ def evaluate(
         "env_id": env_id,
         "env_kwargs": dict(env_kwargs or {}),
         "seeds": list(seeds),
-        "success_rate": float(np.mean([e.success for e in episodes])),
+        "success_rate": float(np.mean([_success(e, tracking) for e in episodes])),
         "final_true_error_px": final.tolist(),
         "final_true_error_px_median": float(np.median(final)),
         "final_true_error_px_mean": float(np.mean(final)),
@@ -171,6 +174,15 @@ def evaluate(
         "mean_steps": float(np.mean([e.steps for e in episodes])),
         "features_lost": int(sum(e.features_lost for e in episodes)),
     }
+
+
+def _success(episode: Episode, tracking: bool) -> bool:
+    """An episode's success: on a trajectory ``uvs_gym.metrics.tracking_success`` (the lap
+    completed and tracked), else the env's (the final true error below ``success_px``)."""
+    if not tracking:
+        return episode.success
+    completed = episode.truncated and not episode.features_lost
+    return tracking_success(episode.true_error_px, episode.on_trajectory, completed)
 
 
 # -- training -----------------------------------------------------------------------------------

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from agents.study.plan import DEFAULT
-from agents.study.stats import excludes_zero, mean_interval, paired_difference
+from agents.study.stats import ALPHA, holm, mcnemar, mean_interval, paired_test, success_interval
+from uvs_gym.metrics import TRACKING_SUCCESS_PX
 
 Row = dict[str, Any]
 MEDIANS = ("final_true_error_px", "settling_time_s", "probing_time_s")  # medians over seeds
@@ -19,7 +21,8 @@ def _f(value: Any, digits: int = 2, scale: float = 1.0) -> str:
 
 
 def _cell(row: Row, field: str, digits: int = 2, scale: float = 1.0) -> str:
-    """The row's value with its 95 % bootstrap interval over seeds, ``v [lo, hi]``."""
+    """The row's value with its 95 % interval over seeds, ``v [lo, hi]`` (``stats.mean_interval``:
+    Student t for a mean, order statistics for a median)."""
     text = _f(row.get(field), digits, scale)
     values = (row.get("per_seed") or {}).get(field)
     interval = None if values is None else mean_interval(values, median=field in MEDIANS)
@@ -49,12 +52,19 @@ def _rows(rows: list[Row], task: str, condition: str | None = "default") -> list
 
 
 def _ok(row: Row) -> str:
-    """The success rate with its bootstrap interval over seeds."""
+    """The success rate with its Wilson 95 % interval over seeds."""
     text = f"{100 * row['success_rate']:.0f} %"
-    interval = mean_interval([float(x) for x in (row.get("per_seed") or {}).get("success", [])])
-    if interval is not None and interval[0] < interval[1]:
+    interval = success_interval((row.get("per_seed") or {}).get("success", []))
+    if interval is not None:
         text += f" [{100 * interval[0]:.0f}, {100 * interval[1]:.0f}]"
     return text + (" (failed)" if row["failures"] else "")
+
+
+def _laps(row: Row) -> str:
+    """How many of a trajectory row's episodes completed the lap with the feature in view,
+    ``k/n`` ("-" for a summary written before it was recorded)."""
+    laps = (row.get("per_seed") or {}).get("lap_completed")
+    return "-" if laps is None else f"{sum(bool(x) for x in laps)}/{len(laps)}"
 
 
 def _align_table(rows: list[Row], task: str, thesis: bool) -> str:
@@ -138,6 +148,7 @@ def pa10_trajectory_table(rows: list[Row]) -> str:
                 _f(alt.get("accuracy")),
                 _f(alt.get("precision")),
                 _ok(r),
+                _laps(r),
             ]
         )
     return _table(
@@ -152,6 +163,7 @@ def pa10_trajectory_table(rows: list[Row]) -> str:
             "thesis prec px",
             "thesis acc cm",
             "thesis prec cm",
+            "success",
             "lap completed",
         ],
         lines,
@@ -205,6 +217,7 @@ def micro_trajectory_table(rows: list[Row]) -> str:
             _thesis(r, "accuracy"),
             _thesis(r, "precision"),
             _ok(r),
+            _laps(r),
         ]
         for r in _rows(rows, "micro-trajectory")
     ]
@@ -218,6 +231,7 @@ def micro_trajectory_table(rows: list[Row]) -> str:
             "acc px",
             "thesis acc um",
             "thesis prec um",
+            "success",
             "lap completed",
         ],
         lines,
@@ -282,18 +296,81 @@ def speed_table(rows: list[Row]) -> str:
             _cell(r, "precision_px"),
             _cell(r, "accuracy_m", 2, 100),
             _ok(r),
+            _laps(r),
         ]
         for r in _rows(rows, "speed", None)
     ]
-    return _table(["target speed", "agent", "acc px", "prec px", "acc cm", "lap completed"], lines)
+    header = ["target speed", "agent", "acc px", "prec px", "acc cm", "success", "lap completed"]
+    return _table(header, lines)
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One finding before Holm's correction: the p-values of its tests, and its wording once
+    their Holm-adjusted values are known."""
+
+    pvalues: tuple[float, ...]
+    words: Callable[[tuple[float, ...]], str]
+    pairs: int  # the seeds its tests pair
+
+
+def _p(p: float, adjusted: float) -> str:
+    return f"p = {p:.3g}, Holm {adjusted:.3g}"
+
+
+def _per_seed(a: Row, b: Row, field: str) -> tuple[list[Any], list[Any]]:
+    """Two rows' per-seed ``field``, paired seed by seed (ValueError if their seeds differ)."""
+    if a.get("seeds") != b.get("seeds"):
+        raise ValueError(
+            f"{a['agent']} and {b['agent']} ran on different seeds "
+            f"({a.get('seeds')} and {b.get('seeds')}): they cannot be paired"
+        )
+    return a["per_seed"][field], b["per_seed"][field]
+
+
+def claims(rows: list[Row]) -> list[Claim]:
+    """The findings' tests, in the findings' order: Gauss-Newton against optimal on the
+    micro tasks, then the learned baseline against the best classical agent."""
+    return micro_claims(rows) + learned_claims(rows)
 
 
 def findings(rows: list[Row]) -> list[str]:
-    """The thesis's qualitative finding on the micro tasks, checked on our numbers:
-    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones.
-    One agent is "more accurate" only where the 95 % interval of the paired per-seed
-    difference excludes 0; else the finding says there is no significant difference. Then
-    the learned baseline's precision."""
+    """Every finding worded with its p-values, Holm-adjusted over all of this report's tests
+    (``stats.holm``): a difference is claimed only where the adjusted p is at most 0.05."""
+    found = claims(rows)
+    adjusted = holm([p for c in found for p in c.pvalues])
+    out = []
+    for c in found:
+        out.append(c.words(tuple(adjusted[: len(c.pvalues)])))
+        adjusted = adjusted[len(c.pvalues) :]
+    return out
+
+
+def findings_note(rows: list[Row]) -> str:
+    """How the findings are tested, and whether their seeds can decide them at all."""
+    found = claims(rows)
+    tests = sum(len(c.pvalues) for c in found)
+    note = (
+        "Each finding pairs the two agents seed by seed (same seeds, same episodes but for the "
+        "agent): p is the exact two-sided sign-flip permutation test of the mean paired "
+        "difference, or exact McNemar for success, and Holm's step-down adjusts it over the "
+        f"report's {tests} tests; a difference is claimed only where the adjusted p is at most "
+        f"{ALPHA:g}."
+    )
+    pairs = min((c.pairs for c in found), default=0)
+    smallest = 2.0 / 2**pairs  # the most extreme of the 2^n sign assignments, both sides
+    if found and smallest * tests > ALPHA:
+        note += (
+            f" With {pairs} seeds the smallest possible p is {smallest:.3g}, and Holm needs "
+            f"{ALPHA / tests:.3g}: these findings are not decided by this run (more seeds "
+            "could decide them); 'no significant difference' here is not evidence of none."
+        )
+    return note
+
+
+def micro_claims(rows: list[Row]) -> list[Claim]:
+    """The thesis's qualitative finding on the micro tasks, tested on our numbers:
+    Gauss-Newton better on linear motions (positioning, square), optimal on nonlinear ones."""
     out = []
     for zoom in (1.0, 4.0):
 
@@ -317,42 +394,75 @@ def findings(rows: list[Row]) -> list[str]:
             gn, opt = row(task, "rls-gauss-newton", path), row(task, "rls-optimal", path)
             if gn is None or opt is None or gn["accuracy_m"] is None or opt["accuracy_m"] is None:
                 continue
-            out.append(f"{zoom:.0f}X {label}: " + _compare(gn, opt, linear))
-    return out + learned_findings(rows)
+            out.append(_compare(f"{zoom:.0f}X {label}", gn, opt, linear))
+    return out
 
 
-def _compare(gn: Row, opt: Row, linear: bool) -> str:
-    """Gauss-Newton vs optimal accuracy on the same seeds, with the paired interval."""
+def _compare(label: str, gn: Row, opt: Row, linear: bool) -> Claim:
+    """Gauss-Newton vs optimal accuracy on the same seeds (exact sign-flip test)."""
     um = 1e6
-    diff, interval = paired_difference(gn["per_seed"]["accuracy_m"], opt["per_seed"]["accuracy_m"])
+    test = paired_test(*_per_seed(gn, opt, "accuracy_m"))
     numbers = f"{gn['accuracy_m'] * um:.2f} vs {opt['accuracy_m'] * um:.2f} um, Gauss-Newton vs "
-    numbers += f"optimal; difference {diff * um:+.2f} um"
-    if interval is not None:
-        numbers += f", 95 % interval [{interval[0] * um:+.2f}, {interval[1] * um:+.2f}]"
+    numbers += f"optimal; paired difference {test.difference * um:+.2f} um over {test.n} seeds"
     expected = "Gauss-Newton" if linear else "optimal"
-    if not excludes_zero(interval):
-        return f"no significant difference ({numbers}); the thesis found {expected} better."
-    better = "Gauss-Newton" if diff < 0 else "optimal"
-    verdict = "as in the thesis" if better == expected else "unlike the thesis"
-    return f"{better} is more accurate ({numbers}) - {verdict}."
+
+    def words(adjusted: tuple[float, ...]) -> str:
+        stat = _p(test.p, adjusted[0])
+        if adjusted[0] > ALPHA:
+            return (
+                f"{label}: no significant difference ({numbers}; {stat}); the thesis found "
+                f"{expected} better."
+            )
+        better = "Gauss-Newton" if test.difference < 0 else "optimal"
+        verdict = "as in the thesis" if better == expected else "unlike the thesis"
+        return f"{label}: {better} is more accurate ({numbers}; {stat}) - {verdict}."
+
+    return Claim((test.p,), words, test.n)
 
 
-def learned_findings(rows: list[Row]) -> list[str]:
-    """The learned baseline against the most precise classical agent on the same task."""
+def learned_claims(rows: list[Row]) -> list[Claim]:
+    """The learned baseline against the classical agent with the smallest median final
+    error on the same task (chosen on these seeds): the paired final errors (sign-flip) and
+    the paired successes (exact McNemar)."""
     out = []
     for label, task in (("shape alignment", "shape-align"), ("1X positioning", "micro-position")):
         same = [r for r in _rows(rows, task) if r["env_kwargs"].get("zoom", 1.0) == 1.0]
         learned = [r for r in same if r["agent"] == "sb3"]
-        classical = [r for r in same if r["agent"] != "sb3" and r["final_true_error_px"]]
+        classical = [r for r in same if r["agent"] != "sb3" and r.get("final_true_error_px")]
         if not learned or not classical or learned[0]["final_true_error_px"] is None:
             continue
-        best = min(classical, key=lambda r: r["final_true_error_px"])
-        out.append(
-            f"{label}: the learned baseline ends {learned[0]['final_true_error_px']:.2f} px off "
-            f"the goal (median; within 1 px at the end in {_ok(learned[0])} of the episodes), "
-            f"{best['agent']} {best['final_true_error_px']:.2f} px ({_ok(best)})."
-        )
+        out.append(_learned(label, learned[0], min(classical, key=_final)))
     return out
+
+
+def _final(row: Row) -> float:
+    return float(row["final_true_error_px"])
+
+
+def _learned(label: str, sb3: Row, best: Row) -> Claim:
+    final = paired_test(*_per_seed(sb3, best, "final_true_error_px"))
+    success = mcnemar(*_per_seed(sb3, best, "success"))
+    agent = best["agent"]
+
+    def words(adjusted: tuple[float, ...]) -> str:
+        if adjusted[0] > ALPHA:
+            ends = "no significant difference in the final error"
+        else:
+            side = "farther from" if final.difference > 0 else "closer to"
+            ends = f"the learned baseline ends {side} the goal"
+        if adjusted[1] > ALPHA:
+            rate = "no significant difference in success"
+        else:
+            more = "the learned baseline" if sb3["success_rate"] > best["success_rate"] else agent
+            rate = f"{more} succeeds more often"
+        return (
+            f"{label}: the learned baseline ends {_final(sb3):.2f} px off the goal (median; "
+            f"within 1 px at the end in {_ok(sb3)} of the episodes), {agent} "
+            f"{_final(best):.2f} px ({_ok(best)}); {ends} ({_p(final.p, adjusted[0])}), "
+            f"{rate} (exact McNemar {_p(success, adjusted[1])})."
+        )
+
+    return Claim((final.p, success), words, final.n)
 
 
 SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
@@ -415,6 +525,7 @@ def task_table(rows: list[Row], task: str) -> str:
 
     varying = [k for k in keys if varies(k)]
     positioning = any(r["kind"] == "position" or r["settling_time_s"] is not None for r in mine)
+    tracking = any(r["kind"] == "trajectory" for r in mine)
     lines = [
         [
             r["env_id"],
@@ -422,6 +533,7 @@ def task_table(rows: list[Row], task: str) -> str:
             r["condition"],
             r["agent"],
             _ok(r),
+            *([_laps(r)] if tracking else []),
             _cell(r, "final_true_error_px"),
             _f(r["final_true_error_p95_px"]),
             _cell(r, "accuracy_px"),
@@ -432,6 +544,7 @@ def task_table(rows: list[Row], task: str) -> str:
         for r in mine
     ]
     header = ["env", *(["setting"] if varying else []), "condition", "agent", "success"]
+    header += ["lap completed"] if tracking else []
     header += ["final px (median)"]
     header += ["p95 final px", "acc px", "prec px"]
     header += ["t_s s", "thesis acc"] if positioning else ["thesis acc"]
@@ -513,25 +626,41 @@ def plan_note(plan: dict[str, str]) -> str:
     return f"Plan: {plan['name']} (`{plan['path']}`, SHA-256 {plan['sha256'][:12]})."
 
 
+MEASURES = (
+    "Accuracy and precision are the mean and standard deviation of the true error norm "
+    "(thesis 5.1.2): over the lap for trajectories, after settling (3 % band) for "
+    "positioning, over the last second for alignment; averaged over seeds. A lap is a "
+    "success when it is completed with the feature in view and its accuracy is below "
+    f"{TRACKING_SUCCESS_PX:g} px, as `uvs_gym.metrics.tracking_success` defines it; "
+    "'lap completed' counts the completed laps alone."
+)
+STATISTICS = (
+    "Brackets: 95 % intervals over seeds (`agents.study.stats`): Student t for a mean, the "
+    "distribution-free interval between two order statistics for a median ([min, max] "
+    "over 5 seeds, which covers 93.75 %; none from fewer), Wilson for a success rate."
+)
+
+
+def header(meta: dict[str, Any]) -> list[str]:
+    """The report's opening paragraphs: the realism profile, what the measures are, how
+    the intervals are made."""
+    return [realism(meta), MEASURES, STATISTICS]
+
+
 def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str]]) -> str:
-    """The whole report: the realism profile, every table, the findings and the figures."""
+    """The whole report: the header, every table, the findings and the figures."""
     lines = [
         "# uvs_gym agent comparison" + (" (quick run)" if meta["quick"] else ""),
-        "",
-        *([quick_note(meta), ""] if meta["quick"] else []),
-        *([plan_note(meta["plan"]), ""] if meta.get("plan") else []),
-        realism(meta),
-        "",
-        "Accuracy and precision are the mean and standard deviation of the true error norm "
-        "(thesis 5.1.2): over the lap for trajectories, after settling (3 % band) for "
-        "positioning, over the last second for alignment; averaged over seeds. Brackets: "
-        "the 95 % bootstrap interval over seeds (of the median where the column is one).",
+        *(["", quick_note(meta)] if meta["quick"] else []),
+        *(["", plan_note(meta["plan"])] if meta.get("plan") else []),
     ]
+    for paragraph in header(meta):
+        lines += ["", paragraph]
     for title, table in tables(rows):
         lines += ["", f"## {title}", "", table]
     found = findings(rows)
     if found:
-        lines += ["", "## Findings", "", *[f"- {f}" for f in found]]
+        lines += ["", "## Findings", "", findings_note(rows), "", *[f"- {f}" for f in found]]
     failed = [(r["agent"], r["task"], m) for r in rows for m in r["failures"]]
     if failed:
         lines += ["", "## Failed episodes", "", *[f"- {a} on {t}: {m}" for a, t, m in failed]]

@@ -13,7 +13,9 @@ Per episode, by task kind (thesis 5.1-5.2 definitions, ``uvs_gym.metrics``):
   the fraction of valid frames whose observed features are within ``RIGHT_PX`` rms of the
   true ones, i.e. the vision picked the tool plate and ordered its points right;
 - trajectory: accuracy and precision of the tracking error over the lap's frames; success =
-  the lap completed with the feature in view.
+  ``uvs_gym.metrics.tracking_success``: the lap completed with the feature in view and its
+  accuracy below ``TRACKING_SUCCESS_PX`` (an agent that holds still completes its lap too);
+  ``lap_completed`` apart.
 
 A row averages the per-episode accuracy and precision over its seeds, takes the median
 settling time and the median and 95th percentile of the final true error, and keeps the
@@ -29,7 +31,7 @@ import numpy as np
 from agents.runner import Episode
 from agents.study.plan import Run
 from agents.study.thesis import thesis_entry
-from uvs_gym.metrics import accuracy_precision, settling_time
+from uvs_gym.metrics import accuracy_precision, settling_time, tracking_success
 
 SUCCESS_PX = 1.0
 RIGHT_PX = 3.0  # a frame's features are the right ones within this rms of the true ones
@@ -51,9 +53,11 @@ def _metres_per_px(ep: Episode) -> float:
 
 
 def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
-    """Accuracy/precision (px and m), settling time and success of one episode."""
+    """Accuracy/precision (px and m), settling time and success of one episode (and on a
+    trajectory whether the lap was completed)."""
+    lap: dict[str, bool] = {"lap_completed": False} if run.kind == "trajectory" else {}
     if ep.failed or len(ep.true_error_px) < 2:
-        return {"success": False, "failed": ep.failed or "no steps"}
+        return {"success": False, "failed": ep.failed or "no steps", **lap}
     e = ep.true_error_px
     fps = 1.0 / float(np.median(np.diff(ep.time_s)))
     last = slice(-max(1, round(fps)), None)  # the last second
@@ -61,7 +65,8 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
     if run.kind == "trajectory":
         frames = ep.on_trajectory if ep.on_trajectory is not None else np.ones(len(e), bool)
         window = e[frames & np.isfinite(e)]
-        success = ep.truncated and not ep.features_lost
+        lap = {"lap_completed": bool(ep.truncated and not ep.features_lost)}
+        success = tracking_success(e, frames, lap["lap_completed"])
     else:
         window = e[last]
         success = bool(e[-1] < SUCCESS_PX and not ep.features_lost)  # inf, nan: no success
@@ -73,7 +78,7 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
                 settle -= ep.time_s[start]
             success = success and settle is not None
     if len(window) == 0 or not np.isfinite(window).all():
-        return {"success": False, "failed": None, "final_true_error_px": float(e[-1])}
+        return {"success": False, "failed": None, "final_true_error_px": float(e[-1]), **lap}
     accuracy, precision = accuracy_precision(window)
     scale = _metres_per_px(ep)
     return {
@@ -88,6 +93,7 @@ def episode_metrics(run: Run, ep: Episode) -> dict[str, Any]:
         "final_true_error_px": float(e[-1]),
         "final_true_error_m": float(ep.error_m[-1]),
         "right_features_rate": _right_features_rate(ep),
+        **lap,
     }
 
 
@@ -192,6 +198,11 @@ def summarize(run: Run, episodes: list[Episode]) -> dict[str, Any]:
             "success": [bool(p["success"]) for p in per],
             "final_true_error_px": finals,
             **{k: [p.get(k) for p in per] for k in PER_SEED},
+            **(
+                {"lap_completed": [bool(p["lap_completed"]) for p in per]}
+                if run.kind == "trajectory"
+                else {}
+            ),
         },
         "thesis": thesis_entry(run.task, run.agent, run.key)
         if run.condition == "default"
