@@ -83,7 +83,7 @@ FloatArray = NDArray[np.float64]
 PROBE_FRACTION = 0.1  # default probe speed: this fraction of each axis's speed bound
 RCOND = 1e-6  # pseudo-inverse: singular values below RCOND x the largest count as zero
 JUMP_PX = 5.0  # a target step or innovation this far (px) off the expected one is a jump
-JUMP_RATIO = 2.0  # ... for innovations: plus this many times the predicted motion ||J h||
+JUMP_RATIO = 2.0  # ... plus this many times the predicted motion ||J h|| (the last target step)
 MAX_GAP = 30  # frames without valid features after which no secant spans the gap
 EXCITATION_SNR = 3.0  # an update's feature motion >= this x the noise of a difference
 JUMP_SNR = 4.0  # a feature jump's innovation >= this x the noise of a difference
