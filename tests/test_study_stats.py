@@ -209,10 +209,11 @@ def test_a_constant_difference_over_5_seeds_is_not_decided() -> None:
 
 
 def test_the_default_reports_1x_square_finding_is_no_significant_difference() -> None:
-    """The default study's per-seed 1X square accuracies (um), whose paired differences
-    [-0.04, +0.18, +0.09, +0.08, +0.08] the old report called 'optimal is more accurate'."""
-    opt = [3.10, 2.95, 3.02, 3.07, 2.99]
-    gn = [o + d for o, d in zip(opt, [-0.04, 0.18, 0.09, 0.08, 0.08], strict=True)]
+    """The default study's per-seed 1X square accuracies (um, seeds 0-4, before this
+    change), whose paired differences [-0.04, +0.18, +0.09, +0.08, +0.08] the percentile
+    bootstrap called 'optimal is more accurate'."""
+    gn = [0.9517, 1.2422, 1.1001, 0.9935, 1.0832]
+    opt = [0.9906, 1.0628, 1.0132, 0.9170, 1.0032]
     found = findings(_pair(gn, opt, zoom=1.0, task="micro-trajectory", path="square"))
     assert len(found) == 1 and found[0].startswith("1X square: no significant difference")
     assert "p = 0.125" in found[0]
