@@ -24,12 +24,13 @@ __version__ = "0.1.0"
 # Each limit lets the default agents (agents.STUDY_AGENTS, default kwargs, gym.make) reach
 # success with a margin (docs/api.md has the times measured): 600 (20 s) on PA10ShapeAlign,
 # where IBVS at the thesis's 0.3/s needs up to 13 s; 1800 (60 s) in six DOF, where Broyden
-# needed up to 45 s; the stage's 200 (6 s) against at most 1.5 s (sb3 excepted: docs/api.md).
+# needed up to 45 s; 400 (12 s) on the stage, where sb3 needed up to 304 steps (the classical
+# agents at most 45).
 _ENTRY_POINTS: dict[str, tuple[str, int | None]] = {
     "uvs_gym/PA10ShapeAlign-v0": ("uvs_gym.envs.shape_align:PA10ShapeAlignEnv", 600),
     "uvs_gym/PA10ShapeAlign6D-v0": ("uvs_gym.envs.shape_align_6d:PA10ShapeAlign6DEnv", 1800),
     "uvs_gym/PA10Trajectory-v0": ("uvs_gym.envs.pa10_trajectory:PA10TrajectoryEnv", None),
-    "uvs_gym/MicroPosition-v0": ("uvs_gym.envs.micro_position:MicroPositionEnv", 200),
+    "uvs_gym/MicroPosition-v0": ("uvs_gym.envs.micro_position:MicroPositionEnv", 400),
     "uvs_gym/MicroTrajectory-v0": ("uvs_gym.envs.micro_trajectory:MicroTrajectoryEnv", None),
 }
 

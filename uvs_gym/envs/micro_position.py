@@ -194,7 +194,7 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
 
     ### Truncation
-    After 200 steps (about 6 s), by the registered time limit.
+    After 400 steps (about 12 s), by the registered time limit.
 
     ## Arguments
     ``gym.make("uvs_gym/MicroPosition-v0", **kwargs)`` takes:
