@@ -5,6 +5,7 @@ probing time apart from the settling time."""
 from __future__ import annotations
 
 import itertools
+import warnings
 from typing import Any
 
 import numpy as np
@@ -63,6 +64,22 @@ def test_the_median_interval_covers_the_median_whatever_the_distribution(
         hits += lo <= 1.0 <= hi
     assert hits / reps >= 0.93
     assert abs(hits / reps - exact) < 4 * np.sqrt(exact * (1 - exact) / reps)
+
+
+def test_degenerate_data_give_a_clear_result_without_warnings() -> None:
+    """Identical values (ties everywhere): a zero-width interval, p = 1; no NaN, no warning
+    (BCa would give NaN and a DegenerateDataWarning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for n in (2, 5, 10):
+            same = [0.7] * n
+            assert mean_interval(same) == (0.7, 0.7)
+            assert mean_interval(same, median=True) == (0.7, 0.7)
+            assert paired_test(same, same).p == 1.0
+            assert mcnemar([True] * n, [True] * n) == 1.0
+            assert success_interval([True] * n) is not None
+        lo, hi = mean_interval([1.0, 1.0, 1.0, 1.0, 2.0])  # type: ignore[misc]
+        assert np.isfinite([lo, hi]).all() and lo < 1.2 < hi
 
 
 def test_mean_interval_edge_cases_and_width() -> None:
