@@ -358,7 +358,7 @@ def findings_note(rows: list[Row]) -> str:
         f"{ALPHA:g}."
     )
     pairs = min((c.pairs for c in found), default=0)
-    smallest = 2.0 / 2**pairs  # the most extreme of the 2^n sign assignments, both sides
+    smallest = min(1.0, 2.0 / 2**pairs)  # the most extreme of the 2^n sign assignments
     if found and smallest * tests > ALPHA:
         note += (
             f" With {pairs} seeds the smallest possible p is {smallest:.3g}, and Holm needs "
