@@ -161,3 +161,42 @@ def test_the_reports_thesis_columns_show_the_tables_numbers(
             value = numbers["alt"][field.split()[1]] if field.startswith("alt") else numbers[field]
             prefix = "< " if numbers.get("bound") else ""
             assert line[column] == f"{prefix}{value:.2f}", (key, column)
+
+
+def _thesis_row(agent: str, accuracy_px: list[float], reference: str = "circle") -> dict[str, Any]:
+    """A PA10 trajectory row with per-seed accuracies and the thesis's Table 5.1 entry."""
+    return {
+        "task": "pa10-trajectory",
+        "agent": agent,
+        "env_kwargs": {"trajectory": reference},
+        "reference": reference,
+        "thesis": thesis_entry("pa10-trajectory", GN, reference),
+        "accuracy_px": sum(accuracy_px) / len(accuracy_px),
+        "per_seed": {"accuracy_px": accuracy_px},
+    }
+
+
+def test_the_header_lists_what_the_thesis_agents_keep_only_when_they_ran() -> None:
+    from agents.factory import THESIS_KEEPS
+    from agents.study.report import thesis_laws_note
+
+    assert thesis_laws_note([_thesis_row(GN, [1.0, 1.1, 0.9])]) is None
+    note = thesis_laws_note([_thesis_row(GN, [1.0, 1.1]), _thesis_row(f"{GN}-thesis", [8.0, 8.2])])
+    assert note is not None and "eq. 3.39" in note and f"`{GN}-thesis`" in note
+    assert "rls-optimal-thesis" not in note  # only the agents that ran
+    assert all(keep in note for keep in THESIS_KEEPS[f"{GN}-thesis"])
+
+
+def test_a_printed_law_far_worse_than_the_thesis_is_a_finding_about_the_thesis() -> None:
+    from agents.study.report import THESIS_FAR, thesis_laws_note
+
+    circle = 7.65  # Table 5.1, px
+    far = _thesis_row(f"{GN}-thesis", [30.7, 31.0, 31.2])  # 4.0x, interval wholly above 2x
+    near = _thesis_row(f"{GN}-thesis", [12.0, 14.0, 16.0], "square")  # 1.25x of 11.23
+    note = thesis_laws_note([far, near])
+    assert note is not None and "finding about the thesis" in note
+    assert "circle: 30.97 px against the thesis's 7.65 (4.0x" in note
+    assert "square" not in note.split("finding about the thesis")[1]
+    # a mean above 2x whose interval reaches below it is not claimed
+    spread = [THESIS_FAR * circle - 5.0, THESIS_FAR * circle + 8.0, THESIS_FAR * circle + 9.0]
+    assert "finding" not in (thesis_laws_note([_thesis_row(f"{GN}-thesis", spread)]) or "")

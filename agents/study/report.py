@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from agents.factory import THESIS_KEEPS
 from agents.study.plan import DEFAULT
 from agents.study.stats import ALPHA, holm, mcnemar, mean_interval, paired_test, success_interval
 from uvs_gym.metrics import TRACKING_SUCCESS_PX
@@ -641,10 +642,69 @@ STATISTICS = (
 )
 
 
-def header(meta: dict[str, Any]) -> list[str]:
+THESIS_LAWS = (
+    "The -thesis agents run the thesis's laws as printed: eq. 3.39 (Gauss-Newton, "
+    "-Kp J^+ (e_k + h_t de_k/dt)) and eq. 3.42 (optimal), on the RLS of eq. 3.54-3.55 as "
+    "printed, at the thesis's gains; no prediction over the latency, no target-jump "
+    "detector, no guards on the estimate. What they keep beyond the equations, and why:"
+)
+THESIS_FAR = 2.0  # a printed law this many times the thesis's own accuracy is named below
+_UNITS = {"px": ("accuracy_px", 1.0), "um": ("accuracy_m", 1e6)}  # thesis unit -> our field
+
+
+def _far_from_thesis(row: Row) -> str | None:
+    """``row`` described where its accuracy interval lies wholly above ``THESIS_FAR`` times
+    the thesis's own value for the same table cell; None otherwise."""
+    entry = row.get("thesis") or {}
+    if entry.get("accuracy") is None or entry.get("unit") not in _UNITS or entry.get("bound"):
+        return None
+    field, scale = _UNITS[entry["unit"]]
+    interval = mean_interval((row.get("per_seed") or {}).get(field) or [])
+    if row.get(field) is None or interval is None:
+        return None
+    ours, theirs = row[field] * scale, float(entry["accuracy"])
+    if interval[0] * scale <= THESIS_FAR * theirs:
+        return None
+    where = " ".join(
+        [
+            row["task"],
+            *([_f(row["env_kwargs"]["zoom"], 0) + "X"] if "zoom" in row["env_kwargs"] else []),
+            *([_reference(row)] if row.get("reference") else []),
+        ]
+    )
+    return (
+        f"{row['agent']} on {where}: {ours:.2f} {entry['unit']} against the thesis's "
+        f"{theirs:.2f} ({ours / theirs:.1f}x, {entry.get('source', 'thesis')})"
+    )
+
+
+def thesis_laws_note(rows: list[Row]) -> str | None:
+    """What the rows' -thesis agents keep beyond the printed equations (``THESIS_KEEPS``),
+    and where a printed law is far worse than the thesis's own table: a finding about the
+    thesis, whose numbers that law does not reach. None without -thesis rows."""
+    agents = [a for a in dict.fromkeys(r["agent"] for r in rows) if a in THESIS_KEEPS]
+    if not agents:
+        return None
+    lines = [THESIS_LAWS]
+    for agent in agents:
+        lines += [f"- `{agent}`:", *[f"  - {keep}" for keep in THESIS_KEEPS[agent]]]
+    far = [d for r in rows if r["agent"] in agents for d in [_far_from_thesis(r)] if d]
+    if far:
+        lines += [
+            "",
+            f"A finding about the thesis: here the printed laws end more than {THESIS_FAR:g}x "
+            "the thesis's own accuracy (the whole 95 % interval above it); as printed, the "
+            "law does not reach the thesis's numbers:",
+            *[f"- {d}" for d in far],
+        ]
+    return "\n".join(lines)
+
+
+def header(meta: dict[str, Any], rows: list[Row] | None = None) -> list[str]:
     """The report's opening paragraphs: the realism profile, what the measures are, how
-    the intervals are made."""
-    return [realism(meta), MEASURES, STATISTICS]
+    the intervals are made, and what the -thesis agents among ``rows`` keep."""
+    thesis = thesis_laws_note(rows or [])
+    return [realism(meta), MEASURES, STATISTICS, *([thesis] if thesis else [])]
 
 
 def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str]]) -> str:
@@ -654,7 +714,7 @@ def markdown(rows: list[Row], meta: dict[str, Any], figures: list[tuple[str, str
         *(["", quick_note(meta)] if meta["quick"] else []),
         *(["", plan_note(meta["plan"])] if meta.get("plan") else []),
     ]
-    for paragraph in header(meta):
+    for paragraph in header(meta, rows):
         lines += ["", paragraph]
     for title, table in tables(rows):
         lines += ["", f"## {title}", "", table]
