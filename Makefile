@@ -48,7 +48,7 @@ lint: $(BIN)/.installed
 
 # Not part of CI: about an hour on 2 cores; scores and equivalent mutants in docs/testing.md
 mutation: $(BIN)/.installed
-	$(BIN)/pip install --quiet -e ".[mutation]"
+	$(BIN)/pip install --quiet --constraint requirements.lock -e ".[mutation]"  # the lock kept
 	$(BIN)/python scripts/mutation.py
 
 clean:

@@ -39,6 +39,8 @@ FAST_AGENTS = "not closed_loop and not evaluate_policy and not pa10_circle and n
 MODULES: dict[str, list[str]] = {
     "uvs_gym/metrics.py": ["tests/test_metrics.py"],
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
+    "agents/study/stats.py": ["tests/test_study_stats.py"],
+    "agents/flip.py": ["tests/test_flip.py"],
     "agents/ibvs.py": ["tests/test_agents_control.py", "-k", f"ibvs and {FAST_AGENTS}"],
     "agents/estimators.py": ["tests/test_agents_estimators.py"],
     "uvs_gym/envs/base.py": [
