@@ -113,7 +113,7 @@ def test_the_study_reports_re_settling_after_the_bump() -> None:
     row = summarize(runs[0], episodes)
     assert row["success_rate"] == 1.0
     assert 0.5 < row["settling_time_s"] < 12.0  # counted from the bump, not the reset
-    assert "| rls-gauss-newton | 100 % |" in camera_bump_table([row])
+    assert "| rls-gauss-newton | 100 % [21, 100] |" in camera_bump_table([row])  # Wilson, 1 of 1
 
 
 def test_an_episode_that_ends_before_the_bump_has_not_settled_again() -> None:

@@ -55,6 +55,8 @@ tb = load_script("train_baseline")
 def _config(tmp: Path, algo: str, **kw: Any) -> Any:
     base: dict[str, Any] = {
         "env_id": MICRO,
+        # 200-step episodes (the shipped model's): one ends within the tiny run, so HER samples
+        "env_kwargs": {"max_episode_steps": 200},
         "algo": algo,
         "timesteps": 300,
         "hyperparams": dict(TINY.get(algo, {})),
