@@ -121,9 +121,9 @@ def test_a_success_rate_of_5_in_5_shows_its_interval() -> None:
 
 def _sign_flip_p(d: list[float]) -> float:
     """The two-sided sign-flip p-value by enumeration (the reference the test checks)."""
-    observed = abs(np.mean(d))
-    means = [abs(np.mean(np.multiply(s, d))) for s in itertools.product((-1, 1), repeat=len(d))]
-    return float(np.mean([m >= observed * (1 - 1e-9) for m in means]))
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=len(d))))
+    means = np.abs(signs @ np.asarray(d, dtype=float)) / len(d)
+    return float(np.mean(means >= abs(np.mean(d)) * (1 - 1e-9)))
 
 
 @pytest.mark.parametrize(
@@ -307,3 +307,71 @@ def test_settling_time_is_from_the_step_and_the_probing_time_apart() -> None:
     assert m["settling_time_s"] == pytest.approx(expected, abs=1.5 / fps)
     assert m["probing_time_s"] == pytest.approx(10 / fps)
     assert m["success"]
+
+
+@pytest.mark.parametrize("level", [0.0, 1.0, 1.5, -0.5, 95])
+def test_a_level_outside_0_1_is_refused(level: float) -> None:
+    x = [1.0, 2.0, 3.0, 4.0, 5.5]
+    with pytest.raises(ValueError, match="level"):
+        mean_interval(x, level=level)
+    with pytest.raises(ValueError, match="level"):
+        mean_interval(x, level=level, median=True)
+    with pytest.raises(ValueError, match="level"):
+        success_interval([True, False], level=level)
+
+
+def test_the_level_reaches_every_interval() -> None:
+    """A 50 % interval: the t(4) quantile 0.7407 (t interval, also of a paired difference)
+    and Wilson's z = 0.6745."""
+    x = [1.0, 2.0, 3.0, 4.0, 5.5]
+    half = 0.7406971387 * np.std(x, ddof=1) / np.sqrt(5)  # t(4) 75 % quantile
+    assert mean_interval(x, level=0.5) == pytest.approx((np.mean(x) - half, np.mean(x) + half))
+    diff, interval = paired_difference([v + 1.0 for v in x], [1.0] * 5, level=0.5)
+    assert diff == pytest.approx(np.mean(x))
+    assert interval == pytest.approx((np.mean(x) - half, np.mean(x) + half))
+    z, n, p = 0.6744897501960817, 5, 3 / 5
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z / (1 + z**2 / n) * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    wilson = success_interval([True, True, True, False, False], level=0.5)
+    assert wilson == pytest.approx((centre - half, centre + half))
+
+
+def test_booleans_and_integers_count_as_numbers() -> None:
+    """Per-seed values given as bools or ints are read as floats (numpy cannot subtract
+    bools)."""
+    flags = [True, False, True, True, False]
+    numbers = [1.0, 0.0, 1.0, 1.0, 0.0]
+    assert mean_interval(flags) == pytest.approx(mean_interval(numbers))
+    assert mean_interval([1, 0, 1, 1, 0], median=True) == (0.0, 1.0)
+    assert paired_test(flags, [False] * 5).difference == pytest.approx(0.6)
+    assert paired_difference(flags, [False] * 5)[0] == pytest.approx(0.6)
+
+
+def test_no_pair_and_one_pair() -> None:
+    """No usable pair: n = 0, a NaN difference, p = 1, no interval; one pair: its
+    difference, p = 1, no interval."""
+    none = paired_test([None, 1.0], [1.0, np.nan])
+    assert none.n == 0 and np.isnan(none.difference) and none.p == 1.0
+    diff, interval = paired_difference([None, 1.0], [1.0, np.nan])
+    assert np.isnan(diff) and interval is None
+    assert paired_difference([1.0, None], [0.25, 2.0]) == (0.75, None)
+
+
+def test_more_than_13_pairs_are_sampled_reproducibly() -> None:
+    """16 pairs: 9999 sign assignments drawn from the fixed seed, the same p on every call,
+    within 4 standard errors of the exact enumeration of all 2^16."""
+    d = list(np.random.default_rng(5).normal(0.1, 0.3, 16))
+    exact = _sign_flip_p(d)
+    ps = {paired_test(d, [0.0] * 16).p for _ in range(3)}
+    assert len(ps) == 1
+    assert abs(ps.pop() - exact) < 4 * np.sqrt(exact * (1 - exact) / 9999)
+    assert 0.05 < exact < 0.5  # a p the sampling visibly varies
+
+
+def test_holm_keeps_zero_caps_at_one_and_refuses_non_numbers() -> None:
+    assert holm([0.0, 0.5]) == [0.0, 0.5]
+    assert holm([0.6, 0.7]) == [1.0, 1.0]  # 2 x 0.6 capped
+    assert holm([0.04, 0.01, 0.04]) == pytest.approx([0.08, 0.03, 0.08])  # ties
+    for bad in ([0.1, None], [-0.1], [np.nan], [[0.1, 0.2]]):
+        with pytest.raises(ValueError, match="p-values"):
+            holm(bad)  # type: ignore[arg-type]
