@@ -41,6 +41,10 @@ MODULES: dict[str, list[str]] = {
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
     "agents/study/stats.py": ["tests/test_study_stats.py"],
     "agents/flip.py": ["tests/test_flip.py"],
+    "uvs_gym/vision/recognition.py": [  # also inside uvs_gym/vision/: on its own, the faster run
+        "tests/test_recognition.py",
+        "tests/test_vision_invariants_extra.py",
+    ],
     "agents/ibvs.py": ["tests/test_agents_control.py", "-k", f"ibvs and {FAST_AGENTS}"],
     "agents/estimators.py": ["tests/test_agents_estimators.py"],
     "uvs_gym/envs/base.py": [
