@@ -57,6 +57,8 @@ MODULES: dict[str, list[str]] = {
     ],
     "agents/controllers.py": [
         "tests/test_agents_control.py",
+        "tests/test_agents_speed.py",
+        "tests/test_agents_thesis.py",
         "tests/test_agents_latency.py",
         "tests/test_agents_arguments.py",
         "-k",

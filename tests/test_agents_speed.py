@@ -56,6 +56,15 @@ def test_an_isolated_discontinuity_is_a_jump_and_a_new_motion_is_not() -> None:
     assert _kinds([[0, 300], [-100, 0]], None) == ["smooth", "smooth"]  # jump_px None: never
 
 
+def test_a_candidate_is_retracted_only_by_a_step_nearer_it_than_the_motion_before() -> None:
+    """On a target moving 10 px per frame, a 26 px candidate, then a step 12 px off the old
+    motion and 14 px off the candidate: nearer the old motion, so the candidate stays a jump
+    (the comparison is with the motion's step, not with anything else the step is near)."""
+    moving = [[10, 0], [10, 0], [10, 0], [10, 26]]  # a start (retracted), then the candidate
+    assert _kinds([*moving, [10, 12]])[1:] == ["retracted", "smooth", "jump", "smooth"]
+    assert _kinds([*moving, [10, 14]])[4] == "retracted"  # 14 off the motion, 12 off the jump
+
+
 def test_a_turn_of_the_motion_is_no_jump() -> None:
     """Corners and reversals (at most twice the speed off the last step) and a steady
     acceleration of 1 px per frame per frame up to 12 px per frame are all smooth."""
