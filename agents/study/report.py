@@ -665,13 +665,11 @@ def _far_from_thesis(row: Row) -> str | None:
     ours, theirs = row[field] * scale, float(entry["accuracy"])
     if interval[0] * scale <= THESIS_FAR * theirs:
         return None
-    where = " ".join(
-        [
-            row["task"],
-            *([_f(row["env_kwargs"]["zoom"], 0) + "X"] if "zoom" in row["env_kwargs"] else []),
-            *([_reference(row)] if row.get("reference") else []),
-        ]
-    )
+    where = row["task"]
+    if "zoom" in row["env_kwargs"]:
+        where += f" {_f(row['env_kwargs']['zoom'], 0)}X"
+    if row.get("reference"):
+        where += f" {_reference(row)}"
     return (
         f"{row['agent']} on {where}: {ours:.2f} {entry['unit']} against the thesis's "
         f"{theirs:.2f} ({ours / theirs:.1f}x, {entry.get('source', 'thesis')})"
@@ -688,7 +686,7 @@ def thesis_laws_note(rows: list[Row]) -> str | None:
     lines = [THESIS_LAWS]
     for agent in agents:
         lines += [f"- `{agent}`:", *[f"  - {keep}" for keep in THESIS_KEEPS[agent]]]
-    far = [d for r in rows if r["agent"] in agents for d in [_far_from_thesis(r)] if d]
+    far = [d for d in map(_far_from_thesis, [r for r in rows if r["agent"] in agents]) if d]
     if far:
         lines += [
             "",
