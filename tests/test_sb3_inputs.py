@@ -1,0 +1,281 @@
+"""What a learned baseline trains on: the per-episode draws of :class:`Conditions`, the step
+direction of :class:`RandomStep` and the layout of :class:`History` (newest first).
+
+Each test pins the ranges and the layout exactly enough that shifting a bound by one (an
+exclusive ``integers(low, high)``), halving an angle range or reversing a buffer's roll fails
+it. Every draw comes from a seeded generator.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy import stats
+
+pytest.importorskip("stable_baselines3")
+
+from agents.sb3 import HistoryObservation, HistorySpec, RandomStep, make_env
+from agents.sb3.conditions import Conditions
+
+MICRO = "uvs_gym/MicroPosition-v0"
+TRAJECTORY = "uvs_gym/MicroTrajectory-v0"
+PA10 = "uvs_gym/PA10ShapeAlign-v0"
+N_DRAWS = 2000
+# every drawn argument, with ranges wide enough that the zoom change is rarely clipped
+WIDE = Conditions(
+    noise_px=(0.1, 0.6),
+    latency_frames=(0, 3),
+    dropout_prob=(0.05, 0.3),
+    dropout_share=0.3,
+    zoom=(0.01, 100.0),
+    zoom_change_prob=0.3,
+    zoom_change_s=(0.3, 3.0),
+    zoom_change_ratio=(0.25, 4.0),
+    trajectory=("square", "circle", "sine"),
+    n_p=(0.4, 7.0),
+    fixed={"terminate_on_success": False},
+)
+
+
+def _draws(conditions: Conditions, n: int = N_DRAWS, seed: int = 0) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(seed)
+    return [conditions.draw(rng) for _ in range(n)]
+
+
+def _assert_spans(values: Any, low: float, high: float, name: str) -> None:
+    """Every value in [low, high], and both ends reached within 3 % of the range."""
+    v = np.asarray(values, dtype=np.float64)
+    tol = 0.03 * (high - low)
+    assert np.all((v >= low) & (v <= high)), f"{name} outside [{low}, {high}]"
+    assert v.min() < low + tol and v.max() > high - tol, f"{name} spans {v.min()}-{v.max()}"
+
+
+def _assert_log_uniform(values: Any, low: float, high: float, name: str) -> None:
+    """Log-uniform on [low, high]: the ends reached in log scale, and a KS test of the logs
+    against the uniform law (a linear-uniform draw on these ranges fails it by far)."""
+    logs = np.log(np.asarray(values, dtype=np.float64))
+    _assert_spans(logs, np.log(low), np.log(high), name)
+    fit = stats.kstest(logs, stats.uniform(np.log(low), np.log(high) - np.log(low)).cdf)
+    assert fit.pvalue > 1e-3, f"{name} is not log-uniform (KS p = {fit.pvalue:.2g})"
+
+
+def _share_near(flags: Any, p: float, name: str) -> None:
+    """The share of True in ``flags`` within 4 binomial standard deviations of ``p``."""
+    f = np.asarray(flags, dtype=bool)
+    sd = np.sqrt(p * (1 - p) / f.size)
+    assert abs(f.mean() - p) < 4 * sd, f"{name}: share {f.mean():.3f}, expected {p}"
+
+
+# -- Conditions.draw ----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("bounds", "expected"), [((0, 3), {0, 1, 2, 3}), ((2, 2), {2}), ((1, 2), {1, 2})]
+)
+def test_drawn_latencies_cover_every_integer_of_the_range_uniformly(
+    bounds: tuple[int, int], expected: set[int]
+) -> None:
+    latencies = [d["latency_frames"] for d in _draws(Conditions(latency_frames=bounds))]
+    assert all(isinstance(v, int) for v in latencies)
+    assert set(latencies) == expected
+    for value in expected if len(expected) > 1 else ():
+        _share_near(np.equal(latencies, value), 1 / len(expected), f"latency {value}")
+
+
+def test_drawn_noise_and_dropouts_span_their_ranges_in_their_share_of_episodes() -> None:
+    draws = _draws(WIDE)
+    _assert_spans([d["noise_px"] for d in draws], 0.1, 0.6, "noise_px")
+    _share_near([d["noise_px"] < 0.35 for d in draws], 0.5, "noise_px below the middle")
+    dropout = np.array([d["dropout_prob"] for d in draws])
+    dropped = dropout > 0.0
+    _share_near(dropped, 0.3, "episodes with dropouts")
+    _assert_spans(dropout[dropped], 0.05, 0.3, "dropout_prob")
+    assert all(isinstance(d["dropout_prob"], float) for d in draws)
+    for share, expected in ((0.0, False), (1.0, True)):
+        always = _draws(Conditions(dropout_prob=(0.1, 0.2), dropout_share=share), 200)
+        assert all((d["dropout_prob"] > 0.0) is expected for d in always)
+
+
+def test_drawn_trajectories_and_speeds_cover_the_names_and_the_log_range() -> None:
+    draws = _draws(WIDE)
+    names = [d["trajectory"] for d in draws]
+    assert set(names) == set(WIDE.trajectory or ())
+    for name in set(names):
+        _share_near(np.equal(names, name), 1 / 3, f"trajectory {name}")
+    _assert_log_uniform([d["n_p"] for d in draws], 0.4, 7.0, "n_p")
+
+
+def test_drawn_zoom_and_its_change_span_their_ranges_and_the_change_stays_in_the_zoom_range() -> (
+    None
+):
+    draws = _draws(WIDE)
+    zooms = np.array([d["zoom"] for d in draws])
+    _assert_log_uniform(zooms, 0.01, 100.0, "zoom")
+    changed = np.array(["zoom_schedule" in d for d in draws])
+    _share_near(changed, 0.3, "episodes with a zoom change")
+    schedules = [d["zoom_schedule"] for d in draws if "zoom_schedule" in d]
+    assert all(len(s) == 1 for s in schedules)
+    at = np.array([s[0][0] for s in schedules])
+    new = np.array([s[0][1] for s in schedules])
+    _assert_spans(at, 0.3, 3.0, "zoom change time")
+    ratio = new / zooms[changed]
+    inside = (new > 0.01) & (new < 100.0)  # not clipped at the zoom range
+    assert inside.mean() > 0.9
+    _assert_log_uniform(ratio[inside], 0.25, 4.0, "zoom change ratio")
+
+    # on the study's zoom range the change is clipped into it, at both ends
+    study = Conditions(zoom=(0.9, 4.5), zoom_change_prob=1.0, zoom_change_ratio=(0.25, 4.0))
+    new = np.array([d["zoom_schedule"][0][1] for d in _draws(study)])
+    assert np.all((new >= 0.9) & (new <= 4.5))
+    assert np.any(new == 0.9) and np.any(new == 4.5)
+    assert not any("zoom_schedule" in d for d in _draws(Conditions(zoom=(0.9, 4.5)), 200))
+
+
+def test_draw_returns_the_fixed_kwargs_and_draws_only_what_is_not_none() -> None:
+    rng = np.random.default_rng(5)
+    keys = {"terminate_on_success", *WIDE.drawn()}
+    draws = [WIDE.draw(rng) for _ in range(50)]
+    assert all(set(d) | {"zoom_schedule"} == keys for d in draws)  # the schedule: some
+    assert all(d["terminate_on_success"] is False for d in draws)
+    assert WIDE.fixed == {"terminate_on_success": False}  # not written into
+    assert set(WIDE.drawn()) == {
+        "noise_px",
+        "latency_frames",
+        "dropout_prob",
+        "trajectory",
+        "n_p",
+        "zoom",
+        "zoom_schedule",
+    }
+    none = Conditions(noise_px=None, latency_frames=None, dropout_prob=None, fixed={"a": 1})
+    assert none.drawn() == [] and none.draw(rng) == {"a": 1}
+    assert Conditions(zoom=(1.0, 2.0)).drawn()[-1] == "zoom"
+    # the same seed, the same episodes
+    assert _draws(WIDE, 20, seed=9) == _draws(WIDE, 20, seed=9) != _draws(WIDE, 20, seed=10)
+
+
+def test_conditions_round_trip_through_the_model_metadata() -> None:
+    meta = WIDE.to_meta()
+    assert meta["latency_frames"] == [0, 3] and meta["trajectory"] == ["square", "circle", "sine"]
+    assert Conditions.from_meta(meta) == WIDE
+
+
+def test_conditions_accept_closed_ranges_and_refuse_bad_ones_by_name() -> None:
+    edges = Conditions(noise_px=(0.3, 0.3), latency_frames=(2, 2), dropout_share=1.0)
+    assert {d["noise_px"] for d in _draws(edges, 20)} == {0.3}
+    Conditions(noise_px=(0.0, 0.0), dropout_share=0.0, zoom=(2.0, 2.0), zoom_change_prob=1.0)
+    bad: list[tuple[dict[str, Any], str]] = [
+        ({"noise_px": (0.5, 0.2)}, "noise_px"),
+        ({"noise_px": (-0.1, 0.2)}, "noise_px"),
+        ({"noise_px": (0.1,)}, "noise_px"),
+        ({"dropout_prob": (0.3, 0.1)}, "dropout_prob"),
+        ({"zoom": (2.0, 1.0)}, "zoom"),
+        ({"n_p": (-1.0, 2.0)}, "n_p"),
+        ({"zoom_change_s": (3.0, 0.3)}, "zoom_change_s"),
+        ({"latency_frames": (3, 1)}, "latency_frames"),
+        ({"latency_frames": (-1, 2)}, "latency_frames"),
+        ({"dropout_share": 1.5}, "dropout_share"),
+        ({"dropout_share": -0.1}, "dropout_share"),
+        ({"zoom_change_prob": 1.01}, "zoom_change_prob"),
+        ({"fixed": {"noise_px": 0.2}}, r"\['noise_px'\].*fix"),
+    ]
+    for kwargs, match in bad:
+        with pytest.raises(ValueError, match=match):
+            Conditions(**kwargs)
+    Conditions(noise_px=None, fixed={"noise_px": 0.2})  # fixed and not drawn: fine
+
+
+# -- RandomStep ---------------------------------------------------------------------------
+def _step_px(env: gym.Env) -> np.ndarray:
+    """MicroPosition's image step of the episode (its task's ``step_px``)."""
+    base: Any = env.unwrapped
+    return np.array(base.task.step_px, dtype=np.float64)
+
+
+def test_random_step_directions_cover_all_four_quadrants_at_the_same_length() -> None:
+    env = RandomStep(gym.make(MICRO, noise_px=0.0))
+    length = np.hypot(50.0, 50.0)
+    steps = []
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        step = _step_px(env)
+        np.testing.assert_allclose(obs["desired_goal"] - obs["achieved_goal"], step, atol=1e-6)
+        steps.append(step)
+    xy = np.array(steps)
+    np.testing.assert_allclose(np.linalg.norm(xy, axis=1), length, rtol=1e-12)
+    quadrants = {(bool(x > 0), bool(y > 0)) for x, y in xy}
+    assert quadrants == {(True, True), (True, False), (False, True), (False, False)}
+    # seeded, then unseeded resets: the same directions from the same seed, a new one each time
+    again = RandomStep(gym.make(MICRO, noise_px=0.0))
+    for e in (env, again):
+        e.reset(seed=21)
+    for _ in range(3):
+        env.reset()
+        again.reset()
+        np.testing.assert_array_equal(_step_px(env), _step_px(again))
+    assert len({tuple(env.reset()[0]["desired_goal"]) for _ in range(3)}) == 3
+    with pytest.raises(ValueError, match="step_px"):
+        RandomStep(gym.make(PA10))
+
+
+# -- History ------------------------------------------------------------------------------
+def _expected_history(
+    k: int, units: list[np.ndarray], plain: list[dict[str, np.ndarray]]
+) -> np.ndarray:
+    """The history after ``len(units)`` steps, from the actions and the observations of a
+    plain rollout: the last ``k`` clipped actions, then the last ``k`` encoder, feature and
+    goal changes, each block newest first (zeros before the episode's start)."""
+    t = len(units)
+    newest_first = [t - i for i in range(k)]  # step numbers 1..t; <= 0: before the start
+
+    def block(of: Any) -> np.ndarray:
+        return np.concatenate([of(j) if j >= 1 else np.zeros_like(of(1)) for j in newest_first])
+
+    def change(key: str) -> Any:
+        return lambda j: plain[j][key] - plain[j - 1][key]
+
+    return np.concatenate(
+        [
+            block(lambda j: np.clip(units[j - 1], -1.0, 1.0)),
+            block(change("observation")),
+            block(change("achieved_goal")),
+            block(change("desired_goal")),
+        ]
+    )
+
+
+@pytest.mark.parametrize("latency", [2, 3])
+def test_history_pins_actions_and_their_effect_newest_first_under_latency(latency: int) -> None:
+    """k = 4 at 2-3 frames of latency on a moving reference: the wrapped env's vector equals,
+    at every step of two episodes, the one built by hand from the same actions on the env
+    without the history (rescaled the same way)."""
+    k, n_steps = 4, 45  # the reference starts moving after 33 frames
+    kwargs = {"latency_frames": latency, "n_p": 3.0, "terminate_on_success": False}
+    env = make_env(TRAJECTORY, kwargs, history=HistorySpec(k, changes=True))
+    plain_env = make_env(TRAJECTORY, kwargs)
+    assert isinstance(env, HistoryObservation) and not isinstance(plain_env, HistoryObservation)
+    rng = np.random.default_rng(11)
+    for seed in (4, 5):
+        obs, _ = env.reset(seed=seed)
+        plain = [plain_env.reset(seed=seed)[0]]
+        np.testing.assert_array_equal(
+            obs["observation"], [*plain[0]["observation"], *[0.0] * (8 * k)]
+        )
+        units: list[np.ndarray] = []
+        for _ in range(n_steps):
+            unit = rng.uniform(-1.3, 1.3, size=2)  # some outside [-1, 1]: clipped in the history
+            units.append(unit)
+            obs, *_ = env.step(unit)
+            plain.append(plain_env.step(unit)[0])
+            for key in ("achieved_goal", "desired_goal"):
+                np.testing.assert_array_equal(obs[key], plain[-1][key])
+            np.testing.assert_array_equal(obs["observation"][:2], plain[-1]["observation"])
+            np.testing.assert_allclose(
+                obs["observation"][2:], _expected_history(k, units, plain), rtol=0, atol=1e-12
+            )
+            assert env.observation_space.contains(obs)
+        # what was checked moves: distinct rows in every block at the end, the goal included
+        blocks = obs["observation"][2:].reshape(4, k, 2)
+        for b in blocks:
+            assert len({tuple(row) for row in b}) == k and np.all(b != 0.0)
