@@ -251,6 +251,45 @@ def vector_rate(env_id: str, n: int = 4, steps: int = 300) -> dict[str, float]:
     return out
 
 
+def image_obs_costs(n: int, image_size: tuple[int, int] = (84, 84)) -> dict[str, dict[str, float]]:
+    """Milliseconds per model-mode ``env.step`` of each ID without and with
+    ``uvs_gym.wrappers.ImageObservation`` at ``image_size`` (the raw sensor view rendered at the
+    sensor's size every step, then resized), best of 3 rounds of ``n`` zero-action steps, and
+    their ratio; prints the table (docs/images.md)."""
+    from uvs_gym.wrappers import ImageObservation
+
+    def step_ms(env: gym.Env) -> float:
+        env.reset(seed=0)
+        zero = np.zeros(env.action_space.shape)
+
+        def one_step() -> None:
+            *_, terminated, truncated, _ = env.step(zero)
+            if terminated or truncated:
+                env.reset()
+
+        ms = per_call(one_step, n, repeats=3) * 1e3
+        env.close()
+        return ms
+
+    out = {}
+    for env_id in uvs_gym.ENV_IDS:
+        plain = gym.make(env_id, terminate_on_success=False)
+        shown = gym.make(
+            env_id, terminate_on_success=False, render_mode="rgb_array", render_overlay=False
+        )
+        model_ms, image_ms = step_ms(plain), step_ms(ImageObservation(shown, image_size))
+        out[env_id] = {"model_step_ms": model_ms, "image_step_ms": image_ms}
+        out[env_id]["image_over_model"] = image_ms / model_ms
+    title = f"image obs {image_size[0]}x{image_size[1]}, ms/step"
+    print(f"\n{title:32s} {'model':>8s} {'+image':>8s} {'ratio':>6s}")
+    for env_id, r in out.items():
+        print(
+            f"{env_id:32s} {r['model_step_ms']:8.3f} {r['image_step_ms']:8.2f} "
+            f"{r['image_over_model']:6.1f}"
+        )
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -326,6 +365,7 @@ def main() -> None:
             f"{env_id:32s} {r['sync_steps_per_s']:10.0f} {r['async_steps_per_s']:10.0f} "
             f"{r['single_steps_per_s']:10.0f}"
         )
+    results["image_obs"] = image_obs_costs(max(20, args.steps // 20))
     scaling = results["study_scaling"] = study_scaling(seeds=[0, 1, 2, 3])
     print(
         f"\nstudy, {scaling['episodes']} episodes: pool 1 worker {scaling['pool_1_s']:.1f} s, "
