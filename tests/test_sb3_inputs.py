@@ -206,10 +206,12 @@ def test_random_step_directions_cover_all_four_quadrants_at_the_same_length() ->
     np.testing.assert_allclose(np.linalg.norm(xy, axis=1), length, rtol=1e-12)
     quadrants = {(bool(x > 0), bool(y > 0)) for x, y in xy}
     assert quadrants == {(True, True), (True, False), (False, True), (False, False)}
-    # seeded, then unseeded resets: the same directions from the same seed, a new one each time
+    # seeded, then unseeded resets: the same directions from the same seed, whatever came
+    # before (a fresh env against one after 20 episodes), and a new one each time
     again = RandomStep(gym.make(MICRO, noise_px=0.0))
     for e in (env, again):
         e.reset(seed=21)
+    np.testing.assert_array_equal(_step_px(env), _step_px(again))
     for _ in range(3):
         env.reset()
         again.reset()
