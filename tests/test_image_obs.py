@@ -11,9 +11,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from gymnasium.wrappers import RescaleAction
 
 import uvs_gym
+from tests.conftest import ROOT
 from uvs_gym.wrappers import ImageObservation
 
 POINT_ID = "uvs_gym/MicroPosition-v0"
@@ -143,28 +143,18 @@ def test_a_non_goal_observation_is_a_value_error() -> None:
 
 
 def test_ppo_learns_from_the_image_and_the_goal_only() -> None:
-    """A few hundred PPO steps on the image, ``MultiInputPolicy`` running SB3's CnnPolicy
-    network (NatureCNN) on it; the policy reads the image and s*, never s."""
+    """docs/images.md's recipe, run for 256 PPO steps: ``MultiInputPolicy`` runs SB3's
+    CnnPolicy network (NatureCNN) on the image; the policy reads the image and s*, never s."""
     import torch as th
-    from stable_baselines3 import PPO
-
-    from agents.sb3.image_features import ImageGoalExtractor
 
     th.set_num_threads(1)
-    inner = gym.make(POINT_ID, render_mode="rgb_array", render_overlay=False, max_episode_steps=50)
-    env = ImageObservation(RescaleAction(inner, np.float32(-1.0), np.float32(1.0)))
-    model = PPO(
-        "MultiInputPolicy",
-        env,
-        n_steps=64,
-        batch_size=32,
-        n_epochs=2,
-        seed=0,
-        device="cpu",
-        policy_kwargs={"features_extractor_class": ImageGoalExtractor},
-    )
-    model.learn(256)
-    assert model.num_timesteps >= 256
+    guide = (ROOT / "docs" / "images.md").read_text()
+    code = guide.split("```python\n", 1)[1].split("```", 1)[0]
+    assert code.count("model.learn(100_000)") == 1
+    namespace: dict[str, Any] = {}
+    exec(code.replace("model.learn(100_000)", "model.learn(256)"), namespace)
+    model, env = namespace["model"], namespace["env"]
+    assert isinstance(env, ImageObservation) and model.num_timesteps == 256
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action)
@@ -175,9 +165,8 @@ def test_ppo_learns_from_the_image_and_the_goal_only() -> None:
             return model.policy.get_distribution(tensor).distribution.mean.numpy()
 
     before = mean_action(obs)
-    np.testing.assert_array_equal(
-        before, mean_action({**obs, "achieved_goal": obs["desired_goal"]})
-    )
+    at_goal = {**obs, "achieved_goal": obs["desired_goal"]}
+    np.testing.assert_array_equal(before, mean_action(at_goal))
     assert not np.array_equal(before, mean_action({**obs, "desired_goal": obs["achieved_goal"]}))
     assert not np.array_equal(before, mean_action({**obs, "image": 255 - obs["image"]}))
     env.close()
