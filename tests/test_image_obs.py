@@ -20,9 +20,11 @@ POINT_ID = "uvs_gym/MicroPosition-v0"
 SHAPE_ID = "uvs_gym/PA10ShapeAlign-v0"
 
 
-def make(env_id: str = POINT_ID, image_size: Any = (84, 84), **kwargs: Any) -> ImageObservation:
+def make(
+    env_id: str = POINT_ID, image_size: Any = (84, 84), delayed: bool = True, **kwargs: Any
+) -> ImageObservation:
     kwargs = {"render_mode": "rgb_array", "render_overlay": False, **kwargs}
-    return ImageObservation(gym.make(env_id, **kwargs), image_size)
+    return ImageObservation(gym.make(env_id, **kwargs), image_size, delayed)
 
 
 @pytest.mark.parametrize("env_id", [POINT_ID, SHAPE_ID])
@@ -69,6 +71,38 @@ def test_the_image_is_the_raw_camera_view_without_the_overlay() -> None:
         assert np.all(near.min(axis=0) <= 3)  # every mark is drawn
     full.close()
     small.close()
+
+
+@pytest.mark.parametrize("latency", [0, 2, 3])
+def test_the_image_is_the_frame_the_features_were_measured_on(latency: int) -> None:
+    """Latency and dropouts delay and hold the image as they do the features: with exact
+    (noise-free) features, the frame whose features ``achieved_goal`` holds is the image."""
+    env = make(POINT_ID, latency_frames=latency, dropout_prob=0.4, noise_px=0.0)
+    current = make(POINT_ID, latency_frames=latency, dropout_prob=0.4, noise_px=0.0, delayed=False)
+    raw = env.unwrapped
+
+    def frame() -> tuple[np.ndarray, np.ndarray]:
+        view = cv2.resize(raw.view("sensor", overlay=False), (84, 84), interpolation=cv2.INTER_AREA)
+        return raw.true_features(), view
+
+    obs, _ = env.reset(seed=2)
+    current.reset(seed=2)
+    env.action_space.seed(2)
+    frames, held = [frame()], 0
+    for t in range(1, 26):
+        action = env.action_space.sample()
+        obs, _, terminated, truncated, info = env.step(action)
+        obs_now, *_ = current.step(action)
+        frames.append(frame())
+        (k,) = {i for i, (s, _) in enumerate(frames) if np.array_equal(s, obs["achieved_goal"])}
+        np.testing.assert_array_equal(obs["image"], frames[k][1])
+        np.testing.assert_array_equal(obs_now["image"], frames[t][1])  # delayed=False: now
+        assert k == (max(t - latency, 0) if info["features_valid"] else k)
+        held += not info["features_valid"]
+        assert not (terminated or truncated)
+    assert held >= 3  # dropouts were held
+    env.close()
+    current.close()
 
 
 def test_same_seed_same_images() -> None:
@@ -134,6 +168,11 @@ def test_an_env_without_the_raw_rgb_view_is_a_value_error_naming_why(
 ) -> None:
     with pytest.raises(ValueError, match=named):
         make(POINT_ID, **kwargs)
+
+
+def test_delayed_must_be_a_bool() -> None:
+    with pytest.raises(ValueError, match="delayed"):
+        make(POINT_ID, delayed="yes")  # type: ignore[arg-type]
 
 
 def test_a_non_goal_observation_is_a_value_error() -> None:

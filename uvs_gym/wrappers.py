@@ -9,7 +9,8 @@ expects of an env with ``compute_reward``.
 
 from __future__ import annotations
 
-from typing import Any
+from collections import deque
+from typing import Any, SupportsFloat
 
 import cv2
 import gymnasium as gym
@@ -37,7 +38,7 @@ def check_image_size(value: Any) -> tuple[int, int]:
     return int(value[0]), int(value[1])
 
 
-class ImageObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, Any]]):
+class ImageObservation(gym.Wrapper[dict[str, Any], Any, dict[str, Any], Any]):
     """The env's goal Dict plus ``"image"``: its ``render()`` view, resized to ``image_size``
     (W, H) with OpenCV's area interpolation, as (H, W, 3) uint8 channel-last (SB3 transposes
     it for its CNN itself).
@@ -48,13 +49,22 @@ class ImageObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, Any
     scene view. Features, rewards, ``info`` and episode ends are the env's own;
     :meth:`compute_reward` is the env's (the image changes no reward).
 
+    ``delayed`` (default True): the image reaches the policy as the features do, the frame of
+    ``latency_frames`` steps ago, and a dropped frame (``info["features_valid"]`` False) holds
+    the last valid one, so ``image`` is the frame ``achieved_goal`` was measured on. False
+    gives the current view at every step.
+
     A policy that should learn from the image must not read ``achieved_goal`` (the measured
     features s): with SB3, ``agents.sb3.image_features.ImageGoalExtractor`` reads only the
     image and the goal.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], image_size: Any = (84, 84)) -> None:
+    def __init__(
+        self, env: gym.Env[Any, Any], image_size: Any = (84, 84), delayed: bool = True
+    ) -> None:
         self.image_size = check_image_size(image_size)
+        if not isinstance(delayed, (bool, np.bool_)):
+            raise ValueError(f"delayed={delayed!r} must be True or False")
         space = env.observation_space
         if not (isinstance(space, spaces.Dict) and all(k in space.spaces for k in GOAL_KEYS)):
             raise ValueError(
@@ -79,10 +89,26 @@ class ImageObservation(gym.ObservationWrapper[dict[str, Any], Any, dict[str, Any
                 IMAGE_KEY: spaces.Box(0, 255, (height, width, 3), dtype=np.uint8),
             }
         )
+        self.delayed = bool(delayed)
+        self._frames: deque[NDArray[np.uint8]] = deque(maxlen=1)  # oldest first
+        self._held: NDArray[np.uint8] | None = None  # the image last given
 
-    def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
-        """The env's observation with its view resized to ``image_size``."""
-        return {**observation, IMAGE_KEY: self.resize(observation[IMAGE_KEY])}
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._held = self.resize(obs[IMAGE_KEY])
+        # read at each reset: a wrapper may draw the latency per episode
+        latency = int(getattr(self.env.unwrapped, "latency_frames", 0)) if self.delayed else 0
+        self._frames = deque([self._held] * (latency + 1), maxlen=latency + 1)
+        return {**obs, IMAGE_KEY: self._held}, info
+
+    def step(self, action: Any) -> tuple[dict[str, Any], SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._frames.append(self.resize(obs[IMAGE_KEY]))
+        if not self.delayed or info.get("features_valid", True) or self._held is None:
+            self._held = self._frames[0]  # the frame of latency_frames steps ago
+        return {**obs, IMAGE_KEY: self._held}, reward, terminated, truncated, info
 
     def resize(self, view: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """``view`` (H, W, 3) at ``image_size``: itself where the sizes agree, otherwise
