@@ -209,3 +209,28 @@ def test_ppo_learns_from_the_image_and_the_goal_only() -> None:
     assert not np.array_equal(before, mean_action({**obs, "desired_goal": obs["achieved_goal"]}))
     assert not np.array_equal(before, mean_action({**obs, "image": 255 - obs["image"]}))
     env.close()
+
+
+def test_the_extractor_reads_only_its_keys_with_vectors_scaled_to_their_bounds() -> None:
+    import torch as th
+
+    from agents.sb3.image_features import ImageGoalExtractor
+
+    space = make(POINT_ID).observation_space
+    assert isinstance(space, spaces.Dict)
+    extractor = ImageGoalExtractor(space, keys=("observation", "desired_goal"))
+    assert set(extractor.extractors) == {"observation", "desired_goal"}
+    low, high = space["desired_goal"].low, space["desired_goal"].high
+    sample = {k: th.as_tensor(v[None], dtype=th.float32) for k, v in space.sample().items()}
+    order = list(extractor.extractors)  # the features in this key order, each flattened
+    start = sum(space[k].shape[0] for k in order[: order.index("desired_goal")])
+    for value, scaled in ((low, -1.0), (high, 1.0), ((low + high) / 2, 0.0)):
+        sample["desired_goal"] = th.as_tensor(value[None], dtype=th.float32)
+        features = extractor(sample).numpy()[0]
+        assert features.shape == (space["observation"].shape[0] + len(low),)
+        np.testing.assert_allclose(features[start : start + len(low)], scaled, atol=1e-6)
+    with pytest.raises(ValueError, match="keys"):
+        ImageGoalExtractor(space, keys=("image", "goal"))
+    unbounded = spaces.Dict({"x": spaces.Box(-np.inf, np.inf, (2,))})
+    with pytest.raises(ValueError, match="'x'"):
+        ImageGoalExtractor(unbounded, keys=("x",))
