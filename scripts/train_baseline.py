@@ -146,6 +146,20 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "(agents.sb3.conditions); KEY=VALUE overrides a field, e.g. noise_px=[0,1]",
     )
     parser.add_argument(
+        "--residual",
+        nargs="?",
+        const="rls-gauss-newton",
+        metavar="LAW",
+        help="train a residual policy (sb3-residual): LAW's action (default rls-gauss-newton) "
+        "plus the policy's correction, without HER",
+    )
+    parser.add_argument(
+        "--residual-scale",
+        type=float,
+        metavar="F",
+        help="with --residual: the correction's bound, F of the action half-range (default 0.05)",
+    )
+    parser.add_argument(
         "--action-penalty",
         type=float,
         metavar="C",
@@ -186,6 +200,8 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         )
     except ValueError as exc:
         parser.error(str(exc))
+    if args.residual_scale is not None and args.residual is None:
+        parser.error("--residual-scale bounds a residual policy's correction: give --residual")
     if args.previous_action and args.history not in (None, 1):
         parser.error(f"--previous-action is --history 1: not with --history {args.history}")
     if args.seeds is not None and (args.seed is not None or args.resume or args.evaluate):
@@ -212,6 +228,8 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "action_power": args.action_power,
         "random_step": args.random_step,
         "action_penalty": args.action_penalty,
+        "residual": args.residual,
+        "residual_scale": args.residual_scale,
         "history": 1 if args.previous_action and args.history is None else args.history,
         "history_changes": args.history_changes,
         "conditions": conditions,

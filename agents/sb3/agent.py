@@ -141,7 +141,7 @@ class SB3Agent(Agent):
         goal = obs_space["achieved_goal"]
         if isinstance(env_obs, spaces.Box) and isinstance(goal, spaces.Box):
             n, m = action_space.shape[0], goal.shape[0]
-            expected = env_obs.shape[0] + self.history.size(n, m)
+            expected = env_obs.shape[0] + self.extra_inputs(n) + self.history.size(n, m)
             seen = obs_space["observation"].shape
             if seen != (expected,):
                 raise ValueError(
@@ -156,6 +156,10 @@ class SB3Agent(Agent):
             _, _, self._to_env = rescale_box(narrow, -ones, ones)
         super().__init__(action_space)
         self.vecnormalize = self._stats(vecnormalize)
+
+    def extra_inputs(self, n_actions: int) -> int:
+        """Entries the model sees between the env's observation and the history (none)."""
+        return 0
 
     def _where(self) -> str:
         return f"SB3 model {self.path}" if self.path else "the SB3 model"
@@ -238,9 +242,8 @@ class SB3Agent(Agent):
         history.reset(obs)
         return _Episode(history)
 
-    def _act(
-        self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
-    ) -> FloatArray:
+    def policy_unit(self, state: _Episode, obs: Mapping[str, Any]) -> FloatArray:
+        """The model's action in [-1, 1] for ``obs`` (history pushed, normalised)."""
         if state.last is not None:  # obs is what followed the last action
             state.history.push(state.last, obs)
         model_obs: dict[str, Any] = {k: v[None] for k, v in state.history.augment(obs).items()}
@@ -251,7 +254,12 @@ class SB3Agent(Agent):
         action, _ = self.model.predict(model_obs, deterministic=self.deterministic)
         unit = np.asarray(action, dtype=np.float64).reshape(-1)
         state.last = unit
-        a = np.asarray(unit, dtype=self.action_space.dtype)
+        return unit
+
+    def _act(
+        self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
+    ) -> FloatArray:
+        a = np.asarray(self.policy_unit(state, obs), dtype=self.action_space.dtype)
         if self.rescaled:
             a = self._to_env(bend(a, self.action_power, a.dtype))  # power 1: identity
         return np.asarray(a, dtype=np.float64)

@@ -17,7 +17,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.sb3.agent import SB3Agent
 from agents.sb3.conditions import Conditions, default_conditions
 from agents.sb3.files import (
     ALGORITHMS,
@@ -28,6 +27,7 @@ from agents.sb3.files import (
     resolve_class,
 )
 from agents.sb3.history import HistorySpec
+from agents.sb3.residual import ResidualSpec, load_agent
 from agents.sb3.wrappers import check_power, ensure_registered, make_env, scaled_box
 
 EVAL_SEEDS = tuple(range(20))  # the final evaluation: run_episode on seeds 0-19
@@ -73,7 +73,7 @@ class TrainConfig:
     n_envs: int = 1
     seed: int = 0
     out: Path = Path("runs/baseline")
-    name: str | None = None  # default: "<env name>_<algo>"
+    name: str | None = None  # default: "<env name>_<algo>" (and "_residual")
     resume: Path | None = None
     her: bool | None = None  # None: HER for SAC/TD3 on goal envs
     normalize: bool = True
@@ -83,6 +83,8 @@ class TrainConfig:
     action_power: float = 1.0  # the policy's u becomes sign(u)|u|^power before the rescaling
     random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
     action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
+    residual: str | None = None  # the policy corrects this law's action (sb3-residual)
+    residual_scale: float = 0.05  # the correction's bound, a fraction of the action half-range
     history: int = 0  # the policy's last k actions in the observation (History)
     history_changes: bool = False  # and the last k feature and goal changes
     conditions: dict[str, Any] | None = None  # per-episode draws: {} the study's, or overrides
@@ -98,11 +100,19 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        return self.name or f"{self.env_id.split('/')[-1]}_{self.algo}"
+        suffix = "_residual" if self.residual is not None else ""
+        return self.name or f"{self.env_id.split('/')[-1]}_{self.algo}{suffix}"
 
     @property
     def history_spec(self) -> HistorySpec:
         return HistorySpec(self.history, self.history_changes)
+
+    @property
+    def residual_spec(self) -> ResidualSpec | None:
+        """The law and bound of a residual policy (its correction bent by ``action_power``)."""
+        if self.residual is None:
+            return None
+        return ResidualSpec(self.residual, self.residual_scale, self.action_power)
 
     def training_conditions(self) -> Conditions | None:
         """The conditions drawn per training episode (None: every episode has env_kwargs)."""
@@ -156,7 +166,11 @@ def resolve_hyperparams(cfg: TrainConfig, goal_env: bool) -> dict[str, Any]:
     constructor (ValueError for an unknown key), JSON-able."""
     if cfg.algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {cfg.algo!r}; choose one of {ALGORITHMS}")
-    her = cfg.her if cfg.her is not None else (goal_env and cfg.algo in HER_ALGORITHMS)
+    # HER would relabel the goal the law's action (in a residual policy's input) aimed at
+    if cfg.her and cfg.residual is not None:
+        raise ValueError("--residual trains without HER: the law's action aims at the real goal")
+    default_her = goal_env and cfg.algo in HER_ALGORITHMS and cfg.residual is None
+    her = cfg.her if cfg.her is not None else default_her
     if her and not goal_env:
         raise ValueError(f"HER needs a goal env (achieved/desired goal); {cfg.env_id} is not one")
     if her and cfg.algo not in HER_ALGORITHMS:
@@ -238,6 +252,7 @@ def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
         random_step=cfg.random_step,
         action_penalty=cfg.action_penalty,
         conditions=conditions,
+        residual=cfg.residual_spec,  # ValueError for a bad law or bound
     ).close()  # ValueError for a step or penalty the env cannot take
     params = resolve_hyperparams(cfg, is_goal_env(env))
     if cfg.resume is not None:
@@ -250,7 +265,7 @@ def check_checkpoint(cfg: TrainConfig, env: gym.Env) -> None:
     assert cfg.resume is not None
     if not cfg.resume.is_file():
         raise FileNotFoundError(f"checkpoint {cfg.resume} does not exist")
-    agent = SB3Agent(cfg.resume, env, algo=cfg.algo, vecnormalize=cfg.normalize)
+    agent = load_agent(cfg.resume, env, algo=cfg.algo, vecnormalize=cfg.normalize)
     saved = agent.meta.get("algo")
     if saved is not None and saved != cfg.algo:
         raise ValueError(f"checkpoint {cfg.resume} is a {saved} model, not {cfg.algo}")

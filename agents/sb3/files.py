@@ -40,22 +40,23 @@ INFERENCE_ONLY: dict[str, Any] = {  # load without a replay buffer (HER's would 
 _CHECKPOINT = re.compile(r"^(?P<prefix>.*)_(?P<steps>\d+)_steps$")
 
 
-def shipped_name(env_id: str) -> str:
-    """The file name of the model shipped for ``env_id``: ``"<env name>_sac.zip"``."""
-    return f"{env_id.split('/')[-1]}_sac.zip"
+def shipped_name(env_id: str, residual: bool = False) -> str:
+    """The file name of the model shipped for ``env_id``: ``"<env name>_sac.zip"``, or of its
+    residual policy (``sb3-residual``): ``"<env name>_sac_residual.zip"``."""
+    return f"{env_id.split('/')[-1]}_sac{'_residual' if residual else ''}.zip"
 
 
-def shipped_baseline_path(env_id: str) -> Path | None:
+def shipped_baseline_path(env_id: str, residual: bool = False) -> Path | None:
     """The model shipped for ``env_id`` (``agents/baselines/``), or None if there is none."""
-    path = BASELINE_DIR / shipped_name(env_id)
+    path = BASELINE_DIR / shipped_name(env_id, residual)
     return path if path.is_file() else None
 
 
-def shipped_env_ids() -> list[str]:
-    """The registered env ids a model is shipped for."""
+def shipped_env_ids(residual: bool = False) -> list[str]:
+    """The registered env ids a model (a residual one) is shipped for."""
     import uvs_gym
 
-    return [env_id for env_id in uvs_gym.ENV_IDS if shipped_baseline_path(env_id)]
+    return [env_id for env_id in uvs_gym.ENV_IDS if shipped_baseline_path(env_id, residual)]
 
 
 def _stem(model_path: str | Path) -> tuple[Path, str]:

@@ -76,7 +76,7 @@ class History:
         """A new episode starting at ``obs``: no past actions, no changes."""
         for buffer in (self.actions, self.joint_changes, self.feature_changes, self.goal_changes):
             buffer[:] = 0.0
-        self._q = np.array(obs["observation"], dtype=np.float64)
+        self._q = np.array(obs["observation"], dtype=np.float64)[: self.actions.shape[1]]
         self._s = np.array(obs["achieved_goal"], dtype=np.float64)
         self._g = np.array(obs["desired_goal"], dtype=np.float64)
 
@@ -87,7 +87,7 @@ class History:
         self.actions = np.roll(self.actions, 1, axis=0)
         self.actions[0] = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         if self.spec.changes:
-            q = np.asarray(obs["observation"], dtype=np.float64)
+            q = np.asarray(obs["observation"], dtype=np.float64)[: self._q.size]
             s = np.asarray(obs["achieved_goal"], dtype=np.float64)
             g = np.asarray(obs["desired_goal"], dtype=np.float64)
             self.joint_changes = np.roll(self.joint_changes, 1, axis=0)
@@ -122,7 +122,7 @@ class HistoryObservation(gym.Wrapper[Any, Any, Any, Any]):
         assert isinstance(inner, spaces.Box) and isinstance(goal, spaces.Box)
         n, m = act.shape[0], goal.shape[0]
         k = spec.k if spec.changes else 0
-        reach = np.asarray(inner.high - inner.low, dtype=np.float64)
+        reach = np.asarray(inner.high - inner.low, dtype=np.float64)[:n]  # the encoders
         span = np.asarray(goal.high - goal.low, dtype=np.float64)
         extra_high = np.concatenate([np.ones(spec.k * n), np.tile(reach, k), np.tile(span, 2 * k)])
         self.observation_space = spaces.Dict(

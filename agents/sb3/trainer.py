@@ -33,7 +33,6 @@ import numpy as np
 from agents.distributed import ray_map
 from agents.jsonio import strict, write_json
 from agents.runner import Episode, run_episode
-from agents.sb3.agent import SB3Agent
 from agents.sb3.callbacks import (
     Clock,
     ContinuedEval,
@@ -61,6 +60,7 @@ from agents.sb3.files import (
     space_to_dict,
     vecnormalize_path_for,
 )
+from agents.sb3.residual import load_agent
 from agents.sb3.wrappers import make_env
 from uvs_gym.metrics import tracking_success
 from uvs_gym.profile import servoing_profile
@@ -90,6 +90,7 @@ def make_vec(
             "action_penalty": cfg.action_penalty if training else 0.0,
             "history": cfg.history_spec,
             "conditions": cfg.training_conditions() if training else None,
+            "residual": cfg.residual_spec,
         },
         vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
     )
@@ -154,7 +155,7 @@ def evaluate(
     if trained_id and env_id != trained_id:
         raise ValueError(f"{model_path} was trained on {trained_id}, not {env_id}")
     env = check_env(env_id, env_kwargs or {})
-    agent = SB3Agent(model_path, env)
+    agent = load_agent(model_path, env)
     episodes = [run_episode(env, agent, seed) for seed in seeds]
     tracking = servoing_profile(env).task == "trajectory"
     env.close()
@@ -260,6 +261,7 @@ class Trainer:
         self.meta: dict[str, Any] = strict(
             {
                 "algo": cfg.algo,
+                "library": algo_class(cfg.algo).__module__.split(".")[0],
                 "config": {
                     **{k: v for k, v in asdict(cfg).items() if k not in ("out", "resume")},
                     "out": str(cfg.out),
@@ -269,6 +271,7 @@ class Trainer:
                 "action_scale": cfg.action_scale,
                 "action_power": cfg.action_power,
                 "history": cfg.history_spec.to_meta(),
+                "residual": None if cfg.residual_spec is None else cfg.residual_spec.to_meta(),
                 "conditions": None if conditions is None else conditions.to_meta(),
                 "normalize_obs": cfg.normalize,
                 "env_observation_space": self.spaces[0],

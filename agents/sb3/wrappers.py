@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.sb3.conditions import Conditions, RandomConditions
 from agents.sb3.history import HistoryObservation, HistorySpec
+
+if TYPE_CHECKING:
+    from agents.sb3.residual import ResidualSpec
 
 
 def ensure_registered(env_id: str) -> None:
@@ -126,6 +129,7 @@ def make_env(
     action_penalty: float = 0.0,
     history: HistorySpec | None = None,
     conditions: Conditions | None = None,
+    residual: ResidualSpec | None = None,
 ) -> gym.Env:
     """The env a policy trains or is evaluated on, innermost first:
 
@@ -137,7 +141,9 @@ def make_env(
     (``action_scale`` times the bounds, bent by ``action_power``: :func:`rescale_wrapper`);
     the policy's recent actions and their effect in the observation (``history``,
     :class:`HistoryObservation`, training and evaluation); a cost on the rescaled action when
-    ``action_penalty`` > 0 (:class:`ActionPenalty`, training).
+    ``action_penalty`` > 0 (:class:`ActionPenalty`, training). With ``residual`` the policy's
+    [-1, 1] action is a correction of a law's (:class:`agents.sb3.residual.ResidualAction`, in
+    place of the rescaling).
 
     A module-level function (picklable) for SB3's ``make_vec_env`` and ``SubprocVecEnv``.
     """
@@ -152,7 +158,11 @@ def make_env(
         env = RandomStep(env)
     if lost_as_timeout:
         env = LostAsTimeout(env)
-    if rescale:
+    if residual is not None:
+        from agents.sb3.residual import ResidualAction  # it builds agents: imported late
+
+        env = ResidualAction(env, residual)
+    elif rescale:
         env = rescale_wrapper(env, action_scale, action_power)
     if history is not None and history.k:
         env = HistoryObservation(env, history)

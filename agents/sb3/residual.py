@@ -1,0 +1,210 @@
+"""The residual learner ``sb3-residual``: a model-free law's action plus a learned, bounded
+correction (residual policy learning: Silver et al. 2018; Johannink et al., ICRA 2019).
+
+The law (by default ``rls-gauss-newton``, built by :func:`agents.make` from the env's
+profile, as the study builds it) runs inside the agent on the observations alone, so the
+learner still reads only observations. Per frame, with the law's action ``a_law`` (eq. 3.39
+on the RLS estimate of eq. 3.54-3.55) and the policy's ``c`` in [-1, 1]:
+
+    a = clip(a_law + scale * h * sign(c) |c|^power, low, high),   h = (high - low) / 2,
+
+so the correction is bounded by ``scale`` of the action range whatever the policy does, and
+with ``c = 0`` the action is the law's bit for bit. The policy sees the observation with
+``a_law / h`` appended (:func:`with_law_action`), then its own history (``agents.sb3.history``).
+:class:`ResidualAction` is that env for training; :class:`ResidualAgent` runs a trained model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agents.base import Agent, FloatArray
+from agents.sb3.agent import SB3Agent, env_id_of
+from agents.sb3.files import META_ATTR, model_meta, shipped_baseline_path, shipped_env_ids
+
+RESIDUAL_PARAMS = ("vecnormalize", "device")  # make_residual's keyword params besides path
+
+
+@dataclass(frozen=True)
+class ResidualSpec:
+    """The law under the correction and the correction's bound: at most ``scale`` of the
+    action's half-range per joint, bent by ``power`` (finer near zero)."""
+
+    base: str = "rls-gauss-newton"
+    scale: float = 0.05
+    power: float = 2.0
+
+    def __post_init__(self) -> None:
+        from agents.factory import CLASSICAL_AGENTS
+
+        laws = tuple(a for a in CLASSICAL_AGENTS if a != "ibvs")  # IBVS reads the calibration
+        if self.base not in laws:
+            raise ValueError(f"residual base {self.base!r} must be a model-free law of {laws}")
+        if not (np.isfinite(self.scale) and 0.0 < self.scale <= 1.0):
+            raise ValueError(f"residual scale={self.scale!r} must be in (0, 1]")
+        if not (np.isfinite(self.power) and self.power >= 1.0):
+            raise ValueError(f"residual power={self.power!r} must be a finite number >= 1")
+
+    def to_meta(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_meta(cls, meta: Mapping[str, Any]) -> ResidualSpec:
+        return cls(str(meta["base"]), float(meta["scale"]), float(meta["power"]))
+
+    def combine(self, law: FloatArray, correction: Any, space: spaces.Box) -> FloatArray:
+        """``a_law`` plus the bent, bounded correction, clipped into ``space``."""
+        low = np.asarray(space.low, dtype=np.float64)
+        high = np.asarray(space.high, dtype=np.float64)
+        c = np.clip(np.asarray(correction, dtype=np.float64).ravel(), -1.0, 1.0)
+        bent = np.sign(c) * np.abs(c) ** self.power
+        return np.asarray(np.clip(law + self.scale * (high - low) / 2 * bent, low, high))
+
+
+def half_range(space: spaces.Box) -> FloatArray:
+    return (np.asarray(space.high, dtype=np.float64) - np.asarray(space.low, dtype=np.float64)) / 2
+
+
+def with_law_action(obs: Mapping[str, Any], law: FloatArray, space: spaces.Box) -> dict[str, Any]:
+    """``obs`` with the law's action in half-ranges (in [-1, 1]) appended to ``observation``."""
+    inner = np.asarray(obs["observation"])
+    unit = np.clip(law / half_range(space), -1.0, 1.0)
+    return {**obs, "observation": np.concatenate([inner, unit]).astype(inner.dtype)}
+
+
+def law_observation_space(space: spaces.Dict, action: spaces.Box) -> spaces.Dict:
+    """The goal Dict with ``observation`` widened by one [-1, 1] entry per joint."""
+    inner = space["observation"]
+    assert isinstance(inner, spaces.Box)
+    n = action.shape[0]
+    low = np.concatenate([inner.low, -np.ones(n)]).astype(inner.dtype)
+    high = np.concatenate([inner.high, np.ones(n)]).astype(inner.dtype)
+    return spaces.Dict({**space.spaces, "observation": spaces.Box(low, high, dtype=inner.dtype)})
+
+
+class ResidualAction(gym.Wrapper[Any, Any, Any, Any]):
+    """Training and evaluation env of a residual policy: the action is the correction in
+    [-1, 1]; the law (``agents.make(residual.base, env)``, made afresh each episode from the
+    episode's env, as the study makes it for each env) acts on every observation, and its
+    action is in the next observation (:func:`with_law_action`)."""
+
+    def __init__(self, env: gym.Env, spec: ResidualSpec) -> None:
+        super().__init__(env)
+        space, act = env.observation_space, env.action_space
+        if not isinstance(space, spaces.Dict) or not isinstance(act, spaces.Box):
+            raise ValueError("a residual policy needs a goal Dict observation and a Box action")
+        self.residual = spec
+        self.env_action_space = act
+        ones = np.ones(act.shape, dtype=act.dtype)
+        self.action_space = spaces.Box(-ones, ones, dtype=act.dtype)
+        self.observation_space = law_observation_space(space, act)
+        self._law: Agent | None = None
+        self._law_action = np.zeros(act.shape)
+
+    def _observe(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> dict[str, Any]:
+        assert self._law is not None
+        self._law_action = np.asarray(self._law.act(obs, info), dtype=np.float64)
+        return with_law_action(obs, self._law_action, self.env_action_space)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        import agents
+
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._law = agents.make(self.residual.base, self.env)
+        self._law.reset(obs, info)
+        return self._observe(obs, info), info
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        a = self.residual.combine(self._law_action, action, self.env_action_space)
+        obs, reward, terminated, truncated, info = self.env.step(
+            a.astype(self.env_action_space.dtype)
+        )
+        if terminated or truncated:  # no law step on an episode's last observation
+            return (
+                with_law_action(obs, self._law_action, self.env_action_space),
+                reward,
+                terminated,
+                truncated,
+                info,
+            )
+        return self._observe(obs, info), reward, terminated, truncated, info
+
+
+class ResidualAgent(SB3Agent):
+    """A trained residual policy (``agents.make("sb3-residual", env)``): the law's action
+    plus the model's correction, the law's state kept per episode beside the policy's.
+
+    Args as :class:`SB3Agent`; ``env`` is required (the law is made for it)."""
+
+    def __init__(self, model_or_path: Any, env: gym.Env, **kwargs: Any) -> None:
+        if isinstance(model_or_path, str | Path):
+            path = Path(model_or_path)
+            if path.suffix != ".zip" and not path.is_file():
+                path = path.with_name(path.name + ".zip")
+            if not path.is_file():
+                raise FileNotFoundError(f"SB3 model {path} does not exist")
+            saved = model_meta(path).get("residual")
+        else:
+            saved = dict(getattr(model_or_path, META_ATTR, None) or {}).get("residual")
+        if not isinstance(saved, Mapping):
+            raise ValueError(f"{model_or_path} is not a residual model (no 'residual' metadata)")
+        self.residual = ResidualSpec.from_meta(saved)
+        super().__init__(model_or_path, env, **kwargs)
+        import agents
+
+        self.law = agents.make(self.residual.base, env)
+
+    def extra_inputs(self, n_actions: int) -> int:
+        return n_actions  # the law's action
+
+    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        law = self.law.check_observation(obs)
+        return _ResidualEpisode(self.law._new_state(law, info), super()._new_state(obs, info))
+
+    def _act(
+        self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
+    ) -> FloatArray:
+        law = np.asarray(self.law._finish(self.law._act(state.law, obs, info)), np.float64)
+        seen = with_law_action(obs, law, self.action_space)
+        return self.residual.combine(law, self.policy_unit(state.policy, seen), self.action_space)
+
+
+@dataclass
+class _ResidualEpisode:
+    law: Any
+    policy: Any
+
+
+def make_residual(env: gym.Env, path: str | Path | None = None, **params: Any) -> ResidualAgent:
+    """``agents.make("sb3-residual", env, path=...)``: without ``path`` the residual model
+    shipped for the env's ID (ValueError naming the IDs that have one if there is none)."""
+    unknown = sorted(set(params) - set(RESIDUAL_PARAMS))
+    if unknown:
+        raise ValueError(
+            f"agent 'sb3-residual' got unknown parameter(s) {unknown}; valid: "
+            f"{['path', *RESIDUAL_PARAMS]}"
+        )
+    if path is None:
+        env_id = env_id_of(env)
+        path = shipped_baseline_path(env_id, residual=True) if env_id else None
+        if path is None:
+            raise ValueError(
+                f"no residual model is shipped for env {env_id!r}; shipped for: "
+                f"{shipped_env_ids(residual=True)}; pass path= to a model trained with "
+                f"scripts/train_baseline.py --residual"
+            )
+    return ResidualAgent(path, env, **params)
+
+
+def load_agent(path: str | Path, env: gym.Env, **kwargs: Any) -> SB3Agent:
+    """The agent of a model file: :class:`ResidualAgent` for a residual model, else
+    :class:`SB3Agent`."""
+    cls = ResidualAgent if model_meta(path).get("residual") else SB3Agent
+    return cls(path, env, **kwargs)
