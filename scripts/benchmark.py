@@ -6,6 +6,9 @@
 - pixel mode: render and vision (bitangent pipeline, or window tracker) milliseconds per frame
   (vision target <= 1 ms at 320x240), and an episode's start in a new env against one in an
   env that ran an episode before (the study reuses envs);
+- training: env steps per second of each learner (SB3 SAC + HER on the shipped recipe, its
+  levers, sb3-contrib's TQC and CrossQ, the JAX sbx where installed) on PA10ShapeAlign, each in
+  a process of its own, with its peak memory and its ratio to the shipped recipe;
 - agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
   (``sb3`` where a model is shipped) on each env, replayed on the observations of a real
   closed-loop rollout of that agent.
@@ -252,10 +255,11 @@ def vector_rate(env_id: str, n: int = 4, steps: int = 300) -> dict[str, float]:
 
 
 def image_obs_costs(n: int, image_size: tuple[int, int] = (84, 84)) -> dict[str, dict[str, float]]:
-    """Milliseconds per model-mode ``env.step`` of each ID without and with
+    """Milliseconds per ``env.step`` of each ID without and with
     ``uvs_gym.wrappers.ImageObservation`` at ``image_size`` (the raw sensor view rendered at the
-    sensor's size every step, then resized), best of 3 rounds of ``n`` zero-action steps, and
-    their ratio; prints the table (docs/images.md)."""
+    sensor's size every step, then resized), in model mode and in pixel mode (which renders
+    that view for its features already), best of 3 rounds of ``n`` zero-action steps, and the
+    model-mode ratio; prints the table (docs/images.md)."""
     from uvs_gym.wrappers import ImageObservation
 
     def step_ms(env: gym.Env) -> float:
@@ -271,22 +275,144 @@ def image_obs_costs(n: int, image_size: tuple[int, int] = (84, 84)) -> dict[str,
         env.close()
         return ms
 
-    out = {}
+    shown = {"render_mode": "rgb_array", "render_overlay": False}
+    out: dict[str, dict[str, float]] = {}
     for env_id in uvs_gym.ENV_IDS:
-        plain = gym.make(env_id, terminate_on_success=False)
-        shown = gym.make(
-            env_id, terminate_on_success=False, render_mode="rgb_array", render_overlay=False
-        )
-        model_ms, image_ms = step_ms(plain), step_ms(ImageObservation(shown, image_size))
-        out[env_id] = {"model_step_ms": model_ms, "image_step_ms": image_ms}
-        out[env_id]["image_over_model"] = image_ms / model_ms
+        r = out[env_id] = {}
+        for mode in ("model", "pixels"):
+            kwargs = {"terminate_on_success": False, "features": mode}
+            r[f"{mode}_step_ms"] = step_ms(gym.make(env_id, **kwargs))
+            image_env = ImageObservation(gym.make(env_id, **kwargs, **shown), image_size)
+            r[f"{mode}_image_step_ms"] = step_ms(image_env)
+        r["image_over_model"] = r["model_image_step_ms"] / r["model_step_ms"]
     title = f"image obs {image_size[0]}x{image_size[1]}, ms/step"
-    print(f"\n{title:32s} {'model':>8s} {'+image':>8s} {'ratio':>6s}")
+    print(
+        f"\n{title:32s} {'model':>8s} {'+image':>8s} {'ratio':>6s} {'pixels':>8s} {'+image':>8s}"
+    )
     for env_id, r in out.items():
         print(
-            f"{env_id:32s} {r['model_step_ms']:8.3f} {r['image_step_ms']:8.2f} "
-            f"{r['image_over_model']:6.1f}"
+            f"{env_id:32s} {r['model_step_ms']:8.3f} {r['model_image_step_ms']:8.2f} "
+            f"{r['image_over_model']:6.1f} {r['pixels_step_ms']:8.2f} "
+            f"{r['pixels_image_step_ms']:8.2f}"
         )
+    return out
+
+
+# -- training throughput ------------------------------------------------------------------------
+# Each learner on the shipped PA10ShapeAlign recipe (agents/baselines/README.md): its training
+# env (conditions, history, goal-error extractor), HER, batch 256, 128-128 networks, one torch
+# thread, unless the row says otherwise. sbx (JAX) flattens the Dict: no goal-error extractor.
+TRAINING_RUNS: dict[str, dict[str, Any]] = {
+    "sb3 SAC+HER (shipped recipe)": {"lib": "sb3", "algo": "SAC"},
+    "sb3 SAC+HER, train_freq 4": {"lib": "sb3", "algo": "SAC", "train_freq": 4},
+    "sb3 SAC+HER, train_freq 8": {"lib": "sb3", "algo": "SAC", "train_freq": 8},
+    "sb3 SAC+HER, batch 64": {"lib": "sb3", "algo": "SAC", "batch_size": 64},
+    "sb3 SAC+HER, 2 envs": {"lib": "sb3", "algo": "SAC", "n_envs": 2},
+    "sb3 SAC+HER, 2 torch threads": {"lib": "sb3", "algo": "SAC", "threads": 2},
+    "sb3-contrib TQC+HER": {"lib": "sb3_contrib", "algo": "TQC"},
+    "sb3-contrib CrossQ+HER": {"lib": "sb3_contrib", "algo": "CrossQ"},
+    "sbx SAC+HER": {"lib": "sbx", "algo": "SAC"},
+    "sbx SAC+HER, train_freq 8": {"lib": "sbx", "algo": "SAC", "train_freq": 8},
+    "sbx CrossQ+HER": {"lib": "sbx", "algo": "CrossQ"},
+}
+
+
+def training_rate(name: str, steps: int) -> dict[str, Any]:
+    """Env steps per second of one :data:`TRAINING_RUNS` learner over ``steps`` steps after
+    its warm-up (1000 random steps, then 200 trained ones: JIT compilation, first updates),
+    and this process's peak memory (run each in a fresh process: ``--training-run NAME``)."""
+    import resource
+
+    import torch
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.sb3.config import TrainConfig
+    from agents.sb3.features import GoalErrorExtractor
+    from agents.sb3.trainer import make_vec
+
+    run = TRAINING_RUNS[name]
+    torch.set_num_threads(run.get("threads", 1))
+    cfg = TrainConfig(
+        env_id="uvs_gym/PA10ShapeAlign-v0",
+        env_kwargs={"terminate_on_success": False, "max_episode_steps": 300},
+        action_power=3,
+        action_scale=0.2,
+        history=4,
+        history_changes=True,
+        conditions={},
+    )
+    n_envs = run.get("n_envs", 1)
+    venv = VecNormalize(
+        make_vec(cfg, cfg.env_kwargs, n_envs, 0, training=True),
+        norm_obs=True,
+        norm_reward=False,
+        norm_obs_keys=["observation"],
+    )
+    policy_kwargs: dict[str, Any] = {"net_arch": [128, 128]}
+    if run["lib"] != "sbx":
+        policy_kwargs["features_extractor_class"] = GoalErrorExtractor
+    try:
+        cls = getattr(__import__(run["lib"]), run["algo"])
+        model = cls(
+            "MultiInputPolicy",
+            venv,
+            replay_buffer_class=HerReplayBuffer,
+            replay_buffer_kwargs={"goal_selection_strategy": "future", "n_sampled_goal": 4},
+            batch_size=run.get("batch_size", 256),
+            gamma=0.95,
+            learning_rate=1e-3,
+            learning_starts=1000,
+            buffer_size=100_000,
+            train_freq=run.get("train_freq", 1),
+            gradient_steps=1,
+            policy_kwargs=policy_kwargs,
+            seed=0,
+        )
+    except (ImportError, ValueError, AssertionError) as exc:  # not installed or not supported
+        return {"error": f"{type(exc).__name__}: {exc}"[:160]}
+    model.learn(1200)
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    rate = steps / (time.perf_counter() - t0)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"env_steps_per_s": rate, "peak_rss_mb": peak_mb}
+
+
+def training_rates(steps: int) -> dict[str, dict[str, Any]]:
+    """:func:`training_rate` of every learner, each in its own process, one after another
+    (the same machine state for all), with its ratio to the shipped recipe's rate."""
+    import json
+    import subprocess
+    import sys
+
+    out: dict[str, dict[str, Any]] = {}
+    for name in TRAINING_RUNS:
+        done = subprocess.run(
+            [sys.executable, __file__, "--training-run", name, "--steps", str(steps)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        lines = done.stdout.strip().splitlines()
+        out[name] = (
+            json.loads(lines[-1])
+            if done.returncode == 0 and lines
+            else {
+                "error": done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "failed"
+            }
+        )
+    base = out[next(iter(TRAINING_RUNS))].get("env_steps_per_s")
+    print(f"\n{'training, PA10ShapeAlign-v0':36s} {'steps/s':>8s} {'ratio':>6s} {'peak MB':>8s}")
+    for name, r in out.items():
+        if "env_steps_per_s" in r:
+            r["over_shipped_recipe"] = r["env_steps_per_s"] / base if base else float("nan")
+            print(
+                f"{name:36s} {r['env_steps_per_s']:8.1f} {r['over_shipped_recipe']:6.2f} "
+                f"{r['peak_rss_mb']:8.0f}"
+            )
+        else:
+            print(f"{name:36s} {r['error']}")
     return out
 
 
@@ -296,7 +422,14 @@ def main() -> None:
     )
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--no-training", action="store_true", help="skip the training throughput (~6 min)"
+    )
+    parser.add_argument("--training-run", choices=TRAINING_RUNS, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.training_run:  # one learner in this process (training_rates runs each so)
+        print(dumps(training_rate(args.training_run, args.steps)))
+        return
     rng = np.random.default_rng(0)
     results: dict[str, Any] = {
         "machine": {
@@ -377,6 +510,8 @@ def main() -> None:
             f"{scaling['ray_overhead_ms_per_episode']:+.1f} ms per episode vs the pool)"
         )
     )
+    if not args.no_training:
+        results["training"] = training_rates(args.steps)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(dumps(results))
     print(f"wrote {args.out / 'benchmark.json'}")
