@@ -286,9 +286,7 @@ def image_obs_costs(n: int, image_size: tuple[int, int] = (84, 84)) -> dict[str,
             r[f"{mode}_image_step_ms"] = step_ms(image_env)
         r["image_over_model"] = r["model_image_step_ms"] / r["model_step_ms"]
     title = f"image obs {image_size[0]}x{image_size[1]}, ms/step"
-    print(
-        f"\n{title:32s} {'model':>8s} {'+image':>8s} {'ratio':>6s} {'pixels':>8s} {'+image':>8s}"
-    )
+    print(f"\n{title:32s} {'model':>8s} {'+image':>8s} {'ratio':>6s} {'pixels':>8s} {'+image':>8s}")
     for env_id, r in out.items():
         print(
             f"{env_id:32s} {r['model_step_ms']:8.3f} {r['model_image_step_ms']:8.2f} "
