@@ -173,6 +173,22 @@ def test_with_a_zero_correction_the_agent_is_the_law_bit_for_bit(trained: Any) -
     assert np.array_equal(mine.true_error_px, theirs.true_error_px)
 
 
+def test_a_new_residual_policy_starts_as_the_law(tmp_path: Path) -> None:
+    """Before any update the actor's mean is 0 everywhere (start_at_the_law): the agent of the
+    freshly built model is rls-gauss-newton bit for bit, and its exploration is narrow."""
+    trainer = Trainer(_tiny(tmp_path))
+    trainer.setup()
+    env = gym.make(PA10, **HARD, max_episode_steps=100)
+    agent = ResidualAgent(trainer.model, env, vecnormalize=trainer.venv)
+    law = agents.make("rls-gauss-newton", env)
+    mine, theirs = run_episode(env, agent, seed=9), run_episode(env, law, seed=9)
+    assert np.array_equal(mine.actions, theirs.actions) and len(mine.actions) == 100
+    obs = trainer.venv.reset()
+    stochastic = np.array([trainer.model.predict(obs, deterministic=False)[0] for _ in range(50)])
+    assert 0.03 < np.std(stochastic) < 0.3  # std 0.1 of the [-1, 1] correction
+    trainer.close()
+
+
 def test_a_saturated_correction_moves_each_action_by_its_bound(trained: Any) -> None:
     """The actor pinned at c = tanh(5) ~ 1: every action is the law's (on the same
     observations) plus 0.2 of the half-range, clipped."""
@@ -231,6 +247,8 @@ def test_bad_residual_input_raises(tmp_path: Path, trained: Any) -> None:
         Trainer(_tiny(tmp_path, her=True))
     with pytest.raises(ValueError, match="model-free law"):
         Trainer(_tiny(tmp_path, residual="ibvs-ish"))
+    with pytest.raises(ValueError, match="trains SAC"):
+        Trainer(_tiny(tmp_path, algo="td3"))
     with pytest.raises(FileNotFoundError):
         ResidualAgent(tmp_path / "missing", env)
     with pytest.raises(SystemExit):

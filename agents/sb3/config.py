@@ -167,6 +167,8 @@ def resolve_hyperparams(cfg: TrainConfig, goal_env: bool) -> dict[str, Any]:
     if cfg.algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {cfg.algo!r}; choose one of {ALGORITHMS}")
     # HER would relabel the goal the law's action (in a residual policy's input) aimed at
+    if cfg.residual is not None and cfg.algo != "sac":
+        raise ValueError(f"--residual trains SAC (its actor starts at the law), not {cfg.algo}")
     if cfg.her and cfg.residual is not None:
         raise ValueError("--residual trains without HER: the law's action aims at the real goal")
     default_her = goal_env and cfg.algo in HER_ALGORITHMS and cfg.residual is None

@@ -203,6 +203,20 @@ def make_residual(env: gym.Env, path: str | Path | None = None, **params: Any) -
     return ResidualAgent(path, env, **params)
 
 
+def start_at_the_law(model: Any, std: float = 0.1) -> None:
+    """A new SAC residual policy starts as the law (Johannink et al. start the residual at
+    zero): the actor's mean layer zeroed, so its deterministic correction is 0, and its
+    log-std layer made constant at ``log(std)``, so exploration bends the law's actions by
+    about ``scale * std**power`` of the half-range instead of SAC's initial std of 1."""
+    import torch
+
+    actor = model.actor
+    with torch.no_grad():
+        for layer, bias in ((actor.mu, 0.0), (actor.log_std, float(np.log(std)))):
+            layer.weight.zero_()
+            layer.bias.fill_(bias)
+
+
 def load_agent(path: str | Path, env: gym.Env, **kwargs: Any) -> SB3Agent:
     """The agent of a model file: :class:`ResidualAgent` for a residual model, else
     :class:`SB3Agent`."""

@@ -60,7 +60,7 @@ from agents.sb3.files import (
     space_to_dict,
     vecnormalize_path_for,
 )
-from agents.sb3.residual import load_agent
+from agents.sb3.residual import load_agent, start_at_the_law
 from agents.sb3.wrappers import make_env
 from uvs_gym.metrics import tracking_success
 from uvs_gym.profile import servoing_profile
@@ -115,7 +115,7 @@ def build_model(cfg: TrainConfig, params: Mapping[str, Any], venv: Any) -> Any:
     if noise_std is not None:
         n = venv.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
-    return algo_class(cfg.algo)(
+    model = algo_class(cfg.algo)(
         env=venv,
         seed=cfg.seed,
         device="cpu",
@@ -123,6 +123,9 @@ def build_model(cfg: TrainConfig, params: Mapping[str, Any], venv: Any) -> Any:
         tensorboard_log=str(cfg.out / "tb"),
         **kwargs,
     )
+    if cfg.residual is not None:
+        start_at_the_law(model)
+    return model
 
 
 def versions() -> dict[str, str]:
