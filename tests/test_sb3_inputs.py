@@ -33,7 +33,7 @@ WIDE = Conditions(
     zoom=(0.01, 100.0),
     zoom_change_prob=0.3,
     zoom_change_s=(0.3, 3.0),
-    zoom_change_ratio=(0.25, 4.0),
+    zoom_change_ratio=(0.5, 4.0),  # not symmetric in log: dividing by it would show
     trajectory=("square", "circle", "sine"),
     n_p=(0.4, 7.0),
     fixed={"terminate_on_success": False},
@@ -122,7 +122,7 @@ def test_drawn_zoom_and_its_change_span_their_ranges_and_the_change_stays_in_the
     ratio = new / zooms[changed]
     inside = (new > 0.01) & (new < 100.0)  # not clipped at the zoom range
     assert inside.mean() > 0.9
-    _assert_log_uniform(ratio[inside], 0.25, 4.0, "zoom change ratio")
+    _assert_log_uniform(ratio[inside], 0.5, 4.0, "zoom change ratio")
 
     # on the study's zoom range the change is clipped into it, at both ends
     study = Conditions(zoom=(0.9, 4.5), zoom_change_prob=1.0, zoom_change_ratio=(0.25, 4.0))
@@ -173,6 +173,11 @@ def test_conditions_accept_closed_ranges_and_refuse_bad_ones_by_name() -> None:
         ({"zoom": (2.0, 1.0)}, "zoom"),
         ({"n_p": (-1.0, 2.0)}, "n_p"),
         ({"zoom_change_s": (3.0, 0.3)}, "zoom_change_s"),
+        # the log-uniform ranges need low > 0
+        ({"zoom": (0.0, 2.0)}, "zoom"),
+        ({"n_p": (0.0, 7.0)}, "n_p"),
+        ({"zoom_change_ratio": (0.0, 4.0)}, "zoom_change_ratio"),
+        ({"zoom_change_ratio": (4.0, 0.25)}, "zoom_change_ratio"),
         ({"latency_frames": (3, 1)}, "latency_frames"),
         ({"latency_frames": (-1, 2)}, "latency_frames"),
         ({"dropout_share": 1.5}, "dropout_share"),

@@ -31,7 +31,8 @@ class Conditions:
     episodes, none in the others); ``latency_frames``: uniform over the integers of the range;
     ``zoom``: log-uniform, and with probability ``zoom_change_prob`` one change at a time
     uniform in ``zoom_change_s`` to the zoom times a log-uniform ratio in ``zoom_change_ratio``
-    (kept in the zoom range); ``trajectory``: one of the names; ``n_p``: log-uniform.
+    (kept in the zoom range); ``trajectory``: one of the names; ``n_p``: log-uniform (the
+    log-uniform ranges need low > 0).
     """
 
     noise_px: Range | None = (0.0, 0.6)
@@ -51,6 +52,10 @@ class Conditions:
             r = getattr(self, name)
             if r is not None and not (len(r) == 2 and 0 <= r[0] <= r[1]):
                 raise ValueError(f"conditions {name}={r!r} must be a (low, high) range >= 0")
+        for name in ("zoom", "n_p", "zoom_change_ratio"):  # drawn log-uniform
+            r = getattr(self, name)
+            if r is not None and not (len(r) == 2 and 0 < r[0] <= r[1]):
+                raise ValueError(f"conditions {name}={r!r} must be a (low, high) range > 0")
         if self.latency_frames is not None and not (
             0 <= self.latency_frames[0] <= self.latency_frames[1]
         ):
@@ -108,7 +113,7 @@ class Conditions:
 
 def _log_uniform(rng: np.random.Generator, r: Range) -> float:
     low, high = r
-    return float(np.exp(rng.uniform(np.log(low), np.log(high)))) if low > 0 else float(high)
+    return float(np.exp(rng.uniform(np.log(low), np.log(high))))
 
 
 def env_arguments(env_id: str) -> set[str]:
