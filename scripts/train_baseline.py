@@ -160,6 +160,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         help="with --residual: the correction's bound, F of the action half-range (default 0.05)",
     )
     parser.add_argument(
+        "--log-reward",
+        type=float,
+        metavar="PX",
+        help="training reward -log(1 + px / PX) instead of -px (sub-pixel errors weigh more)",
+    )
+    parser.add_argument(
         "--action-penalty",
         type=float,
         metavar="C",
@@ -228,6 +234,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "action_power": args.action_power,
         "random_step": args.random_step,
         "action_penalty": args.action_penalty,
+        "log_reward_px": args.log_reward,
         "residual": args.residual,
         "residual_scale": args.residual_scale,
         "history": 1 if args.previous_action and args.history is None else args.history,

@@ -83,6 +83,7 @@ class TrainConfig:
     action_power: float = 1.0  # the policy's u becomes sign(u)|u|^power before the rescaling
     random_step: bool = False  # training envs: MicroPosition's step direction drawn per episode
     action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
+    log_reward_px: float = 0.0  # training envs: reward -log(1 + px / this) (LogReward; 0: -px)
     residual: str | None = None  # the policy corrects this law's action (sb3-residual)
     residual_scale: float = 0.05  # the correction's bound, a fraction of the action half-range
     history: int = 0  # the policy's last k actions in the observation (History)
@@ -253,6 +254,7 @@ def check_config(cfg: TrainConfig) -> tuple[dict[str, Any], gym.Env]:
         cfg.env_kwargs,
         random_step=cfg.random_step,
         action_penalty=cfg.action_penalty,
+        log_reward_px=cfg.log_reward_px,
         conditions=conditions,
         residual=cfg.residual_spec,  # ValueError for a bad law or bound
     ).close()  # ValueError for a step or penalty the env cannot take

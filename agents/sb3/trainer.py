@@ -88,6 +88,7 @@ def make_vec(
             "action_power": cfg.action_power,
             "random_step": training and cfg.random_step,
             "action_penalty": cfg.action_penalty if training else 0.0,
+            "log_reward_px": cfg.log_reward_px if training else 0.0,
             "history": cfg.history_spec,
             "conditions": cfg.training_conditions() if training else None,
             "residual": cfg.residual_spec,

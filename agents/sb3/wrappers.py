@@ -118,6 +118,37 @@ class RandomStep(gym.Wrapper[Any, Any, Any, Any]):
         return self.env.reset(seed=seed, options=options)
 
 
+class LogReward(gym.Wrapper[Any, Any, Any, Any]):
+    """Training only: the dense reward ``-d`` (feature distance, px) as ``-log(1 + d / floor)``;
+    :meth:`compute_reward` (HER's relabelling) maps it the same way.
+
+    Why: under ``-d`` the first second's errors of 10-100 px outweigh every sub-pixel one, and a
+    correction that shortens the approach while it loosens the hold below 1 px scores better
+    (measured: a residual policy's evaluation reward rose from the law's -1978 to -1243 while
+    its hold fell from 100 % to 40 %). In log scale (floor 0.5 px) halving 0.6 px weighs 0.46 of
+    halving 60 px; under ``-d`` it weighs 0.01.
+    """
+
+    def __init__(self, env: gym.Env, floor_px: float) -> None:
+        super().__init__(env)
+        if not (np.isfinite(floor_px) and floor_px > 0.0):
+            raise ValueError(f"log_reward_px={floor_px!r} must be a finite number > 0")
+        if getattr(env.unwrapped, "reward_type", "dense") != "dense":
+            raise ValueError("a log reward needs the dense reward (reward_type='dense')")
+        self.floor = float(floor_px)
+        self._inner_reward = env.get_wrapper_attr("compute_reward")
+
+    def _log(self, reward: Any) -> Any:
+        return -np.log1p(-np.asarray(reward, dtype=np.float64) / self.floor)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, float(self._log(reward)), terminated, truncated, info
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        return self._log(self._inner_reward(achieved_goal, desired_goal, info))
+
+
 def make_env(
     env_id: str,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -130,6 +161,7 @@ def make_env(
     history: HistorySpec | None = None,
     conditions: Conditions | None = None,
     residual: ResidualSpec | None = None,
+    log_reward_px: float = 0.0,
 ) -> gym.Env:
     """The env a policy trains or is evaluated on, innermost first:
 
@@ -143,7 +175,8 @@ def make_env(
     :class:`HistoryObservation`, training and evaluation); a cost on the rescaled action when
     ``action_penalty`` > 0 (:class:`ActionPenalty`, training). With ``residual`` the policy's
     [-1, 1] action is a correction of a law's (:class:`agents.sb3.residual.ResidualAction`, in
-    place of the rescaling).
+    place of the rescaling). ``log_reward_px`` > 0: the reward in log scale
+    (:class:`LogReward`, training).
 
     A module-level function (picklable) for SB3's ``make_vec_env`` and ``SubprocVecEnv``.
     """
@@ -158,6 +191,8 @@ def make_env(
         env = RandomStep(env)
     if lost_as_timeout:
         env = LostAsTimeout(env)
+    if log_reward_px:
+        env = LogReward(env, log_reward_px)
     if residual is not None:
         from agents.sb3.residual import ResidualAction  # it builds agents: imported late
 
