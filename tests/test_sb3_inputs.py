@@ -18,11 +18,21 @@ from scipy import stats
 pytest.importorskip("stable_baselines3")
 
 from agents.sb3 import HistoryObservation, HistorySpec, RandomStep, make_env
-from agents.sb3.conditions import Conditions
+from agents.sb3.conditions import (
+    Conditions,
+    RandomConditions,
+    default_conditions,
+    env_defaults,
+    env_settings,
+    outside,
+)
+from agents.sb3.history import History
+from uvs_gym.trajectories import REFERENCES
 
 MICRO = "uvs_gym/MicroPosition-v0"
 TRAJECTORY = "uvs_gym/MicroTrajectory-v0"
 PA10 = "uvs_gym/PA10ShapeAlign-v0"
+PA10_TRAJECTORY = "uvs_gym/PA10Trajectory-v0"
 N_DRAWS = 2000
 # every drawn argument, with ranges wide enough that the zoom change is rarely clipped
 WIDE = Conditions(
@@ -191,6 +201,101 @@ def test_conditions_accept_closed_ranges_and_refuse_bad_ones_by_name() -> None:
     Conditions(noise_px=None, fixed={"noise_px": 0.2})  # fixed and not drawn: fine
 
 
+@pytest.mark.parametrize(
+    ("env_id", "expected"),
+    [
+        (MICRO, {"zoom": (0.9, 4.5), "zoom_change_prob": 0.5, "zoom_change_ratio": (0.25, 4.0)}),
+        (
+            TRAJECTORY,
+            {
+                "trajectory": tuple(REFERENCES),
+                "n_p": (0.4, 7.0),
+                "zoom": (0.9, 4.5),
+                "zoom_change_prob": 0.3,
+                "zoom_change_ratio": (1 / 1.5, 1.5),
+            },
+        ),
+        (PA10_TRAJECTORY, {"trajectory": tuple(REFERENCES), "n_p": (0.4, 7.0)}),
+        (PA10, {}),
+    ],
+)
+def test_default_conditions_are_the_studys_per_task_and_never_draw_a_fixed_argument(
+    env_id: str, expected: dict[str, Any]
+) -> None:
+    study = {"noise_px": (0.0, 0.6), "latency_frames": (0, 3), "dropout_prob": (0.0, 0.3)}
+    assert default_conditions(env_id) == Conditions(**{**study, **expected})
+    for name in Conditions().drawn() + [n for n in ("trajectory", "n_p") if n in expected]:
+        fixed = default_conditions(env_id, {name: 0.1})
+        assert getattr(fixed, name) is None and name not in fixed.drawn()
+        assert fixed.fixed == {name: 0.1}
+    if "zoom" in expected:
+        for name in ("zoom", "zoom_schedule"):
+            fixed = default_conditions(env_id, {name: 2.0 if name == "zoom" else [(1.0, 2.0)]})
+            assert fixed.zoom is None and fixed.zoom_change_prob == 0.0
+            assert not {"zoom", "zoom_schedule"} & set(fixed.drawn())
+            assert fixed.trajectory == expected.get("trajectory")
+
+
+def test_random_conditions_builds_each_episode_with_its_draw_deterministically() -> None:
+    conditions = Conditions(zoom=(0.9, 4.5), zoom_change_prob=0.5, fixed={"max_episode_steps": 7})
+
+    def episodes(first_seed: int | None, n: int = 6) -> list[tuple[Any, ...]]:
+        env = RandomConditions(MICRO, conditions)
+        out = []
+        for k in range(n):
+            obs, _ = env.reset(seed=first_seed if k == 0 else None)
+            drawn, built = dict(env.drawn), env_settings(env)
+            assert drawn["max_episode_steps"] == 7 and env.spec is not None
+            assert all(built[name] == drawn[name] for name in ("noise_px", "latency_frames"))
+            assert built["zoom"] == drawn["zoom"] and built["dropout_prob"] == drawn["dropout_prob"]
+            assert built["zoom_schedule"] == [list(z) for z in drawn.get("zoom_schedule", [])]
+            out.append(
+                (tuple(sorted((k, str(v)) for k, v in drawn.items())), tuple(obs["achieved_goal"]))
+            )
+        return out
+
+    a = episodes(3)
+    assert a == episodes(3) and a != episodes(4)
+    assert len({draw for draw, _ in a}) == len(a)  # a new draw, and a new start, per episode
+    assert len({start for _, start in a}) == len(a)
+    unseeded = RandomConditions(MICRO, conditions)
+    unseeded.env.unwrapped.reset(seed=3)  # the first draws come from the env's generator
+    again = RandomConditions(MICRO, conditions)
+    again.env.unwrapped.reset(seed=3)
+    for e in (unseeded, again):
+        e.reset()
+    assert unseeded.drawn == again.drawn
+
+
+def test_outside_names_each_setting_beyond_what_the_conditions_trained_over() -> None:
+    conditions = default_conditions(TRAJECTORY, {"terminate_on_success": False})
+    defaults = env_defaults(TRAJECTORY)
+    inside = {"noise_px": 0.6, "latency_frames": 0, "zoom": 4.5, "trajectory": "sine"}
+    assert (
+        outside(conditions, {**inside, "n_p": 7.0, "zoom_schedule": [[1.0, 2.0]]}, defaults) == []
+    )
+    assert outside(conditions, {"features": "model", "terminate_on_success": False}, defaults) == []
+    cases = {
+        "noise_px": (0.61, "noise_px=0.61 (trained over 0-0.6)"),
+        "latency_frames": (4, "latency_frames=4 (trained over 0-3)"),
+        "n_p": (0.39, "n_p=0.39 (trained over 0.4-7)"),
+        "zoom": (0.8, "zoom=0.8 (trained over 0.9-4.5)"),
+        "trajectory": ("star", "trajectory='star' (trained on"),
+        "features": ("pixels", "features='pixels' (trained at 'model')"),
+        "terminate_on_success": (True, "terminate_on_success=True (trained at False)"),
+    }
+    for name, (value, phrase) in cases.items():
+        (said,) = outside(conditions, {**inside, name: value}, defaults)
+        assert said.startswith(phrase), said
+    still = Conditions(zoom=(0.9, 4.5))
+    (said,) = outside(still, {"zoom_schedule": [[1.0, 2.0]]}, defaults)
+    assert "trained without zoom changes" in said
+    assert outside(still, {"zoom_schedule": []}, defaults) == []
+    scheduled = Conditions(fixed={"zoom_schedule": [(1.0, 2.0)]})
+    assert outside(scheduled, {"zoom_schedule": [[1.0, 2.0]]}, defaults) == []
+    assert outside(Conditions(), {"unknown_setting": 3}, {}) == []  # nothing to compare with
+
+
 # -- RandomStep ---------------------------------------------------------------------------
 def _step_px(env: gym.Env) -> np.ndarray:
     """MicroPosition's image step of the episode (its task's ``step_px``)."""
@@ -262,6 +367,13 @@ def test_history_pins_actions_and_their_effect_newest_first_under_latency(latenc
     env = make_env(TRAJECTORY, kwargs, history=HistorySpec(k, changes=True))
     plain_env = make_env(TRAJECTORY, kwargs)
     assert isinstance(env, HistoryObservation) and not isinstance(plain_env, HistoryObservation)
+    # the bounds: an action within [-1, 1], a change within the range of what changed
+    space: Any = plain_env.observation_space
+    box: Any = env.observation_space["observation"]  # type: ignore[index]
+    reach, span = (space[key].high - space[key].low for key in ("observation", "achieved_goal"))
+    high = np.concatenate([np.ones(2 * k), np.tile(reach, k), np.tile(span, 2 * k)])
+    np.testing.assert_array_equal(box.high, [*space["observation"].high, *high])
+    np.testing.assert_array_equal(box.low, [*space["observation"].low, *-high])
     rng = np.random.default_rng(11)
     for seed in (4, 5):
         obs, _ = env.reset(seed=seed)
@@ -286,3 +398,79 @@ def test_history_pins_actions_and_their_effect_newest_first_under_latency(latenc
         blocks = obs["observation"][2:].reshape(4, k, 2)
         for b in blocks:
             assert len({tuple(row) for row in b}) == k and np.all(b != 0.0)
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_history_without_changes_holds_the_last_k_actions_newest_first(k: int) -> None:
+    spec = HistorySpec(k)
+    env = make_env(MICRO, {"latency_frames": 2}, history=spec)
+    obs, _ = env.reset(seed=2)
+    size = 2 + spec.size(2, 2)
+    assert size == 2 + 2 * k and obs["observation"].shape == (size,)
+    assert env.observation_space["observation"].shape == (size,)  # type: ignore[index]
+    units = [np.array([0.1 * i, -1.5 + 0.2 * i]) for i in range(1, 6)]
+    for t, unit in enumerate(units, start=1):
+        obs, *_ = env.step(unit)
+        past = [
+            np.clip(units[t - 1 - i], -1.0, 1.0) if t - i >= 1 else np.zeros(2) for i in range(k)
+        ]
+        np.testing.assert_array_equal(obs["observation"][2:], np.concatenate(past))
+        assert env.observation_space.contains(obs)
+
+
+def test_history_reset_passes_the_options_on_and_bad_envs_are_refused() -> None:
+    kwargs = {"latency_frames": 2}
+    env = make_env(TRAJECTORY, kwargs, history=HistorySpec(2, changes=True))
+    plain = make_env(TRAJECTORY, kwargs)
+    options = {"start_px": [300.0, 200.0]}
+    obs, _ = env.reset(seed=4, options=options)
+    expected, _ = plain.reset(seed=4, options=options)
+    np.testing.assert_array_equal(obs["achieved_goal"], expected["achieved_goal"])
+    assert np.linalg.norm(obs["achieved_goal"] - [300.0, 200.0]) < 2.0  # the option took
+    with pytest.raises(ValueError, match="a history needs a goal Dict observation"):
+        HistoryObservation(gym.make("Pendulum-v1"), HistorySpec(1))
+
+
+def test_history_changes_are_float64_differences_and_the_observation_keeps_its_dtype() -> None:
+    """float32 observations (as SB3 may pass them): each change is the float64 difference of
+    the two float32 values, not their float32 difference rounded to 24 bits."""
+    h = History(HistorySpec(1, changes=True), 2, 2)
+
+    def obs(q: list[float], s: list[float], g: list[float]) -> dict[str, np.ndarray]:
+        keys = ("observation", "achieved_goal", "desired_goal")
+        return {key: np.array(v, dtype=np.float32) for key, v in zip(keys, (q, s, g), strict=True)}
+
+    first, then = (
+        obs([0.7, 0.1], [0.7, 3.0], [0.3, 0.9]),
+        obs([1000.3, 0.2], [1000.3, 5.0], [2000.1, 1.0]),
+    )
+    h.reset(first)
+    h.push(np.array([0.5, -0.25], dtype=np.float32), then)
+    wide = {key: then[key].astype(np.float64) - first[key].astype(np.float64) for key in then}
+    assert wide["achieved_goal"][0] != np.float64(
+        then["achieved_goal"][0] - first["achieved_goal"][0]
+    )
+    np.testing.assert_array_equal(
+        h.vector(),
+        [0.5, -0.25, *wide["observation"], *wide["achieved_goal"], *wide["desired_goal"]],
+    )
+    augmented = h.augment(then)
+    assert augmented["observation"].dtype == np.float32 and augmented["observation"].shape == (10,)
+
+
+def test_history_spec_sizes_its_metadata_and_refuses_a_bad_k() -> None:
+    assert [HistorySpec(0).size(2, 2), HistorySpec(3).size(2, 4)] == [0, 6]
+    assert HistorySpec(3, changes=True).size(2, 4) == 3 * (2 + 2 + 2 * 4)
+    assert HistorySpec(1, changes=True).changes  # k = 1 is enough for changes
+    for spec in (HistorySpec(), HistorySpec(2), HistorySpec(4, changes=True)):
+        assert spec.to_meta() == {"k": spec.k, "changes": spec.changes}
+        assert HistorySpec.from_meta({"history": spec.to_meta()}) == spec
+    empty: list[dict[str, Any]] = [{}, {"history": None}, {"history": {}}]
+    for meta in empty:
+        assert HistorySpec.from_meta(meta) == HistorySpec(0, False)
+    assert HistorySpec.from_meta({"history": {"k": 2}}) == HistorySpec(2, False)
+    for bad in (-1, True, 1.5, "2"):
+        with pytest.raises(ValueError, match="history k="):
+            HistorySpec(bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="changes need k >= 1"):
+        HistorySpec(0, changes=True)
