@@ -157,7 +157,13 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "--residual-scale",
         type=float,
         metavar="F",
-        help="with --residual: the correction's bound, F of the action half-range (default 0.05)",
+        help="with --residual: the correction's bound: a gain in [e^-F, e^F] (default 0.7), or "
+        "with --residual-kind add F of the action half-range",
+    )
+    parser.add_argument(
+        "--residual-kind",
+        choices=("gain", "add"),
+        help="with --residual: the law's action times a learned gain (default) or plus a term",
     )
     parser.add_argument(
         "--log-reward",
@@ -206,8 +212,10 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         )
     except ValueError as exc:
         parser.error(str(exc))
-    if args.residual_scale is not None and args.residual is None:
-        parser.error("--residual-scale bounds a residual policy's correction: give --residual")
+    if args.residual is None and (args.residual_scale, args.residual_kind) != (None, None):
+        parser.error(
+            "--residual-scale and --residual-kind shape a residual policy: give --residual"
+        )
     if args.previous_action and args.history not in (None, 1):
         parser.error(f"--previous-action is --history 1: not with --history {args.history}")
     if args.seeds is not None and (args.seed is not None or args.resume or args.evaluate):
@@ -237,6 +245,7 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[str, Any]:
         "log_reward_px": args.log_reward,
         "residual": args.residual,
         "residual_scale": args.residual_scale,
+        "residual_kind": args.residual_kind,
         "history": 1 if args.previous_action and args.history is None else args.history,
         "history_changes": args.history_changes,
         "conditions": conditions,

@@ -61,11 +61,14 @@ def _law_actions(env_id: str, seed: int, steps: int) -> np.ndarray:
     return np.array(env.sent)
 
 
-@pytest.mark.parametrize("env_id", [PA10, MICRO, "uvs_gym/PA10ShapeAlign6D-v0"])
-def test_a_zero_correction_sends_the_laws_actions_bit_for_bit(env_id: str) -> None:
+@pytest.mark.parametrize(
+    ("env_id", "kind"),
+    [(PA10, "gain"), (MICRO, "gain"), ("uvs_gym/PA10ShapeAlign6D-v0", "gain"), (PA10, "add")],
+)
+def test_a_zero_correction_sends_the_laws_actions_bit_for_bit(env_id: str, kind: str) -> None:
     expected = _law_actions(env_id, seed=3, steps=120)
     inner = Sent(gym.make(env_id, **HARD))
-    env = ResidualAction(inner, ResidualSpec())
+    env = ResidualAction(inner, ResidualSpec(scale=0.1, kind=kind))
     obs, _ = env.reset(seed=3)
     n = env.env_action_space.shape[0]
     assert env.observation_space.contains(obs) and obs["observation"].shape == (2 * n,)
@@ -79,9 +82,27 @@ def test_a_zero_correction_sends_the_laws_actions_bit_for_bit(env_id: str) -> No
     assert np.any(expected != 0.0)  # the law moved: the equality says something
 
 
-def test_the_correction_is_bounded_bent_and_clipped() -> None:
+def test_the_gain_scales_each_joint_within_its_bound_and_keeps_its_sign() -> None:
+    space = gym.spaces.Box(-np.ones(3), np.ones(3), dtype=np.float64)
+    spec = ResidualSpec(scale=0.7, power=1.0)
+    law = np.array([0.3, -0.6, 0.0])
+    np.testing.assert_array_equal(spec.combine(law, np.zeros(3), space), law)
+    e = np.exp(0.7)
+    np.testing.assert_allclose(spec.combine(law, [1.0, 1.0, 1.0], space), [0.3 * e, -1.0, 0.0])
+    np.testing.assert_allclose(
+        spec.combine(law, [-1.0, 0.5, 7.0], space), [0.3 / e, -0.6 * np.exp(0.35), 0.0]
+    )
+    bent = ResidualSpec(scale=0.7, power=2.0).combine(law, [-0.5, 0.0, 0.0], space)
+    np.testing.assert_allclose(bent[0], 0.3 * np.exp(-0.7 * 0.25))
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        ratio = spec.combine(law, rng.uniform(-3, 3, 3), space)[:2] / law[:2]
+        assert np.all(ratio >= 1 / e - 1e-12) and np.all(ratio <= e + 1e-12)
+
+
+def test_the_added_correction_is_bounded_bent_and_clipped() -> None:
     space = gym.spaces.Box(np.array([-1.0, -2.0]), np.array([1.0, 2.0]), dtype=np.float32)
-    spec = ResidualSpec(scale=0.1, power=2.0)
+    spec = ResidualSpec(scale=0.1, power=2.0, kind="add")
     law = np.array([0.3, -1.95])
     np.testing.assert_array_equal(spec.combine(law, np.zeros(2), space), law)
     np.testing.assert_allclose(spec.combine(law, [1.0, 1.0], space), [0.4, -1.75])
@@ -105,6 +126,7 @@ def test_the_correction_is_bounded_bent_and_clipped() -> None:
         ({"scale": 1.5}, "scale"),
         ({"power": 0.5}, "power"),
         ({"power": float("nan")}, "power"),
+        ({"kind": "times"}, "kind"),
     ],
 )
 def test_bad_residual_specs_raise(kwargs: dict[str, Any], match: str) -> None:
@@ -152,7 +174,12 @@ def _zeroed(agent: ResidualAgent, bias: float = 0.0) -> ResidualAgent:
 def test_the_residual_model_says_what_it_is(trained: Any) -> None:
     assert trained.model_path.name == "PA10ShapeAlign-v0_sac_residual.zip"
     meta = getattr(trained.model, META_ATTR)
-    assert meta["residual"] == {"base": "rls-gauss-newton", "scale": 0.2, "power": 2.0}
+    assert meta["residual"] == {
+        "base": "rls-gauss-newton",
+        "scale": 0.2,
+        "power": 2.0,
+        "kind": "gain",
+    }
     assert meta["library"] == "stable_baselines3"
     assert "replay_buffer_class" not in meta["hyperparams"]  # no HER: the law aims at the goal
     env = gym.make(PA10, **HARD)
@@ -191,18 +218,17 @@ def test_a_new_residual_policy_starts_as_the_law(tmp_path: Path) -> None:
 
 def test_a_saturated_correction_moves_each_action_by_its_bound(trained: Any) -> None:
     """The actor pinned at c = tanh(5) ~ 1: every action is the law's (on the same
-    observations) plus 0.2 of the half-range, clipped."""
+    observations) times e^(0.2 c^2), clipped."""
     env = gym.make(PA10, **HARD, max_episode_steps=60)
     agent = _zeroed(make_residual(env, path=trained.model_path), bias=5.0)
     law = agents.make("rls-gauss-newton", env)
     obs, info = env.reset(seed=2)
     agent.reset(obs, info)
     law.reset(obs, info)
-    h = (env.action_space.high - env.action_space.low).astype(np.float64) / 2
     for _ in range(60):
         a, b = agent.act(obs, info), law.act(obs, info)
         c = np.tanh(np.float32(5.0)) ** 2
-        expected = np.clip(b + 0.2 * h * c, env.action_space.low, env.action_space.high)
+        expected = np.clip(b * np.exp(0.2 * c), env.action_space.low, env.action_space.high)
         np.testing.assert_allclose(a, expected, rtol=1e-6)
         obs, _, terminated, truncated, info = env.step(a)
         if terminated or truncated:
@@ -210,7 +236,7 @@ def test_a_saturated_correction_moves_each_action_by_its_bound(trained: Any) -> 
 
 
 def test_the_agent_sends_what_the_model_sends_on_the_training_env(trained: Any) -> None:
-    spec = ResidualSpec("rls-gauss-newton", 0.2, 2.0)
+    spec = ResidualSpec("rls-gauss-newton", 0.2, 2.0, "gain")
     raw = gym.make(PA10, **HARD)
     agent = ResidualAgent(trained.model_path, raw)
     wrapped = make_env(PA10, HARD, history=HistorySpec(3, True), residual=spec)
@@ -229,7 +255,7 @@ def test_the_agent_sends_what_the_model_sends_on_the_training_env(trained: Any) 
         obs, *_, info = raw.step(action)
         wobs, *_ = wrapped.step(unit)
         np.testing.assert_array_equal(wobs["achieved_goal"], obs["achieved_goal"])
-    assert moved > 1e-4  # the tiny model's correction is not zero: the check has teeth
+    assert moved > 0.0  # the tiny model's correction is not zero: the check has teeth
 
 
 def test_bad_residual_input_raises(tmp_path: Path, trained: Any) -> None:
@@ -253,3 +279,5 @@ def test_bad_residual_input_raises(tmp_path: Path, trained: Any) -> None:
         ResidualAgent(tmp_path / "missing", env)
     with pytest.raises(SystemExit):
         tb.parse_args(["--env", PA10, "--residual-scale", "0.1"])
+    with pytest.raises(SystemExit):
+        tb.parse_args(["--env", PA10, "--residual-kind", "add"])

@@ -85,7 +85,8 @@ class TrainConfig:
     action_penalty: float = 0.0  # training envs: reward less this x ||a||^2 (ActionPenalty)
     log_reward_px: float = 0.0  # training envs: reward -log(1 + px / this) (LogReward; 0: -px)
     residual: str | None = None  # the policy corrects this law's action (sb3-residual)
-    residual_scale: float = 0.05  # the correction's bound, a fraction of the action half-range
+    residual_scale: float = 0.7  # the correction's bound (ResidualSpec.scale)
+    residual_kind: str = "gain"  # "gain" or "add" (agents.sb3.residual)
     history: int = 0  # the policy's last k actions in the observation (History)
     history_changes: bool = False  # and the last k feature and goal changes
     conditions: dict[str, Any] | None = None  # per-episode draws: {} the study's, or overrides
@@ -113,7 +114,9 @@ class TrainConfig:
         """The law and bound of a residual policy (its correction bent by ``action_power``)."""
         if self.residual is None:
             return None
-        return ResidualSpec(self.residual, self.residual_scale, self.action_power)
+        return ResidualSpec(
+            self.residual, self.residual_scale, self.action_power, self.residual_kind
+        )
 
     def training_conditions(self) -> Conditions | None:
         """The conditions drawn per training episode (None: every episode has env_kwargs)."""

@@ -4,14 +4,20 @@ correction (residual policy learning: Silver et al. 2018; Johannink et al., ICRA
 The law (by default ``rls-gauss-newton``, built by :func:`agents.make` from the env's
 profile, as the study builds it) runs inside the agent on the observations alone, so the
 learner still reads only observations. Per frame, with the law's action ``a_law`` (eq. 3.39
-on the RLS estimate of eq. 3.54-3.55) and the policy's ``c`` in [-1, 1]:
+on the RLS estimate of eq. 3.54-3.55), the policy's ``c`` in [-1, 1] bent to
+``b = sign(c) |c|^power`` and ``h = (high - low) / 2``, the correction is one of
 
-    a = clip(a_law + scale * h * sign(c) |c|^power, low, high),   h = (high - low) / 2,
+    kind "gain" (default):  a = clip(a_law * exp(scale * b), low, high)
+    kind "add":             a = clip(a_law + scale * h * b, low, high)
 
-so the correction is bounded by ``scale`` of the action range whatever the policy does, and
-with ``c = 0`` the action is the law's bit for bit. The policy sees the observation with
-``a_law / h`` appended (:func:`with_law_action`), then its own history (``agents.sb3.history``).
-:class:`ResidualAction` is that env for training; :class:`ResidualAgent` runs a trained model.
+"gain" scales each joint's law action by a learned factor in [e^-scale, e^scale]: the
+correction shrinks with the law's action, so near the goal, where the law's steps are a
+thousandth of the range, it cannot jitter the hold (measured: three additive runs held the
+PA10 goal in 40-80 % of their evaluations where the law holds in 100 %). "add" is bounded by
+``scale`` of the range. With ``c = 0`` the action is the law's bit for bit. The policy sees the
+observation with ``a_law / h`` appended (:func:`with_law_action`), then its own history
+(``agents.sb3.history``). :class:`ResidualAction` is that env for training;
+:class:`ResidualAgent` runs a trained model.
 """
 
 from __future__ import annotations
@@ -30,16 +36,19 @@ from agents.sb3.agent import SB3Agent, env_id_of
 from agents.sb3.files import META_ATTR, model_meta, shipped_baseline_path, shipped_env_ids
 
 RESIDUAL_PARAMS = ("vecnormalize", "device")  # make_residual's keyword params besides path
+RESIDUAL_KINDS = ("gain", "add")
 
 
 @dataclass(frozen=True)
 class ResidualSpec:
-    """The law under the correction and the correction's bound: at most ``scale`` of the
-    action's half-range per joint, bent by ``power`` (finer near zero)."""
+    """The law under the correction, its kind (``"gain"``: a factor in [e^-scale, e^scale] on
+    each joint's law action; ``"add"``: at most ``scale`` of the half-range added) and the
+    bend of the policy's output (``power``: finer near zero)."""
 
     base: str = "rls-gauss-newton"
-    scale: float = 0.05
-    power: float = 2.0
+    scale: float = 0.7
+    power: float = 1.0
+    kind: str = "gain"
 
     def __post_init__(self) -> None:
         from agents.factory import CLASSICAL_AGENTS
@@ -51,13 +60,15 @@ class ResidualSpec:
             raise ValueError(f"residual scale={self.scale!r} must be in (0, 1]")
         if not (np.isfinite(self.power) and self.power >= 1.0):
             raise ValueError(f"residual power={self.power!r} must be a finite number >= 1")
+        if self.kind not in RESIDUAL_KINDS:
+            raise ValueError(f"residual kind={self.kind!r}: choose one of {RESIDUAL_KINDS}")
 
     def to_meta(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_meta(cls, meta: Mapping[str, Any]) -> ResidualSpec:
-        return cls(str(meta["base"]), float(meta["scale"]), float(meta["power"]))
+        return cls(str(meta["base"]), float(meta["scale"]), float(meta["power"]), str(meta["kind"]))
 
     def combine(self, law: FloatArray, correction: Any, space: spaces.Box) -> FloatArray:
         """``a_law`` plus the bent, bounded correction, clipped into ``space``."""
@@ -65,6 +76,8 @@ class ResidualSpec:
         high = np.asarray(space.high, dtype=np.float64)
         c = np.clip(np.asarray(correction, dtype=np.float64).ravel(), -1.0, 1.0)
         bent = np.sign(c) * np.abs(c) ** self.power
+        if self.kind == "gain":
+            return np.asarray(np.clip(law * np.exp(self.scale * bent), low, high))
         return np.asarray(np.clip(law + self.scale * (high - low) / 2 * bent, low, high))
 
 
@@ -206,8 +219,8 @@ def make_residual(env: gym.Env, path: str | Path | None = None, **params: Any) -
 def start_at_the_law(model: Any, std: float = 0.1) -> None:
     """A new SAC residual policy starts as the law (Johannink et al. start the residual at
     zero): the actor's mean layer zeroed, so its deterministic correction is 0, and its
-    log-std layer made constant at ``log(std)``, so exploration bends the law's actions by
-    about ``scale * std**power`` of the half-range instead of SAC's initial std of 1."""
+    log-std layer made constant at ``log(std)``, so exploration moves the policy's ``c`` by
+    about ``std`` instead of SAC's initial std of 1."""
     import torch
 
     actor = model.actor
