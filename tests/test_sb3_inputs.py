@@ -22,6 +22,7 @@ from agents.sb3.conditions import (
     Conditions,
     RandomConditions,
     default_conditions,
+    env_arguments,
     env_defaults,
     env_settings,
     outside,
@@ -265,6 +266,51 @@ def test_random_conditions_builds_each_episode_with_its_draw_deterministically()
     for e in (unseeded, again):
         e.reset()
     assert unseeded.drawn == again.drawn
+
+
+def test_random_conditions_keeps_the_fixed_kwargs_options_and_spaces_and_never_repeats() -> None:
+    small: dict[str, Any] = {"image_size": (320, 240)}  # changes the feature spaces
+    env = RandomConditions(MICRO, Conditions(fixed=small))
+    assert env.observation_space == gym.make(MICRO, **small).observation_space
+    env.reset(seed=0)  # the first env's spaces are those of every episode
+    trajectory = RandomConditions(TRAJECTORY, Conditions(noise_px=None, fixed={"noise_px": 0.0}))
+    obs, _ = trajectory.reset(seed=1, options={"start_px": [300.0, 200.0]})
+    assert np.linalg.norm(obs["achieved_goal"] - [300.0, 200.0]) < 1.0  # the option took
+
+    class Resized(Conditions):
+        def draw(self, rng: np.random.Generator) -> dict[str, Any]:
+            return dict(small)
+
+    with pytest.raises(ValueError, match="other spaces than the first env"):
+        RandomConditions(MICRO, Resized()).reset(seed=0)
+    # no two episodes alike: 70 episodes of one env, 70 envs seeded by their own generator
+    noise = Conditions(latency_frames=None, dropout_prob=None)
+    one = RandomConditions(MICRO, noise)
+    starts = [tuple(one.reset(seed=0 if i == 0 else None)[0]["achieved_goal"]) for i in range(70)]
+    assert len(set(starts)) == 70
+    firsts = set()
+    for i in range(70):
+        fresh = RandomConditions(MICRO, noise)
+        fresh.env.unwrapped.reset(seed=i)
+        fresh.reset()
+        firsts.add(fresh.drawn["noise_px"])
+    assert len(firsts) == 70
+
+
+def test_env_arguments_and_settings_are_the_public_ones_of_each_task() -> None:
+    assert env_arguments(MICRO) == {"zoom", "step_px", "zoom_schedule", "image_size"}
+    assert env_arguments(PA10) == {"K", "camera_bump", "distractors", "image_size"}
+    common: dict[str, Any] = {
+        "features": "model",
+        "noise_px": 0.0,
+        "latency_frames": 2,
+        "dropout_prob": 0.1,
+    }
+    kwargs: dict[str, Any] = {**common, "n_p": 3.0, "trajectory": "sine", "zoom": 2.0}
+    micro = gym.make(TRAJECTORY, **kwargs, zoom_schedule=[(1.0, 3.0)])
+    assert env_settings(micro) == {**kwargs, "zoom_schedule": [[1.0, 3.0]]}
+    assert env_settings(gym.make(PA10, **common)) == common
+    assert env_defaults(MICRO)["step_px"] == (50.0, 50.0) and env_defaults(MICRO)["noise_px"] == 0.2
 
 
 def test_outside_names_each_setting_beyond_what_the_conditions_trained_over() -> None:
