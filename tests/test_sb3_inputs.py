@@ -8,6 +8,7 @@ it. Every draw comes from a seeded generator.
 
 from __future__ import annotations
 
+from itertools import pairwise
 from typing import Any
 
 import gymnasium as gym
@@ -486,20 +487,24 @@ def test_history_changes_are_float64_differences_and_the_observation_keeps_its_d
         keys = ("observation", "achieved_goal", "desired_goal")
         return {key: np.array(v, dtype=np.float32) for key, v in zip(keys, (q, s, g), strict=True)}
 
-    first, then = (
+    path = [  # float32 values whose float32 differences are rounded
         obs([0.7, 0.1], [0.7, 3.0], [0.3, 0.9]),
         obs([1000.3, 0.2], [1000.3, 5.0], [2000.1, 1.0]),
-    )
-    h.reset(first)
-    h.push(np.array([0.5, -0.25], dtype=np.float32), then)
-    wide = {key: then[key].astype(np.float64) - first[key].astype(np.float64) for key in then}
-    assert wide["achieved_goal"][0] != np.float64(
-        then["achieved_goal"][0] - first["achieved_goal"][0]
-    )
-    np.testing.assert_array_equal(
-        h.vector(),
-        [0.5, -0.25, *wide["observation"], *wide["achieved_goal"], *wide["desired_goal"]],
-    )
+        obs([0.9, 0.1], [0.1, 3.3], [0.7, 1.1]),
+    ]
+    h.reset(path[0])
+    for before, after in pairwise(path):
+        h.push(np.array([0.5, -0.25], dtype=np.float32), after)
+        wide = {
+            key: after[key].astype(np.float64) - before[key].astype(np.float64) for key in after
+        }
+        narrow = after["achieved_goal"][0] - before["achieved_goal"][0]  # float32
+        assert wide["achieved_goal"][0] != np.float64(narrow)
+        np.testing.assert_array_equal(
+            h.vector(),
+            [0.5, -0.25, *wide["observation"], *wide["achieved_goal"], *wide["desired_goal"]],
+        )
+    then = path[-1]
     augmented = h.augment(then)
     assert augmented["observation"].dtype == np.float32 and augmented["observation"].shape == (10,)
 
