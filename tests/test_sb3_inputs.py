@@ -284,9 +284,10 @@ def test_random_conditions_keeps_the_fixed_kwargs_options_and_spaces_and_never_r
 
     with pytest.raises(ValueError, match="other spaces than the first env"):
         RandomConditions(MICRO, Resized()).reset(seed=0)
-    # no two episodes alike: 70 episodes of one env, 70 envs seeded by their own generator
+    # no two episodes alike: 70 episodes of one env (nothing drawn: the episode seeds alone
+    # tell them apart), 70 envs seeded by their own generator
+    one = RandomConditions(MICRO, Conditions(noise_px=None, latency_frames=None, dropout_prob=None))
     noise = Conditions(latency_frames=None, dropout_prob=None)
-    one = RandomConditions(MICRO, noise)
     starts = [tuple(one.reset(seed=0 if i == 0 else None)[0]["achieved_goal"]) for i in range(70)]
     assert len(set(starts)) == 70
     firsts = set()
@@ -311,6 +312,7 @@ def test_env_arguments_and_settings_are_the_public_ones_of_each_task() -> None:
     micro = gym.make(TRAJECTORY, **kwargs, zoom_schedule=[(1.0, 3.0)])
     assert env_settings(micro) == {**kwargs, "zoom_schedule": [[1.0, 3.0]]}
     assert env_settings(gym.make(PA10, **common)) == common
+    assert env_settings(gym.make("Pendulum-v1")) == {}  # another env: no settings to compare
     assert env_defaults(MICRO)["step_px"] == (50.0, 50.0) and env_defaults(MICRO)["noise_px"] == 0.2
 
 
