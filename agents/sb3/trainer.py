@@ -239,6 +239,7 @@ class Trainer:
         from stable_baselines3.common.vec_env import VecNormalize
 
         cfg = self.cfg
+        # one thread by default: torch's thread per core trained SAC 5-37x slower (docs/training.md)
         torch.set_num_threads(max(cfg.torch_threads, 1))
         cfg.out.mkdir(parents=True, exist_ok=True)
         venv = make_vec(cfg, cfg.env_kwargs, cfg.n_envs, cfg.seed, training=True)
