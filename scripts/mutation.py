@@ -41,6 +41,8 @@ MODULES: dict[str, list[str]] = {
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
     "agents/study/stats.py": ["tests/test_study_stats.py"],
     "agents/flip.py": ["tests/test_flip.py"],
+    "agents/sb3/conditions.py": ["tests/test_sb3_inputs.py"],  # the learned side's inputs
+    "agents/sb3/history.py": ["tests/test_sb3_inputs.py"],
     "uvs_gym/vision/recognition.py": [  # also inside uvs_gym/vision/: on its own, the faster run
         "tests/test_recognition.py",
         "tests/test_vision_invariants_extra.py",
