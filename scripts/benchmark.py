@@ -392,14 +392,11 @@ def training_rates(steps: int) -> dict[str, dict[str, Any]]:
             text=True,
             check=False,
         )
-        lines = done.stdout.strip().splitlines()
-        out[name] = (
-            json.loads(lines[-1])
-            if done.returncode == 0 and lines
-            else {
-                "error": done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "failed"
-            }
-        )
+        if done.returncode == 0:
+            out[name] = json.loads(done.stdout)  # the learner's one JSON document
+        else:
+            err = done.stderr.strip().splitlines()
+            out[name] = {"error": err[-1] if err else f"exit code {done.returncode}"}
     base = out[next(iter(TRAINING_RUNS))].get("env_steps_per_s")
     print(f"\n{'training, PA10ShapeAlign-v0':36s} {'steps/s':>8s} {'ratio':>6s} {'peak MB':>8s}")
     for name, r in out.items():
