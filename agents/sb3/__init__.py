@@ -7,7 +7,11 @@ interface, and how they are trained.
 - :mod:`agents.sb3.conditions`: the env arguments drawn per training episode;
 - :mod:`agents.sb3.wrappers`: the training env (:func:`make_env`) and the action rescaling;
 - :mod:`agents.sb3.files`: the files of a model and reading them back;
+- :mod:`agents.sb3.residual`: ``sb3-residual``, a model-free law's action times a learned,
+  bounded gain (:class:`~agents.sb3.residual.ResidualAgent`, its training env and spec);
 - :mod:`agents.sb3.features`: the goal-error features extractor (imports torch);
+- :mod:`agents.sb3.image_features`: the extractor of image observations (imports torch);
+- :mod:`agents.sb3.zoo`: what rl-baselines3-zoo's YAML names (imports SB3);
 - :mod:`agents.sb3.config`: :class:`TrainConfig`, the algorithms' defaults and the input checks;
 - :mod:`agents.sb3.trainer` and :mod:`agents.sb3.callbacks`: :class:`Trainer` (imports SB3).
 

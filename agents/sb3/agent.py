@@ -38,6 +38,7 @@ from agents.sb3.files import (
     algo_class,
     algo_of,
     load_vecnormalize,
+    model_file,
     shipped_baseline_path,
     shipped_env_ids,
     space_from_dict,
@@ -87,11 +88,7 @@ class SB3Agent(Agent):
     ) -> None:
         self.path: Path | None = None
         if isinstance(model_or_path, str | Path):
-            path = Path(model_or_path)
-            if path.suffix != ".zip" and not path.is_file():
-                path = path.with_name(path.name + ".zip")
-            if not path.is_file():
-                raise FileNotFoundError(f"SB3 model {path} does not exist")
+            path = model_file(model_or_path)
             self.path = path
             cls = algo_class(algo or algo_of(path))
             # inference only: no replay buffer (HER's would need an env at load time)
@@ -284,24 +281,36 @@ def env_id_of(env: gym.Env) -> str | None:
     return next((k for k, s in gym.registry.items() if s.entry_point in (entry, cls)), None)
 
 
+def shipped_or(env: gym.Env, path: str | Path | None, residual: bool = False) -> str | Path:
+    """``path``, or without it the model (``residual``: the residual model) shipped for the
+    env's ID (:func:`env_id_of`); ValueError naming the IDs that have one if there is none."""
+    if path is not None:
+        return path
+    env_id = env_id_of(env)
+    found = shipped_baseline_path(env_id, residual) if env_id else None
+    if found is None:
+        what, flag = ("residual model", " --residual") if residual else ("trained SB3 model", "")
+        raise ValueError(
+            f"no {what} is shipped for env {env_id!r}; shipped for: {shipped_env_ids(residual)}; "
+            f"pass path= to a model trained with scripts/train_baseline.py{flag}"
+        )
+    return found
+
+
+def check_params(name: str, params: Mapping[str, Any], valid: tuple[str, ...]) -> None:
+    """ValueError naming the keyword parameters of agent ``name`` that are not ``valid``."""
+    unknown = sorted(set(params) - set(valid))
+    if unknown:
+        raise ValueError(
+            f"agent {name!r} got unknown parameter(s) {unknown}; valid: {['path', *valid]}"
+        )
+
+
 def make_sb3(env: gym.Env, path: str | Path | None = None, **params: Any) -> SB3Agent:
     """``agents.make("sb3", env, path=...)``: an :class:`SB3Agent` for ``env``.
 
-    Without ``path`` the model shipped for the env's ID is loaded (:func:`env_id_of`; ValueError
-    naming the IDs that have one if there is none). ``params``: :data:`SB3_PARAMS`.
+    Without ``path`` the model shipped for the env's ID is loaded (:func:`shipped_or`).
+    ``params``: :data:`SB3_PARAMS`.
     """
-    unknown = sorted(set(params) - set(SB3_PARAMS))
-    if unknown:
-        raise ValueError(
-            f"agent 'sb3' got unknown parameter(s) {unknown}; valid: {['path', *SB3_PARAMS]}"
-        )
-    if path is None:
-        env_id = env_id_of(env)
-        path = shipped_baseline_path(env_id) if env_id else None
-        if path is None:
-            raise ValueError(
-                f"no trained SB3 model is shipped for env {env_id!r}; shipped for: "
-                f"{shipped_env_ids()}; pass path= to a model trained with "
-                f"scripts/train_baseline.py"
-            )
-    return SB3Agent(path, env, **params)
+    check_params("sb3", params, SB3_PARAMS)
+    return SB3Agent(shipped_or(env, path), env, **params)

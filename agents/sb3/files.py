@@ -147,6 +147,16 @@ def resolve_class(path: str) -> Any:
 
 
 # -- reading a saved model -----------------------------------------------------------------
+def model_file(path: str | Path) -> Path:
+    """The model zip at ``path`` (``NAME`` or ``NAME.zip``); FileNotFoundError if none."""
+    found = Path(path)
+    if found.suffix != ".zip" and not found.is_file():
+        found = found.with_name(found.name + ".zip")
+    if not found.is_file():
+        raise FileNotFoundError(f"SB3 model {found} does not exist")
+    return found
+
+
 def zip_data(path: Path) -> dict[str, Any]:
     """The JSON ``data`` entry of an SB3 zip (class names, metadata), without loading torch."""
     try:

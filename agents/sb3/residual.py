@@ -32,8 +32,8 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.base import Agent, FloatArray
-from agents.sb3.agent import SB3Agent, env_id_of
-from agents.sb3.files import META_ATTR, model_meta, shipped_baseline_path, shipped_env_ids
+from agents.sb3.agent import SB3Agent, check_params, shipped_or
+from agents.sb3.files import META_ATTR, model_file, model_meta
 
 RESIDUAL_PARAMS = ("vecnormalize", "device")  # make_residual's keyword params besides path
 RESIDUAL_KINDS = ("gain", "add")
@@ -158,12 +158,7 @@ class ResidualAgent(SB3Agent):
 
     def __init__(self, model_or_path: Any, env: gym.Env, **kwargs: Any) -> None:
         if isinstance(model_or_path, str | Path):
-            path = Path(model_or_path)
-            if path.suffix != ".zip" and not path.is_file():
-                path = path.with_name(path.name + ".zip")
-            if not path.is_file():
-                raise FileNotFoundError(f"SB3 model {path} does not exist")
-            saved = model_meta(path).get("residual")
+            saved = model_meta(model_file(model_or_path)).get("residual")
         else:
             saved = dict(getattr(model_or_path, META_ATTR, None) or {}).get("residual")
         if not isinstance(saved, Mapping):
@@ -197,23 +192,9 @@ class _ResidualEpisode:
 
 def make_residual(env: gym.Env, path: str | Path | None = None, **params: Any) -> ResidualAgent:
     """``agents.make("sb3-residual", env, path=...)``: without ``path`` the residual model
-    shipped for the env's ID (ValueError naming the IDs that have one if there is none)."""
-    unknown = sorted(set(params) - set(RESIDUAL_PARAMS))
-    if unknown:
-        raise ValueError(
-            f"agent 'sb3-residual' got unknown parameter(s) {unknown}; valid: "
-            f"{['path', *RESIDUAL_PARAMS]}"
-        )
-    if path is None:
-        env_id = env_id_of(env)
-        path = shipped_baseline_path(env_id, residual=True) if env_id else None
-        if path is None:
-            raise ValueError(
-                f"no residual model is shipped for env {env_id!r}; shipped for: "
-                f"{shipped_env_ids(residual=True)}; pass path= to a model trained with "
-                f"scripts/train_baseline.py --residual"
-            )
-    return ResidualAgent(path, env, **params)
+    shipped for the env's ID (:func:`agents.sb3.agent.shipped_or`)."""
+    check_params("sb3-residual", params, RESIDUAL_PARAMS)
+    return ResidualAgent(shipped_or(env, path, residual=True), env, **params)
 
 
 def start_at_the_law(model: Any, std: float = 0.1) -> None:
