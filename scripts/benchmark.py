@@ -10,8 +10,8 @@
   levers, sb3-contrib's TQC and CrossQ, the JAX sbx where installed) on PA10ShapeAlign, each in
   a process of its own, with its peak memory and its ratio to the shipped recipe;
 - agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
-  (``sb3`` where a model is shipped) on each env, replayed on the observations of a real
-  closed-loop rollout of that agent.
+  (``sb3`` and ``sb3-residual`` where a model is shipped) on each env, replayed on the
+  observations of a real closed-loop rollout of that agent.
 
 Prints a table and writes ``results/benchmark.json``.
 
@@ -165,7 +165,11 @@ def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, floa
     from agents.sb3 import shipped_baseline_path
 
     out: dict[str, float] = {}
-    names = agents.AGENT_NAMES if shipped_baseline_path(env_id) else agents.CLASSICAL_AGENTS
+    shipped = {
+        "sb3": shipped_baseline_path(env_id),
+        "sb3-residual": shipped_baseline_path(env_id, True),
+    }
+    names = [*agents.CLASSICAL_AGENTS, *(name for name, path in shipped.items() if path)]
     for name in names:
         env = gym.make(env_id, terminate_on_success=False, max_episode_steps=steps)
         obs, info = env.reset(seed=0)
@@ -301,12 +305,12 @@ def image_obs_costs(n: int, image_size: tuple[int, int] = (84, 84)) -> dict[str,
 # env (conditions, history, goal-error extractor), HER, batch 256, 128-128 networks, one torch
 # thread, unless the row says otherwise. sbx (JAX) flattens the Dict: no goal-error extractor.
 TRAINING_RUNS: dict[str, dict[str, Any]] = {
-    "sb3 SAC+HER (shipped recipe)": {"lib": "sb3", "algo": "SAC"},
-    "sb3 SAC+HER, train_freq 4": {"lib": "sb3", "algo": "SAC", "train_freq": 4},
-    "sb3 SAC+HER, train_freq 8": {"lib": "sb3", "algo": "SAC", "train_freq": 8},
-    "sb3 SAC+HER, batch 64": {"lib": "sb3", "algo": "SAC", "batch_size": 64},
-    "sb3 SAC+HER, 2 envs": {"lib": "sb3", "algo": "SAC", "n_envs": 2},
-    "sb3 SAC+HER, 2 torch threads": {"lib": "sb3", "algo": "SAC", "threads": 2},
+    "sb3 SAC+HER (shipped recipe)": {"lib": "stable_baselines3", "algo": "SAC"},
+    "sb3 SAC+HER, train_freq 4": {"lib": "stable_baselines3", "algo": "SAC", "train_freq": 4},
+    "sb3 SAC+HER, train_freq 8": {"lib": "stable_baselines3", "algo": "SAC", "train_freq": 8},
+    "sb3 SAC+HER, batch 64": {"lib": "stable_baselines3", "algo": "SAC", "batch_size": 64},
+    "sb3 SAC+HER, 2 envs": {"lib": "stable_baselines3", "algo": "SAC", "n_envs": 2},
+    "sb3 SAC+HER, 2 torch threads": {"lib": "stable_baselines3", "algo": "SAC", "threads": 2},
     "sb3-contrib TQC+HER": {"lib": "sb3_contrib", "algo": "TQC"},
     "sb3-contrib CrossQ+HER": {"lib": "sb3_contrib", "algo": "CrossQ"},
     "sbx SAC+HER": {"lib": "sbx", "algo": "SAC"},
@@ -348,7 +352,7 @@ def training_rate(name: str, steps: int) -> dict[str, Any]:
         norm_obs_keys=["observation"],
     )
     policy_kwargs: dict[str, Any] = {"net_arch": [128, 128]}
-    if run["lib"] != "sbx":
+    if run["lib"] != "sbx":  # sbx (JAX) flattens the Dict: no torch extractor
         policy_kwargs["features_extractor_class"] = GoalErrorExtractor
     try:
         cls = getattr(__import__(run["lib"]), run["algo"])
