@@ -43,6 +43,7 @@ MODULES: dict[str, list[str]] = {
     "agents/flip.py": ["tests/test_flip.py"],
     "agents/sb3/conditions.py": ["tests/test_sb3_inputs.py"],  # the learned side's inputs
     "agents/sb3/history.py": ["tests/test_sb3_inputs.py"],
+    "agents/sb3/residual.py": ["tests/test_sb3_residual.py"],
     "uvs_gym/vision/recognition.py": [  # also inside uvs_gym/vision/: on its own, the faster run
         "tests/test_recognition.py",
         "tests/test_vision_invariants_extra.py",
