@@ -213,14 +213,19 @@ THESIS_VARIANTS: dict[str, str] = {
 }
 CLASSICAL_AGENTS: tuple[str, ...] = tuple(REGISTRY)
 # "sb3": a trained Stable-Baselines3 policy (agents.sb3); without a ``path`` it loads the model
-# shipped for the env (agents/baselines: one per registered ID).
-AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, "sb3")
+# shipped for the env (agents/baselines: one per registered ID). "sb3-residual": the
+# rls-gauss-newton law plus a learned, bounded correction (agents.sb3.residual).
+LEARNED_AGENTS: tuple[str, ...] = ("sb3", "sb3-residual")
+AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, *LEARNED_AGENTS)
 # Agents that model the features as points of one plate (agents.screw): the study runs them
 # where the task is one (the 6-DOF alignment), not by default.
 PLATE_ONLY: tuple[str, ...] = ("screw-gauss-newton",)
 # The agents the study runs by default (the thesis variants run beside their law on trajectories).
+# sb3-residual joins them when a residual model is shipped for every ID (agents/baselines).
 STUDY_AGENTS: tuple[str, ...] = tuple(
-    a for a in AGENT_NAMES if a not in THESIS_VARIANTS.values() and a not in PLATE_ONLY
+    a
+    for a in AGENT_NAMES
+    if a not in THESIS_VARIANTS.values() and a not in PLATE_ONLY and a != "sb3-residual"
 )
 PARAMS: dict[str, tuple[str, ...]] = {name: r.parameters for name, r in REGISTRY.items()}
 
@@ -613,6 +618,10 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         from agents.sb3 import make_sb3
 
         return make_sb3(env, **params)
+    if name == "sb3-residual":
+        from agents.sb3.residual import make_residual
+
+        return make_residual(env, **params)
     recipe = REGISTRY.get(name)
     if recipe is None:
         made = factory_of(name)(env, **params)

@@ -585,8 +585,10 @@ def test_factory_defaults_per_task(env: gym.Env) -> None:
         "rls-optimal-thesis",
         "screw-gauss-newton",
         "sb3",
+        "sb3-residual",
     }
-    assert set(agents.CLASSICAL_AGENTS) == set(agents.AGENT_NAMES) - {"sb3"}
+    assert set(agents.CLASSICAL_AGENTS) == set(agents.AGENT_NAMES) - {"sb3", "sb3-residual"}
+    assert "sb3-residual" not in agents.STUDY_AGENTS  # until a model is shipped for every ID
     gn = agents.make("rls-gauss-newton", env)
     assert isinstance(gn, GaussNewtonAgent) and gn.kp == 0.6  # thesis 5.1.1
     assert isinstance(gn.estimator, RLSEstimator) and gn.estimator.forgetting == 0.96

@@ -263,9 +263,9 @@ def test_bad_residual_input_raises(tmp_path: Path, trained: Any) -> None:
     with pytest.raises(
         ValueError, match="no residual model is shipped for env 'uvs_gym/MicroPosition-v0'"
     ):
-        make_residual(env)
+        agents.make("sb3-residual", env)
     with pytest.raises(ValueError, match="unknown parameter"):
-        make_residual(env, path=trained.model_path, kp=1.0)
+        agents.make("sb3-residual", env, path=trained.model_path, kp=1.0)
     sb3_model = Path(__file__).parents[1] / "agents/baselines/PA10ShapeAlign-v0_sac.zip"
     with pytest.raises(ValueError, match="not a residual model"):
         ResidualAgent(sb3_model, gym.make(PA10))
@@ -281,3 +281,17 @@ def test_bad_residual_input_raises(tmp_path: Path, trained: Any) -> None:
         tb.parse_args(["--env", PA10, "--residual-scale", "0.1"])
     with pytest.raises(SystemExit):
         tb.parse_args(["--env", PA10, "--residual-kind", "add"])
+
+
+def test_the_shipped_residual_model_holds_the_pa10_goal_as_the_law_does() -> None:
+    """agents.make("sb3-residual", env) loads the model shipped for PA10ShapeAlign, which holds
+    the goal below 1 px at the end of each full-length episode, within 0.05 px of the law."""
+    env = gym.make(PA10, terminate_on_success=False, max_episode_steps=600)
+    agent = agents.make("sb3-residual", env)
+    assert isinstance(agent, ResidualAgent) and agent.residual.kind == "gain"
+    law = agents.make("rls-gauss-newton", env)
+    for seed in (0, 1, 2):
+        mine, theirs = run_episode(env, agent, seed), run_episode(env, law, seed)
+        assert mine.failed is None and mine.success and len(mine.actions) == 600
+        assert mine.final_true_error_px < theirs.final_true_error_px + 0.05
+        assert not np.array_equal(mine.actions, theirs.actions)  # it does correct the law
