@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import subprocess
 import sys
@@ -14,7 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-pytest.importorskip("rl_zoo3")
+if importlib.util.find_spec("rl_zoo3") is None:  # not imported here: see rl_zoo below
+    pytest.skip("rl_zoo3 is not installed", allow_module_level=True)
 
 import uvs_gym
 from agents.sb3.zoo import HYPERPARAMS, ZooEnv, zoo_agent
@@ -22,6 +24,22 @@ from tests.conftest import ROOT
 from uvs_gym.profile import servoing_profile
 
 ENTRIES: dict[str, Any] = yaml.safe_load(HYPERPARAMS.read_text())
+PATCHED = ("gymnasium.wrappers", "gymnasium.wrappers.common", "gymnasium.envs.registration")
+TIME_LIMIT = gym.wrappers.common.TimeLimit  # gymnasium's own (rl_zoo3 is not imported yet)
+
+
+@pytest.fixture
+def rl_zoo(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """rl_zoo3, imported inside the test that needs it: its import replaces gymnasium's
+    TimeLimit everywhere (rl_zoo3.gym_patches), which would change every later ``gym.make`` of
+    the test session (its pickling, its info keys); the originals come back after the test."""
+    for module in PATCHED:
+        monkeypatch.setattr(f"{module}.TimeLimit", TIME_LIMIT, raising=False)
+    import rl_zoo3
+
+    return rl_zoo3
+
+
 RUN_ID = "uvs_gym/MicroPosition-v0"  # the fastest goal ID: HER, conditions, history
 
 
@@ -44,7 +62,7 @@ def test_the_file_has_an_entry_for_every_id_with_her_exactly_on_the_goal_tasks()
 
 
 @pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
-def test_every_entry_builds_rl_zoo_s_training_env(env_id: str, tmp_path: Path) -> None:
+def test_every_entry_builds_rl_zoo_s_training_env(env_id: str, tmp_path: Path, rl_zoo: Any) -> None:
     """rl-zoo's own parsing of each entry: the goal-error extractor, HER where it belongs, and
     a vectorised env that is the project's training env (history appended, observation
     normalised, actions on [-1, 1])."""
@@ -80,7 +98,7 @@ def test_every_entry_builds_rl_zoo_s_training_env(env_id: str, tmp_path: Path) -
         venv.close()
 
 
-def test_rl_zoo_trains_saves_and_the_model_loads(tmp_path: Path) -> None:
+def test_rl_zoo_trains_saves_and_the_model_loads(tmp_path: Path, rl_zoo: Any) -> None:
     """``python -m rl_zoo3.train`` with the shipped file: 300 steps (updates with HER after the
     first episode, logged by rl-zoo's Monitor; one evaluation) save a model that rl-zoo loads
     and that ``agents.SB3Agent`` runs: its physical action is the rescaled, bent action of
@@ -135,3 +153,20 @@ def test_rl_zoo_trains_saves_and_the_model_loads(tmp_path: Path) -> None:
     best = zoo_agent(run, env, best=True)
     best.reset(first)
     assert env.action_space.contains(best.act(first).astype(env.action_space.dtype))
+
+
+def test_rl_zoo_s_timelimit_patch_stays_inside_the_tests_that_import_it() -> None:
+    """Whatever ran before, gym.make wraps in gymnasium's own TimeLimit (which pickles)."""
+    import pickle
+    import sys
+
+    TimeLimit = TIME_LIMIT
+    assert "rl_zoo3" not in TimeLimit.__module__
+    for module in PATCHED:
+        assert getattr(sys.modules[module], "TimeLimit", TimeLimit) is TimeLimit, module
+    env, limits = gym.make(RUN_ID, max_episode_steps=5), []
+    while isinstance(env, gym.Wrapper):
+        limits += [type(env)] if "TimeLimit" in type(env).__name__ else []
+        env = env.env
+    assert limits == [TimeLimit]
+    pickle.loads(pickle.dumps(TimeLimit(env, 5)))
