@@ -71,14 +71,14 @@ class ResidualSpec:
         return cls(str(meta["base"]), float(meta["scale"]), float(meta["power"]), str(meta["kind"]))
 
     def combine(self, law: FloatArray, correction: Any, space: spaces.Box) -> FloatArray:
-        """``a_law`` plus the bent, bounded correction, clipped into ``space``."""
+        """``a_law`` with the bent, bounded correction of this kind, clipped into ``space``."""
         low = np.asarray(space.low, dtype=np.float64)
         high = np.asarray(space.high, dtype=np.float64)
         c = np.clip(np.asarray(correction, dtype=np.float64).ravel(), -1.0, 1.0)
         bent = np.sign(c) * np.abs(c) ** self.power
         if self.kind == "gain":
             return np.asarray(np.clip(law * np.exp(self.scale * bent), low, high))
-        return np.asarray(np.clip(law + self.scale * (high - low) / 2 * bent, low, high))
+        return np.asarray(np.clip(law + self.scale * half_range(space) * bent, low, high))
 
 
 def half_range(space: spaces.Box) -> FloatArray:
@@ -140,19 +140,15 @@ class ResidualAction(gym.Wrapper[Any, Any, Any, Any]):
             a.astype(self.env_action_space.dtype)
         )
         if terminated or truncated:  # no law step on an episode's last observation
-            return (
-                with_law_action(obs, self._law_action, self.env_action_space),
-                reward,
-                terminated,
-                truncated,
-                info,
-            )
-        return self._observe(obs, info), reward, terminated, truncated, info
+            seen = with_law_action(obs, self._law_action, self.env_action_space)
+        else:
+            seen = self._observe(obs, info)
+        return seen, reward, terminated, truncated, info
 
 
 class ResidualAgent(SB3Agent):
     """A trained residual policy (``agents.make("sb3-residual", env)``): the law's action
-    plus the model's correction, the law's state kept per episode beside the policy's.
+    with the model's correction, the law's state kept per episode beside the policy's.
 
     Args as :class:`SB3Agent`; ``env`` is required (the law is made for it)."""
 
