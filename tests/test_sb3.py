@@ -166,12 +166,12 @@ def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) ->
 # (env id, env kwargs, bound): full-length episodes of the shipped model in the default
 # conditions, seeds 0-4 (not the 100-119 of agents/baselines/README.md). Position and
 # alignment: the fraction of episodes that end below 1 px (measured on seeds 100-119: PA10
-# 100 %, stage 35 % at 1X and 95 % at 4X); trajectories: every lap completed, never lost, and
+# 100 %, stage 100 % at 1X and at 4X); trajectories: every lap completed, never lost, and
 # its mean error below ``bound`` px (measured: PA10 circle 1.66 px; stage circle 6.2-8.0 px on
 # seeds 0-4, where RLS-Gauss-Newton tracks at 1.05 px).
 SHIPPED = [
     (PA10, {"max_episode_steps": 300}, 0.8),  # the 10 s it was measured on
-    (MICRO, {"zoom": 1.0}, 0.2),
+    (MICRO, {"zoom": 1.0}, 0.8),
     (MICRO, {"zoom": 4.0}, 0.8),
     ("uvs_gym/PA10Trajectory-v0", {"trajectory": "circle"}, 3.0),
     ("uvs_gym/MicroTrajectory-v0", {"trajectory": "circle"}, 10.0),
