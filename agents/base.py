@@ -5,14 +5,18 @@ An :class:`Agent` is driven either step by step (``reset`` then ``act``) or thro
 vector env and keeps one internal state per env index, so that
 ``stable_baselines3.common.evaluation.evaluate_policy`` runs any agent unchanged.
 
-Subclasses hold everything that changes during an episode in a per-episode *state* object
-(made by :meth:`Agent._new_state`), never on ``self``: ``predict`` keeps one state per env.
+A subclass defines :meth:`Agent.compute_action` (the raw action for an observation) and, if
+it remembers anything within an episode, :meth:`Agent.new_state`: everything that changes
+during an episode lives in that per-episode *state* object, never on ``self``, so that
+``predict`` keeps one state per env. A subclass may instead override ``act`` and ``reset``
+and keep its episode on ``self``; ``predict`` then drives it for one env at a time.
 """
 
 from __future__ import annotations
 
 import copy
-from abc import ABC, abstractmethod
+import inspect
+from abc import ABCMeta
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 OBS_KEYS = ("observation", "achieved_goal", "desired_goal")
 NEXT_STEP = AutoresetMode.NEXT_STEP
+_OWN_STATE = "kept by the agent"  # predict's state of an env whose agent overrides act
 
 
 def as_bounds(
@@ -41,7 +46,7 @@ def as_bounds(
     return low, high
 
 
-class Agent(ABC):
+class Agent(metaclass=ABCMeta):  # noqa: B024 (__init_subclass__ asks for compute_action or act)
     """A visual-servoing policy: ``reset(obs, info)``, ``act(obs, info)``, and SB3's ``predict``.
 
     Args:
@@ -59,6 +64,8 @@ class Agent(ABC):
     autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP
 
     def __init__(self, action_space: spaces.Box | None = None) -> None:
+        if type(self) is Agent:
+            raise TypeError("Agent is the base of agents: subclass it (see its docstring)")
         self._bounds = as_bounds(action_space)
         self._dtype = np.dtype(action_space.dtype) if action_space is not None else np.float64
         self._n_actions: int | None = None if action_space is None else action_space.shape[0]
@@ -67,15 +74,36 @@ class Agent(ABC):
         self._env_index = 0
 
     # -- what a subclass defines -------------------------------------------------------------
-    @abstractmethod
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
-        """A fresh per-episode state, for an episode starting at ``obs``."""
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """A concrete agent must say how it acts: refused at its definition otherwise."""
+        super().__init_subclass__(**kwargs)
+        if not inspect.isabstract(cls) and cls._acts_itself() and cls.act is Agent.act:
+            raise TypeError(
+                f"{cls.__name__} must define compute_action(state, obs, info) -> action (and "
+                "new_state(obs, info) -> state, if it keeps per-episode state), or override "
+                "act(obs, info) (and reset(obs, info))"
+            )
 
-    @abstractmethod
-    def _act(
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+        """A fresh per-episode state, for an episode starting at ``obs`` (default: None, an
+        agent with nothing to remember)."""
+        return None
+
+    def compute_action(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
-        """The raw action for ``obs`` (updates ``state`` in place); clipped by the caller."""
+        """The raw action for ``obs`` (updates ``state`` in place); made finite and clipped by
+        the caller. An agent that overrides ``act`` instead need not define it."""
+        raise NotImplementedError(
+            f"{type(self).__name__} overrides act, which called Agent.act: define "
+            "compute_action(state, obs, info) instead"
+        )
+
+    @classmethod
+    def _acts_itself(cls) -> bool:
+        """Whether the class overrides ``act`` (and maybe ``reset``) in place of
+        ``compute_action``: it keeps its episode on ``self``, so ``predict`` drives one env."""
+        return cls.compute_action is Agent.compute_action
 
     @property
     def env_index(self) -> int:
@@ -89,7 +117,7 @@ class Agent(ABC):
         """Start an episode at ``obs`` (the first observation ``env.reset`` returned)."""
         o = self.check_observation(obs)
         self._env_index = 0
-        self._state = self._new_state(o, info)
+        self._state = self.new_state(o, info)
 
     def act(
         self, obs: Mapping[str, ArrayLike], info: Mapping[str, Any] | None = None
@@ -98,8 +126,8 @@ class Agent(ABC):
         o = self.check_observation(obs)
         self._env_index = 0
         if self._state is None:
-            self._state = self._new_state(o, info)
-        return self._finish(self._act(self._state, o, info))
+            self._state = self.new_state(o, info)
+        return self._finish(self.compute_action(self._state, o, info))
 
     # -- SB3 PolicyPredictor protocol ------------------------------------------------------
     def predict(
@@ -138,9 +166,21 @@ class Agent(ABC):
                 states[i] = None  # o ended the last episode; the env resets on this step
                 actions.append(self._finish(np.zeros(o["observation"].size)))
                 continue
+            if self._acts_itself():
+                if n_env > 1:
+                    raise ValueError(
+                        f"{type(self).__name__} overrides act and keeps its episode on self: "
+                        "predict drives one env with it; define new_state and compute_action "
+                        "for a batch"
+                    )
+                if states[i] is None or starts[i]:
+                    self.reset(one, None)
+                    states[i] = _OWN_STATE
+                actions.append(self._finish(self.act(one, None)))
+                continue
             if states[i] is None or starts[i]:
-                states[i] = self._new_state(o, None)
-            actions.append(self._finish(self._act(states[i], o, None)))
+                states[i] = self.new_state(o, None)
+            actions.append(self._finish(self.compute_action(states[i], o, None)))
         out = np.stack(actions) if batched else actions[0]
         return out, tuple(states)
 

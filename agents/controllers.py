@@ -334,7 +334,7 @@ class ModelFreeAgent(Agent):
         return self._state.estimator if self._state is not None else self.estimator_template
 
     # -- per-episode state -----------------------------------------------------------------
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         m = obs["achieved_goal"].size
         if self.planar_points and (m % 2 or m < 2 * MIN_POINTS):
             raise ValueError(
@@ -382,7 +382,7 @@ class ModelFreeAgent(Agent):
                 px = max(self.min_step_px, EXCITATION_SNR * noise)
                 state.estimator.min_step = px / gain
 
-    def _act(
+    def compute_action(
         self, state: ServoState, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
         q, s, sd = obs["observation"], obs["achieved_goal"], obs["desired_goal"]

@@ -117,7 +117,7 @@ class IBVSAgent(Agent):
         self.calibration = calibration
         self._T = velocity_transform(calibration.R, calibration.t)  # eq. 3.22
 
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         if self._source is not None:
             self._use(self._source(self.env_index))
         flip = None
@@ -157,7 +157,7 @@ class IBVSAgent(Agent):
         ``self.calibration``."""
         return self.image_jacobian(q, s, s_star) @ self.calibration.jacobian(q)
 
-    def _act(
+    def compute_action(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
         q, s, s_star = obs["observation"], obs["achieved_goal"], obs["desired_goal"]

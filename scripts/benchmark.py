@@ -9,9 +9,10 @@
 - training: env steps per second of each learner (SB3 SAC + HER on the shipped recipe, its
   levers, sb3-contrib's TQC and CrossQ, the JAX sbx where installed) on PA10ShapeAlign, each in
   a process of its own, with its peak memory and its ratio to the shipped recipe;
-- agents: decision time, microseconds per ``act`` call of each agent in ``agents.AGENT_NAMES``
-  (``sb3`` and ``sb3-residual`` where a model is shipped) on each env, replayed on the
-  observations of a real closed-loop rollout of that agent.
+- agents: decision time, milliseconds per ``act`` call (median, p99 and max over a full
+  episode, against a real-time budget of p99 <= 3.3 ms and max <= 10 ms) of each agent in
+  ``agents.AGENT_NAMES`` (``sb3`` and ``sb3-residual`` where a model is shipped) on each env,
+  replayed on the observations of a real closed-loop rollout of that agent.
 
 Prints a table and writes ``results/benchmark.json``.
 
@@ -158,13 +159,19 @@ def pixel_agreement(env_id: str, seeds: int = 8, steps: int = 60) -> float:
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
-def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, float]:
-    """Microseconds per ``act`` call of each agent on ``env_id``: a closed-loop rollout of the
-    agent records its observations, then a fresh agent replays them (best of ``repeats``), so
-    the timed calls see the probing, estimation and control phases of a real episode."""
+BUDGET_MS = {"p99": 3.3, "max": 10.0}  # a tenth of the 30 Hz camera period; no frame past 10 ms
+
+
+def act_times(env_id: str, steps: int = 600, repeats: int = 3) -> dict[str, dict[str, float]]:
+    """Milliseconds per ``act`` call of each agent on ``env_id`` over a full episode of
+    ``steps`` frames in model mode: median, p99 and max over the calls, and their mean. A
+    closed-loop rollout of the agent records its observations, then a fresh agent replays them
+    ``repeats`` times; each call's time is its least over the replays (its own cost, not the
+    machine's other load), so the calls see the probing, estimation and control phases of a
+    real episode."""
     from agents.sb3 import shipped_baseline_path
 
-    out: dict[str, float] = {}
+    out: dict[str, dict[str, float]] = {}
     shipped = {
         "sb3": shipped_baseline_path(env_id),
         "sb3-residual": shipped_baseline_path(env_id, True),
@@ -184,15 +191,22 @@ def act_times(env_id: str, steps: int = 200, repeats: int = 5) -> dict[str, floa
             record.append((obs, info))
             if terminated or truncated:
                 break
-        best = np.inf
-        for _ in range(repeats):
+        times = np.full((repeats, len(record)), np.inf)
+        for r in range(repeats):
             agent.reset(*record[0])
-            t0 = time.perf_counter()
-            for o, i in record:
+            for k, (o, i) in enumerate(record):
+                t0 = time.perf_counter()
                 agent.act(o, i)
-            best = min(best, (time.perf_counter() - t0) / len(record))
+                times[r, k] = time.perf_counter() - t0
         env.close()
-        out[name] = float(best) * 1e6
+        ms = times.min(axis=0) * 1e3
+        out[name] = {
+            "median_ms": float(np.median(ms)),
+            "p99_ms": float(np.percentile(ms, 99)),
+            "max_ms": float(ms.max()),
+            "mean_ms": float(ms.mean()),
+            "frames": len(record),
+        }
     return out
 
 
@@ -449,7 +463,7 @@ def main() -> None:
             "model_mode": unwrapped,
             "model_mode_gym_make": wrapped,
             "pixels": pixel_costs(env_id, max(20, args.steps // 50)),
-            "act_us": act_times(env_id),
+            "act_ms": act_times(env_id),
         }
     try:
         reacher = gym.make("Reacher-v5")
@@ -485,11 +499,16 @@ def main() -> None:
             f"{env_id:32s} {p['new_env_episode_start_ms']:9.1f} "
             f"{p['reused_env_episode_start_ms']:9.1f} {p['new_over_reused']:6.1f}"
         )
-    print(f"\n{'act us (per call)':32s} " + " ".join(f"{n:>20s}" for n in agents.AGENT_NAMES))
+    budget = f"p99 <= {BUDGET_MS['p99']} ms, max <= {BUDGET_MS['max']} ms"
+    print(f"\nact ms per call over a full episode, median / p99 / max (budget: {budget})")
     for env_id, r in results["envs"].items():
-        times = r["act_us"]
-        cells = (f"{times[n]:20.1f}" if n in times else f"{'-':>20s}" for n in agents.AGENT_NAMES)
-        print(f"{env_id:32s} " + " ".join(cells))
+        print(env_id)
+        for name, t in r["act_ms"].items():
+            late = t["p99_ms"] > BUDGET_MS["p99"] or t["max_ms"] > BUDGET_MS["max"]
+            print(
+                f"  {name:28s} {t['median_ms']:8.3f} {t['p99_ms']:8.3f} {t['max_ms']:8.3f}"
+                + ("  over budget" if late else "")
+            )
     results["vector_envs"] = {env_id: vector_rate(env_id) for env_id in uvs_gym.ENV_IDS[::2]}
     print(f"\n{'vector env steps/s (4 envs)':32s} {'sync':>10s} {'async':>10s} {'4 singles':>10s}")
     for env_id, r in results["vector_envs"].items():

@@ -26,7 +26,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless; must precede the first mujoco import
 
 import argparse
-import inspect
 import platform
 import sys
 import time
@@ -35,15 +34,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+import uvs_gym
 from agents.distributed import add_ray_option, check_ray_option
-from agents.factory import agent_names, factory_of, is_factory_spec
+from agents.factory import agent_names
 from agents.jsonio import dumps
 from agents.study.execute import cannot_run, run_all
 from agents.study.figures import all_figures
-from agents.study.plan import TASKS, PlanError, load_plan, parse_reference
+from agents.study.plan import TASKS, Selection, expand, load_plan, parse_reference
 from agents.study.report import markdown, tables
 from agents.study.summary import summarize
-from uvs_gym.envs.base import ServoEnv
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -103,45 +102,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     try:
         args.plan = load_plan(args.plan)
-    except PlanError as error:
-        parser.error(str(error))
-    plan = args.plan
-    args.tasks = args.tasks or list(plan.default_tasks(args.features))
-    named = args.agents  # None: each run's own agents (a run may name its own, the plan's)
-    args.agents = args.agents or list(plan.agents)
-    bad = [t for t in args.tasks if t not in plan.tasks]
-    if bad:
-        parser.error(f"unknown task(s) {bad}; valid: {', '.join(plan.tasks)}")
-    bad = [a for a in args.agents if not plan.known_agent(a)]
-    if bad:
-        valid = ", ".join([*agent_names(), *plan.defined])
-        parser.error(f"unknown agent(s) {bad}; valid: {valid}, or module:callable")
-    for spec in filter(is_factory_spec, args.agents):
-        try:
-            factory_of(spec)
-        except ValueError as error:
-            parser.error(str(error))
-    if args.workers < 1:
-        parser.error("--workers must be >= 1")
-    check_ray_option(parser, args.ray)
-    if args.reference:
-        try:
-            args.reference = [parse_reference(spec) for spec in args.reference]
-            plan.check_references(args.reference, args.tasks)
-        except ValueError as error:
-            parser.error(f"--reference: {error}")
-    args.seeds = args.seeds or (plan.quick_seeds if args.quick else plan.seeds)
-    negative = [s for s in args.seeds if s < 0]
-    if negative:
-        parser.error(f"--seeds must be >= 0 (Gymnasium's seeds are), got {negative}")
-    if len(set(args.seeds)) < len(args.seeds):
-        parser.error(f"--seeds must be distinct, got {args.seeds}")
-    try:
-        args.runs = plan.runs(
-            args.tasks, named, args.features, args.quick, references=args.reference
+        if args.workers < 1:
+            raise ValueError("--workers must be >= 1")
+        references = args.reference and [parse_reference(spec) for spec in args.reference]
+        selection = Selection(
+            args.tasks, args.agents, args.features, args.quick, references, args.seeds
         )
-    except ValueError as exc:
-        parser.error(str(exc))
+        args.runs = expand(args.plan, selection)
+    except ValueError as error:  # a PlanError too
+        parser.error(str(error))
+    check_ray_option(parser, args.ray)
+    args.seeds = args.plan.seeds_for(selection)
+    args.tasks = list(dict.fromkeys(r.task for r in args.runs))
+    args.agents = list(args.agents or args.plan.agents)
     args.agents += [a for a in dict.fromkeys(r.agent for r in args.runs) if a not in args.agents]
     problems = cannot_run(args.runs)
     if problems:
@@ -151,7 +124,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-ENV_DEFAULTS = inspect.signature(ServoEnv.__init__).parameters  # the study's noise and latency
+ENV_DEFAULTS = uvs_gym.env_defaults(uvs_gym.ENV_IDS[0])  # the study's noise and latency
 
 
 def versions() -> dict[str, str]:
@@ -179,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         "versions": versions(),
         "seeds": seeds,
         "features": args.features,
-        "noise_px": ENV_DEFAULTS["noise_px"].default if args.features == "model" else None,
-        "latency_frames": ENV_DEFAULTS["latency_frames"].default,
+        "noise_px": ENV_DEFAULTS["noise_px"] if args.features == "model" else None,
+        "latency_frames": ENV_DEFAULTS["latency_frames"],
         "quick": args.quick,
         "workers": args.workers,
         "backend": "process pool"

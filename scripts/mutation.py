@@ -44,6 +44,14 @@ MODULES: dict[str, list[str]] = {
     "agents/sb3/conditions.py": ["tests/test_sb3_inputs.py"],  # the learned side's inputs
     "agents/sb3/history.py": ["tests/test_sb3_inputs.py"],
     "agents/sb3/residual.py": ["tests/test_sb3_residual.py"],
+    "agents/study/toml_lines.py": ["tests/test_toml_lines.py"],
+    "agents/base.py": ["tests/test_agent_interface.py", "tests/test_vector_agents.py"],
+    "agents/study/plan.py": [
+        "tests/test_study_plugins.py",
+        "tests/test_study_references.py",
+        "tests/test_study_plan_equivalence.py",
+        "tests/test_plan_fuzz.py",
+    ],
     "uvs_gym/vision/recognition.py": [  # also inside uvs_gym/vision/: on its own, the faster run
         "tests/test_recognition.py",
         "tests/test_vision_invariants_extra.py",

@@ -124,7 +124,7 @@ def test_a_failing_agent_is_reported_and_sets_the_exit_code(
     def explode(self, *args, **kwargs):  # type: ignore[no-untyped-def]
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(GaussNewtonAgent, "_act", explode)
+    monkeypatch.setattr(GaussNewtonAgent, "compute_action", explode)
     code = load_script("compare_agents").main(
         [
             "--quick",
@@ -233,8 +233,8 @@ def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], tmp_path: Path
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--seeds", "-1"], "--seeds must be >= 0 (Gymnasium's seeds are), got [-1]"),
-        (["--seeds", "0", "3", "0"], "--seeds must be distinct, got [0, 3, 0]"),
+        (["--seeds", "-1"], "error: seeds must be >= 0 (Gymnasium's seeds are), got [-1]"),
+        (["--seeds", "0", "3", "0"], "error: seeds must be distinct, got [0, 3, 0]"),
         (
             ["--tasks", "speed", "shape-align", "--agents", "ibvs"],
             "no agent of ['ibvs'] runs task(s) ['speed']; speed runs rls-gauss-newton, sb3",
@@ -277,7 +277,7 @@ def test_the_command_line_exits_non_zero_with_the_message() -> None:
         check=False,
     )
     assert done.returncode == 2
-    assert "--seeds must be >= 0" in done.stderr and "episodes" not in done.stdout
+    assert "seeds must be >= 0" in done.stderr and "episodes" not in done.stdout
 
 
 def test_a_runs_own_agents_list_is_kept_unless_agents_are_named() -> None:

@@ -156,6 +156,16 @@ def test_the_wrong_side_turns_round_and_the_sweep_ends_max_sweep_rad_on_the_othe
     assert sum(not u.any() for u in commands) == CHECK_FRAMES - 1
 
 
+def test_the_turn_round_forgets_the_wrong_sides_rise() -> None:
+    """The error rises to 4 times its start by the check on the wrong side, and on the
+    other side falls slowly below its start from the start on: that rise was on the side
+    left behind, so no "fallen" end past the start; the sweep runs on to the far side,
+    MAX_SWEEP_RAD beyond the start."""
+    flip, a, _, _ = _drive(lambda a, f: 12.0 * NA_UNIT * (1.0 + (20.0 if a > 0 else 0.1) * a))
+    assert flip.turned and flip.sign == -1.0 and flip.ended == "far side"
+    assert -MAX_SWEEP_RAD - 2 * SWEEP_RATE * SWEEP_DT < a < -MAX_SWEEP_RAD
+
+
 def test_a_rise_and_fall_of_the_non_similarity_error_ends_the_sweep_fallen() -> None:
     """The right side (the error falls at the check): the sweep goes on; the error rises to
     2.5 times its start and falls back below it at a = 0.725 rad: the sweep ends there."""

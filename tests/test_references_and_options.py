@@ -140,10 +140,20 @@ def test_micro_start_and_goal_pixels_are_honoured() -> None:
         ({"start_px": (100, 400), "goal_px": (500, 100)}, (100, 400), (500, 100)),
         ({"start_px": (100, 400)}, (100, 400), (150, 370)),  # goal = start + step_px
         ({"goal_px": (500, 100)}, (450, 130), (500, 100)),  # start = goal - step_px
+        ({"start_px": (100, 400), "step_px": (-20, 10)}, (100, 400), (80, 410)),  # the option's
+        ({"goal_px": (500, 100), "step_px": 40}, (460, 60), (500, 100)),
     ]:
         obs, _ = env.reset(seed=3, options=options)
         np.testing.assert_allclose(obs["achieved_goal"], start, atol=1e-6)
         np.testing.assert_allclose(obs["desired_goal"], goal, atol=1e-6)
+    drawn, _ = env.reset(seed=5, options={"step_px": (-120, 200)})  # a random start, its step
+    np.testing.assert_allclose(
+        drawn["desired_goal"] - drawn["achieved_goal"], (-120, 200), atol=1e-6
+    )
+    obs, _ = env.reset(seed=5)
+    np.testing.assert_allclose(obs["desired_goal"] - obs["achieved_goal"], (50, -30), atol=1e-6)
+    with pytest.raises(TypeError, match="step_px='far' must be a number or an"):
+        env.reset(options={"step_px": "far"})  # as the argument is checked
     env = gym.make(MICRO_TRAJECTORY, noise_px=0.0, zoom=4.0)
     obs, _ = env.reset(seed=3, options={"start_px": (500.0, 60.0)})
     np.testing.assert_allclose(obs["achieved_goal"], (500.0, 60.0), atol=1e-6)
@@ -174,6 +184,7 @@ def check_raises(env_id: str, options: dict[str, Any], pattern: str, **kwargs: A
         (MICRO_POSITION, {"goal_px": (320, 460)}, r"goal_px=.* out of view"),
         (MICRO_POSITION, {"goal_px": "centre"}, "goal_px='centre' must be 2 numbers"),
         (MICRO_POSITION, {"start": (1, 2)}, r"unknown reset options \['start'\]"),
+        (MICRO_POSITION, {"step_px": (600, 0)}, r"step_px=\[600.0, 0.0\] does not fit the view"),
         (MICRO_TRAJECTORY, {"start_px": (320, 470)}, r"start_px=.* out of view"),
         (MICRO_TRAJECTORY, {"goal_px": (320, 240)}, r"unknown reset options \['goal_px'\]"),
     ],

@@ -18,13 +18,12 @@ from scipy import stats
 
 pytest.importorskip("stable_baselines3")
 
+import uvs_gym
 from agents.sb3 import HistoryObservation, HistorySpec, RandomStep, make_env
 from agents.sb3.conditions import (
     Conditions,
     RandomConditions,
     default_conditions,
-    env_arguments,
-    env_defaults,
     env_settings,
     outside,
 )
@@ -299,9 +298,16 @@ def test_random_conditions_keeps_the_fixed_kwargs_options_and_spaces_and_never_r
     assert len(firsts) == 70
 
 
-def test_env_arguments_and_settings_are_the_public_ones_of_each_task() -> None:
-    assert env_arguments(MICRO) == {"zoom", "step_px", "zoom_schedule", "image_size"}
-    assert env_arguments(PA10) == {"K", "camera_bump", "distractors", "image_size"}
+def test_env_defaults_and_settings_are_the_public_ones_of_each_task() -> None:
+    common_names = set(uvs_gym.env_defaults(PA10)) & set(uvs_gym.env_defaults(MICRO))
+    assert set(uvs_gym.env_defaults(MICRO)) - common_names == {
+        "zoom",
+        "step_px",
+        "zoom_schedule",
+    }
+    assert set(uvs_gym.env_defaults(PA10)) - common_names == {"K", "camera_bump", "distractors"}
+    with pytest.raises(ValueError, match="'Pendulum-v1' is not one of"):
+        uvs_gym.env_defaults("Pendulum-v1")
     common: dict[str, Any] = {
         "features": "model",
         "noise_px": 0.0,
@@ -313,12 +319,13 @@ def test_env_arguments_and_settings_are_the_public_ones_of_each_task() -> None:
     assert env_settings(micro) == {**kwargs, "zoom_schedule": [[1.0, 3.0]]}
     assert env_settings(gym.make(PA10, **common)) == common
     assert env_settings(gym.make("Pendulum-v1")) == {}  # another env: no settings to compare
-    assert env_defaults(MICRO)["step_px"] == (50.0, 50.0) and env_defaults(MICRO)["noise_px"] == 0.2
+    assert uvs_gym.env_defaults(MICRO)["step_px"] == (50.0, 50.0)
+    assert uvs_gym.env_defaults(MICRO)["noise_px"] == 0.2
 
 
 def test_outside_names_each_setting_beyond_what_the_conditions_trained_over() -> None:
     conditions = default_conditions(TRAJECTORY, {"terminate_on_success": False})
-    defaults = env_defaults(TRAJECTORY)
+    defaults = uvs_gym.env_defaults(TRAJECTORY)
     inside = {"noise_px": 0.6, "latency_frames": 0, "zoom": 4.5, "trajectory": "sine"}
     assert (
         outside(conditions, {**inside, "n_p": 7.0, "zoom_schedule": [[1.0, 2.0]]}, defaults) == []
@@ -346,14 +353,25 @@ def test_outside_names_each_setting_beyond_what_the_conditions_trained_over() ->
 
 
 # -- RandomStep ---------------------------------------------------------------------------
-def _step_px(env: gym.Env) -> np.ndarray:
-    """MicroPosition's image step of the episode (its task's ``step_px``)."""
-    base: Any = env.unwrapped
-    return np.array(base.task.step_px, dtype=np.float64)
+class _Options(gym.Wrapper[Any, Any, Any, Any]):
+    """Keeps the reset options it was last given."""
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        self.options = options
+        return self.env.reset(seed=seed, options=options)
+
+
+def _random_step() -> RandomStep:
+    return RandomStep(_Options(gym.make(MICRO, noise_px=0.0)))
+
+
+def _step_px(env: RandomStep) -> np.ndarray:
+    """The episode's image step, as RandomStep asked for it (the ``step_px`` reset option)."""
+    return np.array(env.get_wrapper_attr("options")["step_px"], dtype=np.float64)
 
 
 def test_random_step_directions_cover_all_four_quadrants_at_the_same_length() -> None:
-    env = RandomStep(gym.make(MICRO, noise_px=0.0))
+    env = _random_step()
     length = np.hypot(50.0, 50.0)
     steps = []
     for seed in range(20):
@@ -367,7 +385,7 @@ def test_random_step_directions_cover_all_four_quadrants_at_the_same_length() ->
     assert quadrants == {(True, True), (True, False), (False, True), (False, False)}
     # seeded, then unseeded resets: the same directions from the same seed, whatever came
     # before (a fresh env against one after 20 episodes), and a new one each time
-    again = RandomStep(gym.make(MICRO, noise_px=0.0))
+    again = _random_step()
     for e in (env, again):
         e.reset(seed=21)
     np.testing.assert_array_equal(_step_px(env), _step_px(again))

@@ -10,7 +10,11 @@ from agents.factory import image_centre
 from agents.runner import run_episode
 from agents.screw import (
     FOCAL_RANGE,
+    GOAL_APART_RAD,
+    GOAL_PX,
+    GOAL_RATIO,
     REFIT_FRAMES,
+    REFIT_RATIO,
     PlateModel,
     ScrewEstimator,
     exp_twist,
@@ -59,6 +63,15 @@ def _plate() -> tuple[PlateModel, np.ndarray]:
     return model, p
 
 
+def _probe(step: float = 0.01) -> np.ndarray:
+    """Probe moves (40 x 6 joint offsets): after 5 still frames, each joint in turn out
+    by ``step`` rad and held, 5 frames apart (``agents.probing`` moves one axis at a time)."""
+    probe = np.zeros((40, 6))
+    for i in range(6):
+        probe[5 + 5 * i :, i] = step
+    return probe
+
+
 def test_the_analytic_derivative_matches_a_numeric_one() -> None:
     rng = np.random.default_rng(1)
     model, p = _plate()
@@ -74,14 +87,31 @@ def test_the_analytic_derivative_matches_a_numeric_one() -> None:
     assert np.max(np.abs(A - numeric)) < 1e-4 * np.max(np.abs(numeric))
 
 
+def test_the_linear_start_of_a_frontal_plate_is_its_true_screws() -> None:
+    """Noise-free probe moves of the test plate made frontal (b = (0, 0, 1)) at its own f
+    and c: the first guess (least squares on the first-order motion, eq. 3.7, 3.12) is
+    every joint's screw (w, v) to 1 % of its norm. Its error is of first order in the step
+    (the motion's second-order part): 40 % at the probe's 0.01 rad (the wrist's screws are
+    weakly seen), 0.04 % at the 1e-5 rad here."""
+    model, p = _plate()
+    f, c, _, W, V, s_r = model.unpack(p)
+    frontal = model.pack(f, c, [0.0, 0.0, 1.0], W, V, s_r)
+    dq = _probe(1e-5)
+    s = model.predict(frontal, dq)
+    _, _, b, W0, V0, s0 = model.unpack(model.linear_start(f, c, dq, s, s[0]))
+    np.testing.assert_array_equal(b, [0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(s0, s[0])
+    screws, guess = np.hstack([W, V]), np.hstack([W0, V0])
+    error = np.linalg.norm(guess - screws, axis=1) / np.linalg.norm(screws, axis=1)
+    assert np.all(error < 0.01), error
+
+
 def test_the_fit_recovers_the_camera_and_the_jacobian_from_noisy_levels() -> None:
     rng = np.random.default_rng(2)
     model, p = _plate()
     est = ScrewEstimator()
     n_probe = 40
-    probe = np.zeros((n_probe, 6))
-    for i in range(6):  # each joint out by 0.01 rad and held, as the probe does
-        probe[5 + 5 * i :, i] = 0.01
+    probe = _probe()
     path = probe[-1] + np.cumsum(rng.normal(0, 0.02, (160, 6)), axis=0)
     dq = np.vstack([probe, path])
     s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
@@ -138,9 +168,7 @@ def _fitted(
     100 its followed starts are done."""
     rng = np.random.default_rng(3)
     model, p = _plate()
-    probe = np.zeros((40, 6))
-    for i in range(6):
-        probe[5 + 5 * i :, i] = 0.01
+    probe = _probe()
     dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (path, 6)), axis=0)])
     s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
     est = ScrewEstimator(max_cond=max_cond)
@@ -214,6 +242,33 @@ def test_the_joint_goal_leads_out_of_the_mirror_and_nowhere_from_the_goals_basin
         est.joint_goal(GOAL, s_goal[:10])
 
 
+def test_a_far_goal_predicted_only_marginally_better_is_not_taken() -> None:
+    """The true plate model (as a perfect fit), the law at the mirrored tilt of GOAL and a
+    goal image 2 px off the plate's reach (orthogonal to J there): the law's own minimum
+    is 2.1 px, the goal's basin 1.8 rad away 2.0 px, not GOAL_RATIO times better: no joint
+    goal. The same goal reached exactly (0 px) is taken."""
+    model, p = _plate()
+    est = ScrewEstimator()
+    est.observe(np.zeros(6), model.predict(p, np.zeros((1, 6)))[0])
+    est._p = p.copy()  # fitted exactly
+    s_goal = model.predict(p, GOAL[None])[0]
+    reached = [model.reach(p, GOAL + 0.2, points) for points in model.plate_poses(p, s_goal)]
+    mirror = max(
+        reached, key=lambda x: float(np.linalg.norm(model.predict(p, x[None])[0] - s_goal))
+    )
+    J = model.jacobian(p, GOAL)
+    r = np.random.default_rng(0).normal(size=12)
+    off = r - J @ np.linalg.lstsq(J, r, rcond=None)[0]  # no joint motion reaches it
+    marginal = s_goal + 2.0 * off / np.linalg.norm(off)
+    own, own_px = model.solve(p, mirror, marginal)
+    far, far_px = model.solve(p, GOAL, marginal)
+    assert own_px > GOAL_PX and GOAL_RATIO * own_px < far_px < own_px
+    assert np.max(np.abs(far - own)) > 10 * GOAL_APART_RAD
+    assert est.joint_goal(mirror, marginal) is None
+    goal = est.joint_goal(mirror, s_goal)
+    assert goal is not None and np.max(np.abs(goal - GOAL)) < 1e-6
+
+
 class _GoalOnce(agents.RLSEstimator):
     """RLS that names one joint goal, the first time it is asked."""
 
@@ -251,9 +306,7 @@ def test_the_fitted_focal_length_is_held_within_the_guesses_range() -> None:
     ends at 770)."""
     rng = np.random.default_rng(5)
     model, p = _plate()
-    probe = np.zeros((40, 6))
-    for i in range(6):
-        probe[5 + 5 * i :, i] = 0.01
+    probe = _probe()
     dq = np.vstack([probe, probe[-1] + np.cumsum(rng.normal(0, 0.02, (60, 6)), axis=0)])
     s = model.predict(p, dq) + rng.normal(0, 0.2, (len(dq), 12))
     est = ScrewEstimator(focal_guesses=(4000.0,))
@@ -281,3 +334,37 @@ def test_a_fit_stuck_far_above_the_noise_starts_again_from_every_guess() -> None
         est.observe(q, model.predict(wrong, q[None])[0])
         est.update(np.full(6, 0.01), np.zeros(12))
     assert est._rivals  # every focal guess is followed again
+
+
+def test_a_fit_at_twice_the_held_noise_does_not_start_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """0.45 px noise on the levels, the fit held to 0.2 px: its rms residual (0.43 px) is
+    above the noise but within REFIT_RATIO times it (0.6 px; its square is 0.36, not
+    REFIT_RATIO x 0.2**2 = 0.12), so over 20 more frames at rest after the probe (two
+    REFIT_FRAMES) the fit is made once, at the start, and never again."""
+    rng = np.random.default_rng(3)
+    model, p = _plate()
+    dq = np.vstack([_probe(), np.repeat(_probe()[-1:], 2 * REFIT_FRAMES, axis=0)])
+    s = model.predict(p, dq) + rng.normal(0, 0.45, (len(dq), 12))
+    est = ScrewEstimator(focal_guesses=(800.0,))
+    fits: list[int] = []
+    first_fit = est._first_fit
+
+    def counted() -> None:  # the frame count at each fit from every guess
+        fits.append(len(est._q))
+        first_fit()
+
+    monkeypatch.setattr(est, "_first_fit", counted)
+    for k in range(40):
+        est.observe(dq[k], s[k])
+    est.match_noise(0.2)
+    est.start(np.ones((12, 6)), None)
+    for k in range(40, len(dq)):
+        est.observe(dq[k], s[k])
+        est.update(dq[k] - dq[k - 1], s[k] - s[k - 1])
+    params = est.params
+    assert params is not None
+    rms = float(np.sqrt(np.mean((model.predict(params, dq - dq[0]) - s) ** 2)))
+    assert np.sqrt(REFIT_RATIO) * 0.2 < rms < REFIT_RATIO * 0.2  # where the two differ
+    assert fits == [40]

@@ -21,7 +21,7 @@ import agents
 from agents import factory
 from agents.base import Agent
 from agents.ibvs import IBVSAgent
-from agents.study.plan import PlanError, load_plan
+from agents.study.plan import PlanError, Selection, expand, load_plan
 from tests.conftest import load_script
 from tests.test_compare_agents import _refused
 
@@ -43,10 +43,10 @@ class Lazy(Agent):
         super().__init__(None)
         self.bad = bad
 
-    def _new_state(self, obs: Any, info: Any) -> Any:
+    def new_state(self, obs: Any, info: Any) -> Any:
         return None
 
-    def _act(self, state: Any, obs: Any, info: Any) -> Any:
+    def compute_action(self, state: Any, obs: Any, info: Any) -> Any:
         if self.bad == "raise":
             raise RuntimeError("not today")
         return np.zeros(obs["observation"].size + 1)
@@ -206,32 +206,68 @@ conditions = [{ name = "noise 1 px", env_kwargs = { noise_px = 1.0 } }]
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [
-        ('name = "mine"', 'nmae = "mine"', "plan.toml:1: unknown key 'nmae' in the plan"),
-        ('kind = "position"', 'knid = "position"', "plan.toml:7: [[run]] 1: unknown key 'knid'"),
-        ('kind = "position"', 'kind = "pose"', "plan.toml:7: [[run]] 1: kind must be one of"),
-        ("MicroPosition-v0", "MicroPose-v0", "plan.toml:6: [[run]] 1: env ID 'uvs_gym/MicroPose"),
-        ('["ibvs"]', '["ibvs", "pid"]', "plan.toml:2: unknown agent 'pid'"),
+        (
+            'name = "mine"',
+            'nmae = "mine"',
+            "plan.toml:1: nmae: unknown key 'nmae'; valid: ['agent'",
+        ),
+        ('kind = "position"', 'knid = "position"', "plan.toml:7: run[0].knid: unknown key 'knid'"),
+        ('kind = "position"', 'kind = "pose"', "plan.toml:7: run[0].kind: 'pose' is not one of"),
+        (
+            "MicroPosition-v0",
+            "MicroPose-v0",
+            "plan.toml:6: run[0].env_id: env ID 'uvs_gym/MicroPose",
+        ),
+        ('["ibvs"]', '["ibvs", "pid"]', "plan.toml:2: agents[1]: unknown agent 'pid'"),
         (
             'kind = "position"',
             'kind = "position"\nagents = ["pdi"]',
-            ":8: [[run]] 1: unknown agent",
+            ":8: run[0].agents[0]: unknown agent 'pdi'",
         ),
         (
             'kind = "position"',
             'kind = "position"\nquick = { conditions = ["noise 2 px"] }',
-            "plan.toml:8: [[run]] 1: quick: unknown condition 'noise 2 px'; valid: ['noise 1 px']",
+            "plan.toml:8: run[0].quick.conditions[0]: unknown condition 'noise 2 px'; valid: "
+            "['noise 1 px']",
         ),
         (
             "noise_px = 1.0 } }",
             'noise_px = 1.0 }, agents = ["ibvs"] }',
-            "plan.toml:8: [[run]] 1: unknown key 'agents' in a condition",
+            "plan.toml:8: run[0].conditions[0].agents: unknown key 'agents'",
         ),
         ('name = "mine"', "name = mine", "plan.toml: not valid TOML: Invalid value (at line 1"),
-        ('name = "mine"', 'packages = ["nowhere_pkg"]', "plan.toml:1: package 'nowhere_pkg'"),
+        (
+            'name = "mine"',
+            'packages = ["nowhere_pkg"]',
+            "plan.toml:1: packages[0]: package 'nowhere_pkg'",
+        ),
         (
             'task = "step"',
             'task = "step"\nmax_episode_steps = 0',
-            ":6: [[run]] 1: max_episode_steps",
+            ":6: run[0].max_episode_steps: 0 is less than the minimum of 1",
+        ),
+        # these four broke the hand-written checker: an IndexError, a doubled brace, a message
+        # about None for an empty file, and a report crashing after every episode had run
+        ('name = "mine"', 'agent = ["ibvs"]', "plan.toml:1: agent[0]: 'ibvs' is not of type"),
+        (
+            'kind = "position"',
+            'kind = "trajectory"\nreferences = ["triangle"]',
+            "plan.toml:8: run[0].references[0]: a reference is one of square, circle, sine, or "
+            "{ name = ..., waypoints = [[x, y], ...] } in px",
+        ),
+        (GOOD, "", "plan.toml:1: 'run' is a required property"),
+        (
+            'task = "step"',
+            'task = "micro-position"',
+            "plan.toml:4: run[0]: task 'micro-position' is the study's table 'Micropositioning, "
+            "50 px steps (thesis Tables 5.3 and 5.4)', whose rows are position episodes that set "
+            "['zoom'] (got kind 'position', missing ['zoom'])",
+        ),
+        ('kind = "position"', "", "plan.toml:4: run[0]: a run gives env_id and kind, or envs"),
+        (
+            'env_id = "uvs_gym/MicroPosition-v0"',
+            'env_id = "uvs_gym/MicroPosition-v0"\nenvs = [{ env_id = "uvs_gym/MicroPosition-v0" }]',
+            "plan.toml:4: run[0]: a run gives env_id and kind, or envs",
         ),
     ],
 )
@@ -241,7 +277,7 @@ def test_a_bad_plan_is_refused_naming_the_line(
     assert old in GOOD
     path = _plan(tmp_path, GOOD.replace(old, new))
     with pytest.raises(PlanError) as error:
-        load_plan(path)
+        expand(load_plan(path))
     assert str(error.value).startswith(str(path)) and message in str(error.value)
     assert message in _refused(["--plan", str(path)], capsys, tmp_path)
 
@@ -260,7 +296,7 @@ def test_a_plans_own_agents_are_factories_with_parameters(
     text = GOOD.replace('["ibvs"]', '["ibvs", "rls-slow"]').replace(
         "\n\n[[run]]", own + "\n[[run]]"
     )
-    runs = load_plan(_plan(tmp_path, text)).runs()
+    runs = expand(load_plan(_plan(tmp_path, text)))
     assert [(r.agent, r.builds, r.agent_params) for r in runs] == [
         ("ibvs", "ibvs", {}),
         ("rls-slow", "rls-gauss-newton", {"forgetting": 0.99}),
@@ -273,7 +309,7 @@ def test_a_plans_own_agents_are_factories_with_parameters(
     )
     again = _plan(tmp_path, text.replace('name = "rls-slow"', 'name = "ibvs"'))
     with pytest.raises(
-        PlanError, match=r"plan.toml:4: \[\[agent\]\] 1: agent 'ibvs' is defined already"
+        PlanError, match=r"plan.toml:4: agent\[0\]\.name: agent 'ibvs' is defined already"
     ):
         load_plan(again)
 
@@ -297,10 +333,10 @@ def test_optional_and_pixel_only_runs_are_left_out_of_the_default_tasks(tmp_path
     assert plan.tasks == ("step", "extra", "vision")
     assert plan.default_tasks() == ("step",)
     assert plan.default_tasks("pixels") == ("step", "vision")
-    assert [r.task for r in plan.runs(features="pixels")] == ["step", "vision"]
-    assert [r.task for r in plan.runs(["extra"])] == ["extra"]
+    assert [r.task for r in expand(plan, Selection(features="pixels"))] == ["step", "vision"]
+    assert [r.task for r in expand(plan, Selection(["extra"]))] == ["extra"]
     with pytest.raises(ValueError, match=r"\['vision'\] measure the vision pipeline"):
-        plan.runs(["vision"])
+        expand(plan, Selection(["vision"]))
 
 
 def test_a_run_of_a_plan_that_cannot_start_names_its_line(
@@ -369,7 +405,7 @@ def test_the_default_plan_is_package_data() -> None:
     assert any(fnmatch.fnmatch("study/default_plan.toml", g) for g in globs)
     plan = load_plan()
     assert plan.name == "default" and plan.path == "agents/study/default_plan.toml"
-    assert plan.agents == list(agents.STUDY_AGENTS)
+    assert plan.agents == agents.STUDY_AGENTS
 
 
 EXAMPLES = ROOT / "docs" / "examples"
@@ -420,7 +456,11 @@ def test_an_episode_imports_its_plans_packages_where_it_runs(
     from agents.study.execute import run_job
 
     plan = load_plan(EXAMPLES / "pbvs_plan.toml")
-    (run,) = [r for r in plan.runs(quick=True) if r.agent == "pbvs" and r.task == "fast-triangle"]
+    (run,) = [
+        r
+        for r in expand(plan, Selection(quick=True))
+        if r.agent == "pbvs" and r.task == "fast-triangle"
+    ]
     assert run.packages == ("pbvs_agent",)
     registry.clear()  # as in a fresh worker
     del sys.modules["pbvs_agent"]

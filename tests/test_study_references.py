@@ -81,7 +81,7 @@ def test_bad_references_are_refused_before_anything_runs(
         load_script("compare_agents").main(["--reference", spec])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "--reference: reference 'tri'" in err and message in err
+    assert "error: reference 'tri'" in err and message in err
 
 
 def test_the_figures_follow_the_references_the_plan_ran() -> None:

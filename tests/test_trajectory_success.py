@@ -22,10 +22,10 @@ from uvs_gym.metrics import TRACKING_SUCCESS_PX
 class Still(Agent):
     """An agent that outputs zeros."""
 
-    def _new_state(self, obs: dict[str, np.ndarray], info: Any) -> None:
+    def new_state(self, obs: dict[str, np.ndarray], info: Any) -> None:
         return None
 
-    def _act(self, state: None, obs: dict[str, np.ndarray], info: Any) -> np.ndarray:
+    def compute_action(self, state: None, obs: dict[str, np.ndarray], info: Any) -> np.ndarray:
         return np.zeros(self._n_actions or 0)
 
 

@@ -27,13 +27,13 @@ def run(mode: AutoresetMode, agent_mode: AutoresetMode | None, steps: int = 400)
     if agent_mode is not None:
         agent.autoreset_mode = agent_mode  # an agent unaware of the vector env's mode
     started: list[tuple[float, ...]] = []
-    new_state = agent._new_state
+    new_state = agent.new_state
 
     def spy(o: dict[str, Any], info: Any) -> Any:
         started.append(tuple(o["desired_goal"]))
         return new_state(o, info)
 
-    agent._new_state = spy  # type: ignore[method-assign]
+    agent.new_state = spy  # type: ignore[method-assign]
     obs, _ = venv.reset(seed=10)
     goals = [tuple(g) for g in obs["desired_goal"]]
     state, starts, pending = None, np.ones(3, dtype=bool), np.zeros(3, dtype=bool)

@@ -6,8 +6,11 @@ entry points, so with linters that drop unused imports write ``gym.register_envs
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
+from types import MappingProxyType
+from typing import Any
 
 # Headless by default: with no display and no MUJOCO_GL chosen, use Mesa's software EGL.
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
@@ -40,4 +43,30 @@ for _env_id, (_entry, _steps) in _ENTRY_POINTS.items():
     if _env_id not in gym.registry:
         gym.register(id=_env_id, entry_point=_entry, max_episode_steps=_steps)
 
-__all__ = ["ENV_IDS", "Calibration", "ServoingProfile", "__version__", "servoing_profile"]
+
+def env_defaults(env_id: str) -> MappingProxyType[str, Any]:
+    """Every keyword argument ``gym.make(env_id, ...)`` takes, with the value it has when not
+    given: the env class's own and the common ones (read-only). ValueError for an ID that is
+    not one of :data:`ENV_IDS`."""
+    if env_id not in _ENTRY_POINTS:
+        raise ValueError(f"env_defaults: {env_id!r} is not one of {list(ENV_IDS)}")
+    from uvs_gym.envs.base import ServoEnv
+
+    cls = gym.envs.registration.load_env_creator(_ENTRY_POINTS[env_id][0])
+    out = {
+        name: p.default
+        for klass in (ServoEnv, cls)
+        for name, p in inspect.signature(klass).parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
+    return MappingProxyType({**out, **gym.spec(env_id).kwargs})
+
+
+__all__ = [
+    "ENV_IDS",
+    "Calibration",
+    "ServoingProfile",
+    "__version__",
+    "env_defaults",
+    "servoing_profile",
+]

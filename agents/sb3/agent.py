@@ -30,8 +30,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers.utils import rescale_box
 
+import uvs_gym
 from agents.base import OBS_KEYS, Agent, FloatArray
-from agents.sb3.conditions import Conditions, env_defaults, env_settings, outside
+from agents.sb3.conditions import Conditions, env_settings, outside
 from agents.sb3.files import (
     INFERENCE_ONLY,
     META_ATTR,
@@ -175,7 +176,7 @@ class SB3Agent(Agent):
             conditions = (
                 Conditions.from_meta(saved) if saved else Conditions(None, None, None, fixed=fixed)
             )
-            out += outside(conditions, env_settings(env), env_defaults(trained_id))
+            out += outside(conditions, env_settings(env), uvs_gym.env_defaults(trained_id))
         return out
 
     def _check_env(
@@ -233,7 +234,7 @@ class SB3Agent(Agent):
         return stats
 
     # -- policy ------------------------------------------------------------------------------
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         """The episode's :class:`History` and the action sent last (none yet)."""
         history = History(self.history, self.action_space.shape[0], obs["achieved_goal"].size)
         history.reset(obs)
@@ -253,7 +254,7 @@ class SB3Agent(Agent):
         state.last = unit
         return unit
 
-    def _act(
+    def compute_action(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
         a = np.asarray(self.policy_unit(state, obs), dtype=self.action_space.dtype)

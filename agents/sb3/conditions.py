@@ -12,13 +12,14 @@ outside them (:func:`outside`).
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+import uvs_gym
 
 Range = tuple[float, float]
 
@@ -116,23 +117,13 @@ def _log_uniform(rng: np.random.Generator, r: Range) -> float:
     return float(np.exp(rng.uniform(np.log(low), np.log(high))))
 
 
-def env_arguments(env_id: str) -> set[str]:
-    """The keyword arguments the env class of ``env_id`` takes (besides the common ones)."""
-    return set(inspect.signature(_env_class(env_id)).parameters) - {"kwargs"}
-
-
-def _env_class(env_id: str) -> Any:
-    entry = gym.spec(env_id).entry_point
-    return gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
-
-
 def default_conditions(env_id: str, fixed: Mapping[str, Any] | None = None) -> Conditions:
     """The study's conditions for ``env_id``: noise 0-0.6 px, latency 0-3 frames, dropouts up
     to 30 %; zooms 0.9-4.5X on the micro stage (a zoom change in half the MicroPosition
     episodes, by a factor up to 4; in 30 % of the trajectory ones, by up to 1.5 so the tip
     stays in view); every reference at 0.4-7 px per frame on the trajectory IDs. Arguments in
     ``fixed`` are never drawn."""
-    args = env_arguments(env_id)
+    args = uvs_gym.env_defaults(env_id)
     fixed = dict(fixed or {})
     kw: dict[str, Any] = {}
     trajectory = "trajectory" in args
@@ -191,27 +182,12 @@ def env_settings(env: gym.Env) -> dict[str, Any]:
     """The settings of a built env that a learned policy depends on (its public attributes):
     feature mode, noise, latency, dropouts, and where the task has them the zoom, its schedule,
     the reference and ``n_p``."""
-    base = env.unwrapped
-    out: dict[str, Any] = {}
-    for name in ("features", "noise_px", "latency_frames", "dropout_prob", "trajectory", "n_p"):
-        if hasattr(base, name):
-            out[name] = getattr(base, name)
-    task = getattr(base, "task", None)
-    if hasattr(task, "zoom0"):
-        out["zoom"] = float(task.zoom0)  # type: ignore[union-attr]
-        out["zoom_schedule"] = [list(z) for z in task.zooms]  # type: ignore[union-attr]
-    return out
-
-
-def env_defaults(env_id: str) -> dict[str, Any]:
-    """The default of every keyword argument of ``env_id``'s class (and the common ones)."""
-    from uvs_gym.envs.base import ServoEnv
-
-    out: dict[str, Any] = {}
-    for cls in (ServoEnv, _env_class(env_id)):
-        for name, p in inspect.signature(cls).parameters.items():
-            if p.default is not inspect.Parameter.empty:
-                out[name] = p.default
+    base: Any = env.unwrapped
+    names = ("features", "noise_px", "latency_frames", "dropout_prob", "trajectory", "n_p")
+    out = {name: getattr(base, name) for name in names if hasattr(base, name)}
+    if hasattr(base, "zoom"):
+        out["zoom"] = float(base.zoom)
+        out["zoom_schedule"] = [list(z) for z in base.zoom_schedule]
     return out
 
 
@@ -220,7 +196,7 @@ def outside(
 ) -> list[str]:
     """How ``settings`` (:func:`env_settings`) lie outside what ``conditions`` trained over,
     one phrase per difference (empty: inside); ``defaults``: the trained env's defaults
-    (:func:`env_defaults`) for arguments neither drawn nor fixed."""
+    (``uvs_gym.env_defaults``) for arguments neither drawn nor fixed."""
     out: list[str] = []
     drawn = set(conditions.drawn())
     for name, value in settings.items():

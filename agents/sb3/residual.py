@@ -168,14 +168,16 @@ class ResidualAgent(SB3Agent):
     def extra_inputs(self, n_actions: int) -> int:
         return n_actions  # the law's action
 
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         law = self.law.check_observation(obs)
-        return _ResidualEpisode(self.law._new_state(law, info), super()._new_state(obs, info))
+        return _ResidualEpisode(self.law.new_state(law, info), super().new_state(obs, info))
 
-    def _act(
+    def compute_action(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
-        law = np.asarray(self.law._finish(self.law._act(state.law, obs, info)), np.float64)
+        law = np.asarray(
+            self.law._finish(self.law.compute_action(state.law, obs, info)), np.float64
+        )
         seen = with_law_action(obs, law, self.action_space)
         return self.residual.combine(law, self.policy_unit(state.policy, seen), self.action_space)
 

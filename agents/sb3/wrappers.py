@@ -99,22 +99,21 @@ class RandomStep(gym.Wrapper[Any, Any, Any, Any]):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self._length = float(np.linalg.norm(self._step_owner().step_px))
+        step = getattr(env.unwrapped, "step_px", None)
+        if step is None:
+            raise ValueError(f"random_step needs MicroPosition's step_px; {env.spec} has none")
+        self._length = float(np.linalg.norm(step))
         self._rng: np.random.Generator | None = None
 
-    def _step_owner(self) -> Any:
-        task = getattr(self.env.unwrapped, "task", None)
-        if getattr(task, "step_px", None) is None:
-            raise ValueError(f"random_step needs MicroPosition's step_px; {self.env.spec} has none")
-        return task
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
-        """The direction comes from ``seed`` when given, else from the env's ``np_random``."""
+        """The direction comes from ``seed`` when given, else from the env's ``np_random``;
+        the step is the episode's ``step_px`` reset option."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         rng = self._rng if self._rng is not None else self.env.unwrapped.np_random
         angle = rng.uniform(-np.pi, np.pi)
-        self._step_owner().step_px = self._length * np.array([np.cos(angle), np.sin(angle)])
+        step = self._length * np.array([np.cos(angle), np.sin(angle)])
+        options = {**(options or {}), "step_px": step}
         return self.env.reset(seed=seed, options=options)
 
 

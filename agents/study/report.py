@@ -9,6 +9,7 @@ from typing import Any
 from agents.factory import THESIS_KEEPS
 from agents.study.plan import DEFAULT
 from agents.study.stats import ALPHA, holm, mcnemar, mean_interval, paired_test, success_interval
+from agents.study.tables import TABLES
 from uvs_gym.metrics import TRACKING_SUCCESS_PX
 
 Row = dict[str, Any]
@@ -466,41 +467,20 @@ def _learned(label: str, sb3: Row, best: Row) -> Claim:
     return Claim((final.p, success), words, final.n)
 
 
-SECTIONS: tuple[tuple[str, str, Callable[[list[Row]], str]], ...] = (
-    ("shape-align", "Shape alignment (thesis 5.1.1)", shape_align_table),
-    ("pa10-trajectory", "PA10 trajectory following (thesis Table 5.1)", pa10_trajectory_table),
-    (
-        "micro-position",
-        "Micropositioning, 50 px steps (thesis Tables 5.3 and 5.4)",
-        micro_position_table,
-    ),
-    (
-        "micro-trajectory",
-        "Micro trajectory following (thesis Tables 5.5 and 5.6)",
-        micro_trajectory_table,
-    ),
-    ("zoom-change", "Zoom change 1X -> 4X mid-episode (beyond the thesis)", zoom_change_table),
-    (
-        "camera-bump",
-        "PA10 camera bumped 10 deg, 2 cm mid-alignment, calibration not updated (beyond the "
-        "thesis)",
-        camera_bump_table,
-    ),
-    (
-        "shape-align-6d",
-        "Shape alignment in six degrees of freedom, tilted up to 25 deg and turned up to 90 deg "
-        "(beyond the thesis)",
-        shape_align_6d_table,
-    ),
-    (
-        "recognition",
-        "Shape alignment among look-alike plates, recognised by their canonical curves (beyond "
-        "the thesis)",
-        recognition_table,
-    ),
-    ("robustness", "Robustness (beyond the thesis)", robustness_table),
-    ("speed", "PA10 circle: accuracy against target speed v_mid = n_p x 30 Hz", speed_table),
-)
+MAKERS: dict[str, Callable[[list[Row]], str]] = {
+    "shape-align": shape_align_table,
+    "pa10-trajectory": pa10_trajectory_table,
+    "micro-position": micro_position_table,
+    "micro-trajectory": micro_trajectory_table,
+    "zoom-change": zoom_change_table,
+    "camera-bump": camera_bump_table,
+    "shape-align-6d": shape_align_6d_table,
+    "recognition": recognition_table,
+    "robustness": robustness_table,
+    "speed": speed_table,
+}
+# (task, title, table maker) of the study's own tables (agents.study.tables), in report order
+SECTIONS = tuple((task, table.title, MAKERS[task]) for task, table in TABLES.items())
 
 
 def _setting(row: Row, varying: list[str]) -> str:

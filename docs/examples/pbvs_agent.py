@@ -53,10 +53,10 @@ class PBVSAgent(Agent):
         in_camera = rays * c.depths(q, uv)[:, None]
         return (in_camera - c.t) @ c.R  # p = R^T (p_cam - t), row by row
 
-    def _new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
+    def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         return {"goal": None}  # the goal's last 3-D points, for the feed-forward
 
-    def _act(
+    def compute_action(
         self, state: Any, obs: dict[str, FloatArray], info: Mapping[str, Any] | None
     ) -> FloatArray:
         q = obs["observation"]

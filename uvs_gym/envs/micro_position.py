@@ -41,46 +41,49 @@ class MicroPositionTask(MicroTask):
         self._goal = np.zeros(3)
         self._target: tuple[tuple[float, float], FloatArray] | None = None  # (optics, s*)
 
-    def start_region(self) -> tuple[FloatArray, FloatArray]:
-        """Pixels where the tip may start: it and the goal stay 50 px inside the image, also
-        after the schedule's largest zoom-in (which scales offsets from the centre)."""
+    def start_region(self, step_px: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """Pixels where the tip may start for a step of ``step_px`` (default: the env's): it
+        and the goal stay 50 px inside the image, also after the schedule's largest zoom-in
+        (which scales offsets from the centre)."""
+        step = self.step_px if step_px is None else step_px
         centre = self.camera.principal
         ratio = max([1.0] + [z / self.zoom0 for _, z in self.zooms])
         reach = (centre - START_MARGIN_PX) / ratio  # |offset from the centre| allowed
-        low = centre - reach + np.maximum(-self.step_px, 0.0)
-        high = centre + reach - np.maximum(self.step_px, 0.0)
+        low = centre - reach + np.maximum(-step, 0.0)
+        high = centre + reach - np.maximum(step, 0.0)
         if np.any(high < low):
             raise ValueError(
-                f"step_px={self.step_px.tolist()} does not fit the view (at most "
+                f"step_px={step.tolist()} does not fit the view (at most "
                 f"{(2 * reach).round(1).tolist()} px with this zoom schedule)"
             )
         return low, high
 
-    reset_options = ("start_px", "goal_px")
+    reset_options = ("start_px", "goal_px", "step_px")
 
     def reset(self, ctx: TaskContext, options: dict[str, Any]) -> None:
         self.start(ctx, options)
-        if options:
-            start, goal = self._start_and_goal(options)
+        step = self.step_px if "step_px" not in options else _check_step(options["step_px"])
+        if "start_px" in options or "goal_px" in options:
+            start, goal = self._start_and_goal(options, step)
         else:
-            start = ctx.rng.uniform(*self.start_region())
-            goal = start + self.step_px
+            start = ctx.rng.uniform(*self.start_region(step))
+            goal = start + step
         self.place_tip(ctx, start)
         self._goal = self.pixel_to_plane(goal)
         self._target = None
 
-    def _start_and_goal(self, options: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
-        """The ``start_px`` and ``goal_px`` options, the missing one ``step_px`` from the
-        other; the start in view at the initial zoom, the goal at every zoom of the episode."""
+    def _start_and_goal(
+        self, options: dict[str, Any], step: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The ``start_px`` and ``goal_px`` options, the missing one ``step`` from the other;
+        the start in view at the initial zoom, the goal at every zoom of the episode."""
         start, goal = options.get("start_px"), options.get("goal_px")
         if goal is None:
             start = self.pixel_option("start_px", start)
-            return start, self.pixel_option(
-                "goal_px (start_px + step_px)", start + self.step_px, True
-            )
+            return start, self.pixel_option("goal_px (start_px + step_px)", start + step, True)
         goal = self.pixel_option("goal_px", goal, every_zoom=True)
         if start is None:
-            return self.pixel_option("start_px (goal_px - step_px)", goal - self.step_px), goal
+            return self.pixel_option("start_px (goal_px - step_px)", goal - step), goal
         return self.pixel_option("start_px", start), goal
 
     def desired(self, time_s: float) -> tuple[FloatArray, FloatArray]:
@@ -178,14 +181,15 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     ## Reset Options
     ``env.reset(options={...})`` takes:
 
-    | Option     | Type   | Default | Description                                        |
-    |------------|--------|---------|----------------------------------------------------|
-    | `start_px` | (x, y) | random  | start the tip at rest at this pixel                |
-    | `goal_px`  | (x, y) | random  | put the goal at this pixel (at the initial zoom)   |
+    | Option     | Type        | Default   | Description                                      |
+    |------------|-------------|-----------|--------------------------------------------------|
+    | `start_px` | (x, y)      | random    | start the tip at rest at this pixel              |
+    | `goal_px`  | (x, y)      | random    | put the goal at this pixel (at the initial zoom) |
+    | `step_px`  | float, pair | the env's | this episode's step, px (as the argument)        |
 
-    Given one, the other is ``step_px`` away. The start must be 25 px inside the image at the
-    initial zoom and the goal at every zoom of the schedule; otherwise, or for an unknown
-    option, ValueError.
+    Given one of the pixels, the other is the step away. The start must be 25 px inside the
+    image at the initial zoom and the goal at every zoom of the schedule, and the step must
+    fit the view; otherwise, or for an unknown option, ValueError.
 
     ## Episode End
     ### Termination
@@ -296,6 +300,8 @@ class MicroPositionEnv(ServoEnv, EzPickle):
         )
         task = MicroPositionTask(zoom, zoom_schedule, _check_step(step_px), image_size)
         task.start_region()  # the step must fit the view (ValueError otherwise)
+        self.zoom, self.zoom_schedule = task.zoom0, tuple(task.zooms)  # read-only, as given
+        self.step_px = task.step_px.copy()
         model = task.scene.model
         super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)
 

@@ -281,5 +281,6 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
         schedule = trajectory_schedule(trajectory, n_p, reference_size, *size, MICRO_CAMERA_FPS)
         task = MicroTrajectoryTask(zoom, zoom_schedule, schedule, size)
         self.trajectory, self.n_p = trajectory, float(n_p)
+        self.zoom, self.zoom_schedule = task.zoom0, tuple(task.zooms)  # read-only, as given
         model = task.scene.model
         super().__init__(model, task.stage, task, task.camera, task.scene.camera_fps, **kwargs)
