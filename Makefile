@@ -8,7 +8,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP_VERSION := 26.3.1
 PIP_TOOLS_VERSION := 7.7.0
-EXTRAS := rl study distributed zoo dev
+EXTRAS := rl study distributed zoo video dev
 export MUJOCO_GL ?= egl
 
 .PHONY: compare demo test lint lock mutation clean

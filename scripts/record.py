@@ -1,8 +1,9 @@
 """Record one episode of an agent: the sensor view (s, s* and bitangents drawn) and the scene
 view side by side, over a strip plotting the true error against time.
 
-Writes an MP4 (OpenCV's writer) or, for a ``.gif`` name, a GIF (Pillow, in the ``video`` and
-``study`` extras); ``--stride`` keeps every n-th frame (small GIFs).
+Writes an H.264 MP4 that browsers play (yuv420p, through the ffmpeg bundled with imageio-ffmpeg)
+or, for a ``.gif`` name, a GIF (Pillow); both are in the ``video`` extra. ``--stride`` keeps
+every n-th frame (small GIFs).
 
     python scripts/record.py --env uvs_gym/PA10ShapeAlign-v0 --agent rls-gauss-newton \\
         --out results/shape.mp4 [--seed 0] [--max-steps N] [--stride 1] [--height 360]
@@ -116,8 +117,46 @@ class FrameRecorder(gym.Wrapper):  # type: ignore[type-arg]
         return obs, float(reward), terminated, truncated, info
 
 
+def even(frame: Frame) -> Frame:
+    """``frame`` with its last row and column repeated where its height or width is odd
+    (H.264 in 4:2:0 colour needs an even size)."""
+    rows, cols = frame.shape[0] % 2, frame.shape[1] % 2
+    if not (rows or cols):
+        return frame
+    return np.pad(frame, ((0, rows), (0, cols), (0, 0)), mode="edge")
+
+
+def write_mp4(frames: list[Frame], path: Path, fps: float) -> None:
+    """RGB frames to an H.264 MP4 (yuv420p, even size, index at the front) that browsers
+    play, through the ffmpeg that imageio-ffmpeg bundles (the ``video`` extra)."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise RuntimeError(
+            f"writing {path} needs imageio-ffmpeg: pip install -e '.[video]' (or a .gif name)"
+        ) from None
+    first = even(frames[0])
+    height, width = first.shape[:2]
+    writer = imageio_ffmpeg.write_frames(
+        str(path),
+        (width, height),
+        fps=fps,
+        codec="libx264",
+        pix_fmt_out="yuv420p",
+        quality=None,  # the -crf below instead
+        macro_block_size=1,  # the size is made even here: no rescaling
+        output_params=["-crf", "18", "-movflags", "+faststart"],
+    )
+    writer.send(None)  # start ffmpeg
+    try:
+        for frame in frames:
+            writer.send(np.ascontiguousarray(even(frame)))
+    finally:
+        writer.close()
+
+
 def write_video(frames: list[Frame], path: Path, fps: float) -> None:
-    """RGB frames to ``path``: a GIF for a ``.gif`` name (Pillow), an MP4 otherwise (OpenCV)."""
+    """RGB frames to ``path``: a GIF for a ``.gif`` name (Pillow), an H.264 MP4 otherwise."""
     if not frames:
         raise ValueError("no frames to write")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -136,15 +175,7 @@ def write_video(frames: list[Frame], path: Path, fps: float) -> None:
             optimize=True,
         )
         return
-    height, width = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-    if not writer.isOpened():
-        raise RuntimeError(f"OpenCV cannot write {path} (an .mp4 or .gif name is expected)")
-    try:
-        for frame in frames:
-            writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
-    finally:
-        writer.release()
+    write_mp4(frames, path, fps)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import uvs_gym
+from tests.conftest import load_script
 from uvs_gym.envs.view import SCENE_VIEW_SIZE
 from uvs_gym.sim.camera import MARKER_RGBA
 from uvs_gym.sim.scene import HIDDEN_GROUP, SCENE_CAMERA, VIEW_GROUP
@@ -205,23 +206,36 @@ def _record(tmp_path: Path, out: str, *extra: str) -> subprocess.CompletedProces
     )
 
 
-def test_record_writes_a_playable_video(tmp_path: Path) -> None:
+def test_record_writes_an_h264_mp4_a_browser_plays(tmp_path: Path) -> None:
     """30 steps of an agent: 31 frames (the reset's and one per step), the views side by side
-    over the error strip, read back with the same library."""
+    over the error strip, in H.264 with 4:2:0 colour at an even size (an odd height, 119 + 90
+    px, is padded by a row), read back through ffmpeg."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     args = ["--env", "uvs_gym/PA10Trajectory-v0", "--agent", "rls-gauss-newton"]
-    done = _record(tmp_path, "run.mp4", *args, "--max-steps", "30", "--height", "120")
+    done = _record(tmp_path, "run.mp4", *args, "--max-steps", "30", "--height", "119")
     assert done.returncode == 0, done.stderr
-    video = cv2.VideoCapture(str(tmp_path / "run.mp4"))
-    frames = []
-    while True:
-        ok, frame = video.read()
-        if not ok:
-            break
-        frames.append(frame)
-    video.release()
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "run.mp4"))
+    meta = next(reader)
+    assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p"), meta
+    assert meta["size"] == (159 + 159, 119 + 90 + 1)  # 4:3 sensor and scene views + strip
+    frames = [np.frombuffer(f, np.uint8).reshape(210, 318, 3) for f in reader]
     assert len(frames) == 31
-    assert frames[0].shape == (120 + 90, 160 + 160, 3)  # 4:3 sensor and scene views + strip
     assert np.abs(frames[-1].astype(int) - frames[0]).max() > 50  # the views move
+    head = (tmp_path / "run.mp4").read_bytes()[:4096]
+    moov, mdat = head.find(b"moov"), head.find(b"mdat")
+    assert moov >= 0 and (mdat < 0 or moov < mdat)  # the index first: plays while loading
+
+
+def test_even_pads_odd_frames_by_their_last_row_and_column() -> None:
+    even = load_script("record").even
+    frame = np.arange(3 * 5 * 3, dtype=np.uint8).reshape(3, 5, 3)
+    padded = even(frame)
+    assert padded.shape == (4, 6, 3)
+    np.testing.assert_array_equal(padded[:3, :5], frame)
+    np.testing.assert_array_equal(padded[3, :5], frame[2])
+    np.testing.assert_array_equal(padded[:3, 5], frame[:, 4])
+    square = np.zeros((4, 6, 3), np.uint8)
+    assert even(square) is square
 
 
 def test_record_writes_gifs_and_refuses_bad_arguments(tmp_path: Path) -> None:
