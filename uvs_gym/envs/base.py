@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.checks import check_choice, check_number
+from uvs_gym.envs.docs import documented
 from uvs_gym.envs.task import Reading, Task, TaskContext
 from uvs_gym.envs.view import RENDER_CAMERAS, SCENE_VIEW_SIZE, Window, check_render_size
 from uvs_gym.profile import ServoingProfile
@@ -120,34 +121,25 @@ def _distance(a: FloatArray, b: FloatArray) -> float:
     return math.sqrt(total)
 
 
+@documented()
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
 
-    Common keyword arguments (every ID takes them): ``features`` ("model" | "pixels"), ``noise_px``,
-    ``latency_frames``, ``reward_type`` ("dense" | "sparse"), ``success_px``,
-    ``terminate_on_success``, ``render_mode`` (None | "human" | "rgb_array" | "depth_array"),
-    ``render_camera``, ``render_overlay``, ``render_size`` (the view, below),
-    ``calibration_error`` and ``dropout_prob`` (the chance that a frame's measurement is
-    dropped: ``info["features_valid"]`` False, the last valid features held, not lost).
+    Every ID takes these keyword arguments (each ID's docstring adds its own, and says where
+    it sets another default):
 
-    Views (options of ``render`` only: the features never see them; in pixel mode they come
-    from the raw ``camera_image()``):
+    $arguments
 
-    - ``render_camera="sensor"`` (default): the camera the features come from, at its size;
-      with ``render_overlay`` (default True) the latest measured features s are drawn as green
-      dots, the goal s* as red crosses and a shape's bitangents as blue lines, on a copy.
-    - ``render_camera="scene"``: a third-person view of the robot, the camera or microscope,
-      the plate or gripper and, with ``render_overlay``, the goal as red spheres on the
-      features' plane; ``render_size=(W, H)`` sets its size (default 480x360).
-    - ``render_mode="human"`` shows the view in a window at every reset and step (a
-      RuntimeError at construction where no window can open); "depth_array" gives the chosen
-      camera's depth in metres (a depth map has no overlay).
+    - ``features="model"`` projects the task's feature points through the true camera and
+      adds Gaussian noise of std ``noise_px`` (any finite value >= 0), clipped to the sensor
+      (-0.5 to width - 0.5 px, likewise in y), as a camera reports only what falls on it, so
+      ``achieved_goal`` stays in ``observation_space`` under any noise; ``"pixels"`` renders
+      the sensor image and runs the task's vision on it.
+    $common_notes
 
-    ``noise_px`` is any finite std >= 0: the noisy model features are clipped to the sensor
-    (-0.5 to width - 0.5 px, likewise in y), as a camera reports only what falls on it, so
-    ``achieved_goal`` stays in ``observation_space`` under any noise. An argument of the wrong
-    type raises TypeError, one out of range ValueError, both naming it; numpy scalars count
-    as the Python numbers they hold.
+    $info_keys
+
+    Each ID adds its task's keys to these (``on_trajectory``, ``zoom``).
     """
 
     # render_fps is the camera rate, set per instance from the scene (``__init__``)

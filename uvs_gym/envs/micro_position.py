@@ -9,6 +9,7 @@ from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 from uvs_gym.envs.base import ServoEnv, check_kwargs
+from uvs_gym.envs.docs import documented
 from uvs_gym.envs.micro import MicroTask
 from uvs_gym.envs.point import WINDOW_PX
 from uvs_gym.envs.task import TaskContext
@@ -94,6 +95,10 @@ class MicroPositionTask(MicroTask):
         return target, target
 
 
+@documented(
+    error_m="x pixel size, m on the object plane",
+    info_keys=("zoom",),
+)
 class MicroPositionEnv(ServoEnv, EzPickle):
     """Micropositioning: step the microgripper 50 px in x and in y (70.7 px) in the image.
 
@@ -121,31 +126,16 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     ```
 
     ## Action Space
-    ``Box(-1.5e-3, 1.5e-3, (2,), float32)``: velocity commands of the x and y stages (z is
-    held). Each axis is a velocity servo (a lag, saturation at its speed and force limits). An
-    action out of bounds is clipped and flagged (``info["action_clipped"]``); a non-finite one,
-    or one of the wrong shape, raises ValueError.
-
-    | Num | Action                 | Min     | Max    | Axis | Unit |
-    |-----|------------------------|---------|--------|------|------|
-    | 0   | velocity of the x axis | -1.5e-3 | 1.5e-3 | X    | m/s  |
-    | 1   | velocity of the y axis | -1.5e-3 | 1.5e-3 | Y    | m/s  |
+    $stage_actions
 
     ## Observation Space
-    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
-    ``desired_goal`` (``compute_reward`` takes the last two).
+    $goal_layout
 
-    ``observation``: ``Box((2,), float64)``, the encoder readings in 50 nm steps, bounded by the
-    +-7.5 mm travel plus 5%.
-
-    | Num | Observation             | Min       | Max      | Axis | Unit |
-    |-----|-------------------------|-----------|----------|------|------|
-    | 0   | position of the x stage | -7.875e-3 | 7.875e-3 | X    | m    |
-    | 1   | position of the y stage | -7.875e-3 | 7.875e-3 | Y    | m    |
+    $stage_encoders
 
     ``achieved_goal``: ``Box((2,), float64)``, the measured tip (noisy in model mode,
-    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-320 to 960 in x and
-    -240 to 720 in y at 640x480). Pixels are OpenCV's: x right, y down, centres at integers.
+    ``latency_frames`` old).
+    $micro_pixels
 
     | Num | Observation       | Unit |
     |-----|-------------------|------|
@@ -161,14 +151,7 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     | 1   | y of the goal     | px   |
 
     ## Rewards
-    With e = norm(achieved_goal - desired_goal) in px, the observed error
-    (``info["error_px"]``):
-
-    - ``reward_type="dense"`` (default): -e;
-    - ``reward_type="sparse"``: -1 until e is below ``success_px``, 0 once it is.
-
-    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
-    batches (for hindsight relabelling).
+    $rewards
 
     ## Starting State
     Each reset draws the stage angle and sets the initial ``zoom``. The tip starts at rest at a
@@ -195,7 +178,7 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     ### Termination
     - The features are lost (``info["features_lost"]``): the tip comes within 25 px of the
       image border or, in pixel mode, the tracker loses it.
-    - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
+    $success_ends
 
     ### Truncation
     After 400 steps (about 12 s), by the registered time limit.
@@ -203,73 +186,19 @@ class MicroPositionEnv(ServoEnv, EzPickle):
     ## Arguments
     ``gym.make("uvs_gym/MicroPosition-v0", **kwargs)`` takes:
 
-    | Parameter              | Type         | Default        | Description                         |
-    |------------------------|--------------|----------------|-------------------------------------|
-    | `zoom`                 | float        | `1.0`          | initial zoom, 0.75-11.25X           |
-    | `step_px`              | float, pair  | `(50.0, 50.0)` | goal offset from the start, px      |
-    | `zoom_schedule`        | list or None | `None`         | zoom changes, [(time_s, zoom), ...] |
-    | `image_size`           | (int, int)   | `(640, 480)`   | sensor (W, H) in px, each 64-4096   |
-    | `features`             | str          | `"model"`      | "model" or "pixels" (notes)         |
-    | `noise_px`             | float        | `0.2`          | std of model features' noise, px    |
-    | `latency_frames`       | int          | `1`            | frames the features arrive late     |
-    | `reward_type`          | str          | `"dense"`      | "dense" or "sparse" (Rewards)       |
-    | `success_px`           | float        | `1.0`          | success bound on the true error, px |
-    | `terminate_on_success` | bool         | `True`         | end the episode on success          |
-    | `render_mode`          | str or None  | `None`         | "human", "rgb_array", "depth_array" |
-    | `render_camera`        | str          | `"sensor"`     | view: "sensor" or "scene" (notes)   |
-    | `render_overlay`       | bool         | `True`         | draw s, s* and the goal on the view |
-    | `render_size`          | (int, int)   | `(480, 360)`   | (W, H) of the scene view, px        |
-    | `calibration_error`    | float        | `0.0`          | relative error of `calibration`     |
-    | `dropout_prob`         | float        | `0.0`          | chance a frame's measurement drops  |
+    $arguments
 
     - ``zoom``: the thesis used 1 and 4.
     - ``step_px``: a number means the same step in x and y; the step must fit the view with the
       zoom schedule (ValueError otherwise).
-    - ``zoom_schedule``: ``[(time_s, zoom), ...]`` (or a (k, 2) array) with increasing times
-      > 0 s and zooms in range; each zoom holds from its time on.
-    - ``image_size``: the sensor's (W, H) in px over the same 4 mm wide field at 1X (a pixel is
-      6.18 um x 640 / W at 1X). Below 640 px wide at 1X the 50 px window sees little of the tip
-      and pixel-mode tracking is coarser: 0.46 px rms at 320x240 against 0.19 px at 640x480.
-    - ``features="model"`` projects the tip through the true camera and adds Gaussian noise of
-      std ``noise_px`` (any finite value >= 0), clipped to the sensor (-0.5 to W - 0.5 px,
-      likewise in y), so ``achieved_goal`` stays in the observation space. ``"pixels"`` tracks
-      the tip on the rendered image with a 50x50 window (searching +-30 px per frame) started on
-      it at reset; a zoom change rescales the tracker's template by the zoom ratio. ``noise_px``
-      has no effect there.
-    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
-      frames ago.
-    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
-      valid features are held and ``info["features_valid"]`` is False, but the features are not
-      lost and the episode goes on.
-    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
-      calibration handed to model-based agents) has fx, fy, the depth, |t|, the pixel size and
-      the robot Jacobian's translational rows scaled by 1 +/- the error (random signs).
-    - Views are options of ``render`` only (the features never see them).
-      ``render_camera="sensor"`` is the microscope image the features come from, at
-      ``image_size``; with ``render_overlay`` the measured tip is drawn as a green dot and the
-      goal as a red cross. ``"scene"`` is a third-person view of the stage, the microscope and
-      the gripper and, with ``render_overlay``, the goal as a red sphere on the tip's plane, at
-      ``render_size``. ``render_mode="human"`` shows the view in a window at every reset and
-      step (RuntimeError at construction where no window can open); ``"depth_array"`` gives the
-      chosen camera's depth in m (no overlay).
-    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
-      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
-      ValueError listing the valid ones.
+    $zoom_schedule_note
+    $micro_image_size_note
+    $micro_features_note
+    $micro_calibration_note
+    $common_notes
 
     ## Info Keys
-    ``reset`` and ``step`` return:
-
-    | Key              | Type  | Meaning                                                          |
-    |------------------|-------|------------------------------------------------------------------|
-    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
-    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
-    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
-    | `error_m`        | float | `true_error_px` x pixel size, m on the object plane              |
-    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
-    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
-    | `time_s`         | float | simulated time, s                                                |
-    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
-    | `zoom`           | float | the microscope's current zoom, X                                 |
+    $info_keys
 
     The thesis's tables report ``error_m`` in um.
 

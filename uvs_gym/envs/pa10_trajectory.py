@@ -13,9 +13,11 @@ from uvs_gym.calibration import Calibration
 from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.bump import BumpsCamera, CameraBump, check_camera_bump
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
+from uvs_gym.envs.docs import documented
 from uvs_gym.envs.point import WINDOW_PX, TrackedPoint
 from uvs_gym.envs.schedule import (
     START_OFFSET_PX,
+    TRAJECTORY_DEFAULTS,
     FollowsSchedule,
     Trajectory,
     TrajectorySchedule,
@@ -128,6 +130,11 @@ class PointTrajectoryTask(BumpsCamera, FollowsSchedule, Task):
         return self.point.on_plane(data, desired)
 
 
+@documented(
+    error_m="in m on the marker plane (about 1.9 mm per px)",
+    info_keys=("on_trajectory",),
+    defaults=TRAJECTORY_DEFAULTS,
+)
 class PA10TrajectoryEnv(ServoEnv, EzPickle):
     """The PA10's tool point follows a reference in the image (thesis 5.1.2, Table 5.1).
 
@@ -152,9 +159,7 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
       counter-clockwise as displayed;
     - ``"sine"``: one period 160 px long (0.5 W) with a 30 px amplitude (0.125 H), an open path
       from its left end, rising first;
-    - one's own: (N, 2) waypoints in px (finite, at least 2 points), a polyline closed when its
-      first and last points coincide (``uvs_gym.trajectories.polyline``), or a
-      ``uvs_gym.trajectories.ReferencePath``.
+    $own_reference
 
     Any reference must stay 25 px (half the tracking window) inside the image (ValueError
     otherwise).
@@ -169,34 +174,16 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ```
 
     ## Action Space
-    ``Box(-v_max, v_max, (3,), float32)``: velocity commands of the actuated joints, bounded by
-    the PA10-7C's speed limits. Each joint is a velocity servo (a first-order lag, saturation at
-    the joint's speed and torque limits). An action out of bounds is clipped and flagged
-    (``info["action_clipped"]``); a non-finite one, or one of the wrong shape, raises
-    ValueError.
-
-    | Num | Action                                  | Min   | Max  | Joint | Unit  |
-    |-----|-----------------------------------------|-------|------|-------|-------|
-    | 0   | angular velocity of joint 2 (shoulder)  | -1    | 1    | S2    | rad/s |
-    | 1   | angular velocity of joint 4 (elbow)     | -2    | 2    | E1    | rad/s |
-    | 2   | angular velocity of joint 6 (wrist)     | -2 pi | 2 pi | W1    | rad/s |
+    $pa10_xz_actions
 
     ## Observation Space
-    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
-    ``desired_goal`` (``compute_reward`` takes the last two).
+    $goal_layout
 
-    ``observation``: ``Box((3,), float64)``, the joint encoders, bounded by the joint limits
-    (+-94, +-137 and +-165 deg) plus 5%, as MuJoCo's joint limits are soft.
-
-    | Num | Observation      | Min   | Max  | Joint | Unit |
-    |-----|------------------|-------|------|-------|------|
-    | 0   | angle of joint 2 | -1.72 | 1.72 | S2    | rad  |
-    | 1   | angle of joint 4 | -2.51 | 2.51 | E1    | rad  |
-    | 2   | angle of joint 6 | -3.02 | 3.02 | W1    | rad  |
+    $pa10_xz_encoders
 
     ``achieved_goal``: ``Box((2,), float64)``, the measured marker (noisy in model mode,
-    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-160 to 480 in x and
-    -120 to 360 in y at 320x240). Pixels are OpenCV's: x right, y down, centres at integers.
+    ``latency_frames`` old).
+    $pa10_pixels
 
     | Num | Observation            | Unit |
     |-----|------------------------|------|
@@ -206,20 +193,10 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ``desired_goal``: ``Box((2,), float64)``, the current midway target, same bounds;
     consecutive ones give the target's motion (eq. 3.56).
 
-    | Num | Observation                    | Unit |
-    |-----|--------------------------------|------|
-    | 0   | x of the current midway target | px   |
-    | 1   | y of the current midway target | px   |
+    $midway_target_table
 
     ## Rewards
-    With e = norm(achieved_goal - desired_goal) in px, the observed tracking error
-    (``info["error_px"]``):
-
-    - ``reward_type="dense"`` (default): -e;
-    - ``reward_type="sparse"``: -1 until e is below ``success_px``, 0 once it is.
-
-    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
-    batches (for hindsight relabelling).
+    $rewards
 
     ## Starting State
     The arm starts at rest with the tool upright and the marker within 3 px per axis of the
@@ -240,88 +217,30 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ### Termination
     - The features are lost (``info["features_lost"]``): the marker comes within 25 px of the
       image border or, in pixel mode, the tracker loses it.
-    - Success, if ``terminate_on_success`` (default False here): ``info["is_success"]``.
+    $success_ends
 
     ### Truncation
-    After the 1 s lead-in and one lap of the reference, ceil(length / ``n_p``) frames (to its
-    end for an open one such as the sine); there is no registered step limit.
+    $lap_truncation
 
     ## Arguments
     ``gym.make("uvs_gym/PA10Trajectory-v0", **kwargs)`` takes:
 
-    | Parameter              | Type          | Default      | Description                          |
-    |------------------------|---------------|--------------|--------------------------------------|
-    | `trajectory`           | str or array  | `"circle"`   | name, (N, 2) px or ReferencePath     |
-    | `n_p`                  | float         | `1.0`        | target advance per frame, px (> 0)   |
-    | `reference_size`       | float or None | `None`       | size of a named reference, px        |
-    | `image_size`           | (int, int)    | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
-    | `K`                    | 3x3 or None   | `None`       | intrinsics; None: the thesis's K     |
-    | `camera_bump`          | 3 numbers     | `None`       | mid-episode camera move (notes)      |
-    | `features`             | str           | `"model"`    | "model" or "pixels" (notes)          |
-    | `noise_px`             | float         | `0.2`        | std of model features' noise, px     |
-    | `latency_frames`       | int           | `1`          | frames the features arrive late      |
-    | `reward_type`          | str           | `"dense"`    | "dense" or "sparse" (Rewards)        |
-    | `success_px`           | float         | `1.0`        | success bound on the true error, px  |
-    | `terminate_on_success` | bool          | `False`      | end the episode on success           |
-    | `render_mode`          | str or None   | `None`       | "human", "rgb_array", "depth_array"  |
-    | `render_camera`        | str           | `"sensor"`   | view: "sensor" or "scene" (notes)    |
-    | `render_overlay`       | bool          | `True`       | draw s, s* and the goal on the view  |
-    | `render_size`          | (int, int)    | `(480, 360)` | (W, H) of the scene view, px         |
-    | `calibration_error`    | float         | `0.0`        | relative error of `calibration`      |
-    | `dropout_prob`         | float         | `0.0`        | chance a frame's measurement drops   |
+    $arguments
 
     - ``trajectory``: the references above. ``n_p`` = 1.0 is 30 px/s.
-    - ``reference_size`` sizes the named references only (the square's side, the circle's
-      radius or the sine's amplitude; None: the defaults above); with waypoints it raises
-      ValueError (scale the waypoints instead).
-    - ``image_size`` and ``K`` set the sensor; the default K is the thesis's scaled to the size,
-      ``diag(W / 320, H / 240, 1) K``: the same field of view. K must have zero skew and its
-      principal point in the image. Features, spaces, calibration, the named references and
-      rendering all follow.
-    - ``camera_bump=(time_s, rotation_deg, translation_m)``: at ``time_s`` (> 0) the camera
-      turns about its optical axis by ``rotation_deg`` (within +-90, from its x axis towards its
-      y axis) and shifts along its x axis by ``translation_m`` (within +-0.2 m); model features
-      and rendering follow it, ``calibration`` keeps the old pose (nobody recalibrates). Each
-      reset puts the camera back.
+    $reference_size_note
+    $pa10_camera_note
+    $camera_bump_note
     - ``features="model"`` projects the marker's centre through the true camera and adds
       Gaussian noise of std ``noise_px`` (any finite value >= 0), clipped to the sensor (-0.5 to
       W - 0.5 px, likewise in y), so ``achieved_goal`` stays in the observation space.
       ``"pixels"`` tracks the marker on the rendered image with a 50x50 window tracker started
       on it at reset (thesis 5.1.2); ``noise_px`` has no effect there.
-    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
-      frames ago.
-    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
-      valid features are held and ``info["features_valid"]`` is False, but the features are not
-      lost and the episode goes on.
-    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
-      calibration handed to model-based agents) has fx, fy, the depth, |t| and the robot
-      Jacobian's translational rows each scaled by 1 +/- the error (random signs).
-    - Views are options of ``render`` only (the features never see them).
-      ``render_camera="sensor"`` is the camera the features come from, at ``image_size``; with
-      ``render_overlay`` the measured marker is drawn as a green dot and the target as a red
-      cross. ``"scene"`` is a third-person view of the arm, the camera and the plate and, with
-      ``render_overlay``, the target as a red sphere on the marker's plane, at ``render_size``.
-      ``render_mode="human"`` shows the view in a window at every reset and step (RuntimeError
-      at construction where no window can open); ``"depth_array"`` gives the chosen camera's
-      depth in m (no overlay).
-    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
-      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
-      ValueError listing the valid ones.
+    $pa10_calibration_note
+    $common_notes
 
     ## Info Keys
-    ``reset`` and ``step`` return:
-
-    | Key              | Type  | Meaning                                                          |
-    |------------------|-------|------------------------------------------------------------------|
-    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
-    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
-    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
-    | `error_m`        | float | `true_error_px` in m on the marker plane (about 1.9 mm per px)   |
-    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
-    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
-    | `time_s`         | float | simulated time, s                                                |
-    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
-    | `on_trajectory`  | bool  | the target moves along the reference: a frame of the lap         |
+    $info_keys
 
     ## Version History
     * v0: initial release: model and pixel features, noise, latency, dropouts, calibration
@@ -342,7 +261,7 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ) -> None:
         extra = ("trajectory", "n_p", "reference_size", "image_size", "K", "camera_bump")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
-        kwargs.setdefault("terminate_on_success", False)
+        kwargs = {**TRAJECTORY_DEFAULTS, **kwargs}
         EzPickle.__init__(
             self,
             trajectory=trajectory,

@@ -21,6 +21,9 @@ from uvs_gym.trajectories import (
 FloatArray = NDArray[np.float64]
 # a trajectory env's ``trajectory``: a reference's name, (N, 2) waypoints in px, or a path
 Trajectory = str | ArrayLike | ReferencePath
+# the common arguments whose default differs on a trajectory ID: the lap is the episode, so a
+# success (being on the target) does not end it
+TRAJECTORY_DEFAULTS: dict[str, Any] = {"terminate_on_success": False}
 
 
 class TrajectorySchedule:

@@ -15,6 +15,7 @@ from uvs_gym.envs.base import ServoEnv, check_kwargs
 from uvs_gym.envs.bump import BumpsCamera, CameraBump, check_camera_bump
 from uvs_gym.envs.checks import check_joints, check_options, check_pinhole_camera
 from uvs_gym.envs.distractors import CLEARANCE_PX, Distractors, check_distractors, place
+from uvs_gym.envs.docs import documented
 from uvs_gym.envs.task import Task, TaskContext
 from uvs_gym.sim.pa10 import PA10, XZ_JOINTS, XZ_START_Q
 from uvs_gym.sim.scene import DARK, PA10_IMAGE_SIZE, PA10Scene, Plate, build_pa10_scene
@@ -333,6 +334,7 @@ class ShapeEnv(ServoEnv, EzPickle):
         super().__init__(scene.model, robot, task, scene.camera, scene.camera_fps, **kwargs)
 
 
+@documented(error_m="in m on the plate (about 1.9 mm per px)")
 class PA10ShapeAlignEnv(ShapeEnv):
     """Align a planar free-form shape on a PA10's tool to a taught pose (thesis 4.4, 5.1.1).
 
@@ -344,10 +346,7 @@ class PA10ShapeAlignEnv(ShapeEnv):
     (thesis 4.4), ordered from the deepest concavity counter-clockwise; the goal s* is taught by
     showing (Starting State).
 
-    The camera is 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120), with
-    ``p_cam = R p_robot + t`` for the thesis's R and t = (0, 1, 2) m; the plate is about 1.88 m
-    away, so 1 px is about 1.9 mm on it. ``image_size`` and ``K`` change the sensor
-    (Arguments). One step is one camera frame (``dt`` = 1/30 s).
+    $pa10_camera
 
     ```python
     import gymnasium as gym
@@ -358,34 +357,16 @@ class PA10ShapeAlignEnv(ShapeEnv):
     ```
 
     ## Action Space
-    ``Box(-v_max, v_max, (3,), float32)``: velocity commands of the actuated joints, bounded by
-    the PA10-7C's speed limits. Each joint is a velocity servo (a first-order lag, saturation at
-    the joint's speed and torque limits). An action out of bounds is clipped and flagged
-    (``info["action_clipped"]``); a non-finite one, or one of the wrong shape, raises
-    ValueError.
-
-    | Num | Action                                  | Min   | Max  | Joint | Unit  |
-    |-----|-----------------------------------------|-------|------|-------|-------|
-    | 0   | angular velocity of joint 2 (shoulder)  | -1    | 1    | S2    | rad/s |
-    | 1   | angular velocity of joint 4 (elbow)     | -2    | 2    | E1    | rad/s |
-    | 2   | angular velocity of joint 6 (wrist)     | -2 pi | 2 pi | W1    | rad/s |
+    $pa10_xz_actions
 
     ## Observation Space
-    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
-    ``desired_goal`` (``compute_reward`` takes the last two).
+    $goal_layout
 
-    ``observation``: ``Box((3,), float64)``, the joint encoders, bounded by the joint limits
-    (+-94, +-137 and +-165 deg) plus 5%, as MuJoCo's joint limits are soft.
-
-    | Num | Observation      | Min   | Max  | Joint | Unit |
-    |-----|------------------|-------|------|-------|------|
-    | 0   | angle of joint 2 | -1.72 | 1.72 | S2    | rad  |
-    | 1   | angle of joint 4 | -2.51 | 2.51 | E1    | rad  |
-    | 2   | angle of joint 6 | -3.02 | 3.02 | W1    | rad  |
+    $pa10_xz_encoders
 
     ``achieved_goal``: ``Box((6,), float64)``, the measured midpoints s (noisy in model mode,
-    ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-160 to 480 in x and
-    -120 to 360 in y at 320x240). Pixels are OpenCV's: x right, y down, centres at integers.
+    ``latency_frames`` old).
+    $pa10_pixels
 
     | Num | Observation                                      | Unit |
     |-----|--------------------------------------------------|------|
@@ -400,14 +381,7 @@ class PA10ShapeAlignEnv(ShapeEnv):
     with the same bounds; constant over the episode.
 
     ## Rewards
-    With e = norm(achieved_goal - desired_goal) in px, the observed error
-    (``info["error_px"]``):
-
-    - ``reward_type="dense"`` (default): -e;
-    - ``reward_type="sparse"``: -1 until e is below ``success_px``, 0 once it is.
-
-    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
-    batches (for hindsight relabelling).
+    $rewards
 
     ## Starting State
     The arm starts at rest at joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg, the plate centred in
@@ -437,7 +411,7 @@ class PA10ShapeAlignEnv(ShapeEnv):
     ### Termination
     - The features are lost (``info["features_lost"]``): the shape's outline comes within 1 px
       of the image border or, in pixel mode, the pipeline does not find three bitangents.
-    - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
+    $success_ends
 
     ### Truncation
     After 600 steps (20 s), by the registered time limit.
@@ -445,74 +419,21 @@ class PA10ShapeAlignEnv(ShapeEnv):
     ## Arguments
     ``gym.make("uvs_gym/PA10ShapeAlign-v0", **kwargs)`` takes:
 
-    | Parameter              | Type        | Default      | Description                          |
-    |------------------------|-------------|--------------|--------------------------------------|
-    | `image_size`           | (int, int)  | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
-    | `K`                    | 3x3 or None | `None`       | intrinsics; None: the thesis's K     |
-    | `camera_bump`          | 3 numbers   | `None`       | mid-episode camera move (notes)      |
-    | `distractors`          | int         | `0`          | look-alike plates in view, 0-4       |
-    | `features`             | str         | `"model"`    | "model" or "pixels" (notes)          |
-    | `noise_px`             | float       | `0.2`        | std of model features' noise, px     |
-    | `latency_frames`       | int         | `1`          | frames the features arrive late      |
-    | `reward_type`          | str         | `"dense"`    | "dense" or "sparse" (Rewards)        |
-    | `success_px`           | float       | `1.0`        | success bound on the true error, px  |
-    | `terminate_on_success` | bool        | `True`       | end the episode on success           |
-    | `render_mode`          | str or None | `None`       | "human", "rgb_array", "depth_array"  |
-    | `render_camera`        | str         | `"sensor"`   | view: "sensor" or "scene" (notes)    |
-    | `render_overlay`       | bool        | `True`       | draw s, s* and the goal on the view  |
-    | `render_size`          | (int, int)  | `(480, 360)` | (W, H) of the scene view, px         |
-    | `calibration_error`    | float       | `0.0`        | relative error of `calibration`      |
-    | `dropout_prob`         | float       | `0.0`        | chance a frame's measurement drops   |
+    $arguments
 
-    - ``image_size`` and ``K`` set the sensor; the default K is the thesis's scaled to the size,
-      ``diag(W / 320, H / 240, 1) K``: the same field of view. K must have zero skew and its
-      principal point in the image. Features, spaces, calibration and rendering all follow.
-    - ``camera_bump=(time_s, rotation_deg, translation_m)``: at ``time_s`` (> 0) the camera
-      turns about its optical axis by ``rotation_deg`` (within +-90, from its x axis towards its
-      y axis) and shifts along its x axis by ``translation_m`` (within +-0.2 m); model features
-      and rendering follow it, ``calibration`` keeps the old pose (nobody recalibrates). Each
-      reset puts the camera back.
-    - ``distractors`` (0-4): look-alike plates (the same colour and size, other concavity
-      layouts) fixed in view, kept 6 px off the start and the goal; pixel mode picks the taught
-      plate among them by its canonical curve (thesis 4.3.2, ``uvs_gym.vision.match_shape``).
+    $pa10_camera_note
+    $camera_bump_note
+    $distractors_note
     - ``features="model"`` projects the plate's tangent points through the true camera, takes
       their midpoints and adds Gaussian noise of std ``noise_px`` (any finite value >= 0),
       clipped to the sensor (-0.5 to W - 0.5 px, likewise in y), so ``achieved_goal`` stays in
       the observation space. ``"pixels"`` extracts the outline from the rendered image and
       computes its bitangents; ``noise_px`` has no effect there.
-    - ``latency_frames`` (an integer >= 0): ``achieved_goal`` is the measurement of that many
-      frames ago.
-    - ``dropout_prob`` in [0, 1): the chance that a frame's measurement is dropped; the last
-      valid features are held and ``info["features_valid"]`` is False, but the features are not
-      lost and the episode goes on.
-    - ``calibration_error`` (>= 0): at each reset, ``env.unwrapped.calibration`` (the coarse
-      calibration handed to model-based agents) has fx, fy, the depth, |t| and the robot
-      Jacobian's translational rows each scaled by 1 +/- the error (random signs).
-    - Views are options of ``render`` only (the features never see them).
-      ``render_camera="sensor"`` is the camera the features come from, at ``image_size``; with
-      ``render_overlay`` the measured s are drawn as green dots, s* as red crosses and the
-      bitangents as blue lines. ``"scene"`` is a third-person view of the arm, the camera and
-      the plate and, with ``render_overlay``, the goal as red spheres on the plate's plane, at
-      ``render_size``. ``render_mode="human"`` shows the view in a window at every reset and
-      step (RuntimeError at construction where no window can open); ``"depth_array"`` gives the
-      chosen camera's depth in m (no overlay).
-    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
-      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
-      ValueError listing the valid ones.
+    $pa10_calibration_note
+    $common_notes
 
     ## Info Keys
-    ``reset`` and ``step`` return:
-
-    | Key              | Type  | Meaning                                                          |
-    |------------------|-------|------------------------------------------------------------------|
-    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
-    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
-    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
-    | `error_m`        | float | `true_error_px` in m on the plate (about 1.9 mm per px)          |
-    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
-    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
-    | `time_s`         | float | simulated time, s                                                |
-    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
+    $info_keys
 
     ## Version History
     * v0: initial release: model and pixel features, noise, latency, dropouts, calibration

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
+from uvs_gym.envs.docs import documented
 from uvs_gym.envs.shape_align import BitangentTask, ShapeEnv
 from uvs_gym.envs.task import TaskContext
 from uvs_gym.vision import order_by_canonical_frame
@@ -91,6 +92,7 @@ class ShapeAlign6DTask(BitangentTask):
         raise RuntimeError("no taught pose is reachable and keeps the shape in view")
 
 
+@documented(error_m="in m at the plate's depth (about 1.9 mm per px)")
 class PA10ShapeAlign6DEnv(ShapeEnv):
     """Align a planar free-form shape on a PA10's tool to a taught pose in six degrees of
     freedom, by its bitangent points (thesis 3.1 eq. 3.24, 4.2.1, 4.3.2, 4.4).
@@ -106,10 +108,7 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     The goal s* is taught by showing, at a pose tilted out of the image plane and turned in it
     (Starting State).
 
-    The camera is 320x240 at 30 Hz, fx = fy = 1000 px, principal point (160, 120), with
-    ``p_cam = R p_robot + t`` for the thesis's R and t = (0, 1, 2) m; the plate is about 1.88 m
-    away, so 1 px is about 1.9 mm on it. ``image_size`` and ``K`` change the sensor
-    (Arguments). One step is one camera frame (``dt`` = 1/30 s).
+    $pa10_camera
 
     ```python
     import gymnasium as gym
@@ -122,9 +121,8 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     ## Action Space
     ``Box(-v_max, v_max, (6,), float32)``: velocity commands of joints 1-6, bounded by the
     PA10-7C's speed limits. Each joint is a velocity servo (a first-order lag, saturation at the
-    joint's speed and torque limits). An action out of bounds is clipped and flagged
-    (``info["action_clipped"]``); a non-finite one, or one of the wrong shape, raises
-    ValueError.
+    joint's speed and torque limits).
+    $action_checks
 
     | Num | Action                                    | Min   | Max  | Joint | Unit  |
     |-----|-------------------------------------------|-------|------|-------|-------|
@@ -136,8 +134,7 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     | 5   | angular velocity of joint 6 (wrist)       | -2 pi | 2 pi | W1    | rad/s |
 
     ## Observation Space
-    A ``Dict`` in the goal-conditioned layout: ``observation``, ``achieved_goal`` and
-    ``desired_goal`` (``compute_reward`` takes the last two).
+    $goal_layout
 
     ``observation``: ``Box((6,), float64)``, the joint encoders, bounded by the joint limits
     (+-177, +-94, +-174, +-137, +-255 and +-165 deg) plus 5%, as MuJoCo's joint limits are soft.
@@ -152,9 +149,9 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     | 5   | angle of joint 6 | -3.02 | 3.02 | W1    | rad  |
 
     ``achieved_goal``: ``Box((12,), float64)``, the measured tangent points s (noisy in model
-    mode, ``latency_frames`` old), bounded by -0.5 to 1.5 times the image size (-160 to 480 in
-    x and -120 to 360 in y at 320x240). Pixels are OpenCV's: x right, y down, centres at
-    integers. Bitangent 1 bridges the deepest concavity, 2 and 3 follow counter-clockwise as
+    mode, ``latency_frames`` old).
+    $pa10_pixels
+    Bitangent 1 bridges the deepest concavity, 2 and 3 follow counter-clockwise as
     displayed at the start pose; within a bitangent, point a is where a counter-clockwise walk
     round the outline enters the concavity, b where it leaves it. These are the plate's own
     points: the order stays theirs however the plate turns.
@@ -178,14 +175,7 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     with the same bounds; constant over the episode.
 
     ## Rewards
-    With e = norm(achieved_goal - desired_goal) in px, the observed error
-    (``info["error_px"]``):
-
-    - ``reward_type="dense"`` (default): -e;
-    - ``reward_type="sparse"``: -1 until e is below ``success_px``, 0 once it is.
-
-    ``env.unwrapped.compute_reward(achieved_goal, desired_goal, info)`` gives the same, also on
-    batches (for hindsight relabelling).
+    $rewards
 
     ## Starting State
     The arm starts at rest at joints (0, -50.9, 0, 97.6, 0, -46.7, 0) deg, the plate centred in
@@ -215,7 +205,7 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     - The features are lost (``info["features_lost"]``): the shape's outline comes within 1 px
       of the image border or, in pixel mode, the pipeline does not find three bitangents that
       match the plate's in some cyclic order (canonical-frame mismatch above 0.02).
-    - Success, if ``terminate_on_success`` (default True here): ``info["is_success"]``.
+    $success_ends
 
     ### Truncation
     After 1800 steps (60 s), by the registered time limit.
@@ -223,28 +213,11 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
     ## Arguments
     ``gym.make("uvs_gym/PA10ShapeAlign6D-v0", **kwargs)`` takes:
 
-    | Parameter              | Type        | Default      | Description                          |
-    |------------------------|-------------|--------------|--------------------------------------|
-    | `image_size`           | (int, int)  | `(320, 240)` | sensor (W, H) in px, each 64-4096    |
-    | `K`                    | 3x3 or None | `None`       | intrinsics; None: the thesis's K     |
-    | `camera_bump`          | 3 numbers   | `None`       | mid-episode camera move (notes)      |
-    | `distractors`          | int         | `0`          | look-alike plates in view, 0-4       |
-    | `features`             | str         | `"model"`    | "model" or "pixels" (notes)          |
-    | `noise_px`             | float       | `0.2`        | std of model features' noise, px     |
-    | `latency_frames`       | int         | `1`          | frames the features arrive late      |
-    | `reward_type`          | str         | `"dense"`    | "dense" or "sparse" (Rewards)        |
-    | `success_px`           | float       | `1.0`        | success bound on the true error, px  |
-    | `terminate_on_success` | bool        | `True`       | end the episode on success           |
-    | `render_mode`          | str or None | `None`       | "human", "rgb_array", "depth_array"  |
-    | `render_camera`        | str         | `"sensor"`   | view: "sensor" or "scene" (notes)    |
-    | `render_overlay`       | bool        | `True`       | draw s, s* and the goal on the view  |
-    | `render_size`          | (int, int)  | `(480, 360)` | (W, H) of the scene view, px         |
-    | `calibration_error`    | float       | `0.0`        | relative error of `calibration`      |
-    | `dropout_prob`         | float       | `0.0`        | chance a frame's measurement drops   |
+    $arguments
 
-    - ``image_size``, ``K``, ``camera_bump``, ``distractors``, ``latency_frames``,
-      ``dropout_prob`` and the views (``render_*``) are those of ``PA10ShapeAlign-v0``: see its
-      docstring.
+    $pa10_camera_note
+    $camera_bump_note
+    $distractors_note
     - ``features="model"`` projects the plate's tangent points through the true camera and adds
       Gaussian noise of std ``noise_px`` (any finite value >= 0), clipped to the sensor (-0.5 to
       W - 0.5 px, likewise in y), so ``achieved_goal`` stays in the observation space.
@@ -257,28 +230,15 @@ class PA10ShapeAlign6DEnv(ShapeEnv):
       ``calibration.depths(q, pixels)`` gives each image point's depth: its ray from the
       nominal camera meets the plate's plane where the nominal kinematics put it at the
       encoders ``q`` (IBVS builds the 12 x 6 interaction matrix of eq. 3.24 with them).
-    - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
-      it; numpy scalars count as the Python numbers they hold. An unknown argument raises
-      ValueError listing the valid ones.
+    $common_notes
 
     ## Info Keys
-    ``reset`` and ``step`` return:
-
-    | Key              | Type  | Meaning                                                          |
-    |------------------|-------|------------------------------------------------------------------|
-    | `is_success`     | bool  | the true error `true_error_px` is below `success_px`             |
-    | `error_px`       | float | the observed error, norm(achieved_goal - desired_goal), px       |
-    | `true_error_px`  | float | the noise-free error of the current state, px (inf once lost)    |
-    | `error_m`        | float | `true_error_px` in m at the plate's depth (about 1.9 mm per px)  |
-    | `features_valid` | bool  | the observed frame was measured: neither dropped nor lost         |
-    | `features_lost`  | bool  | the features left the view or could not be measured (terminates) |
-    | `time_s`         | float | simulated time, s                                                |
-    | `action_clipped` | bool  | the action was outside the action space and was clipped          |
+    $info_keys
 
     ## Version History
     * v0: initial release: six joints, the six bitangent points as features, ordered through
       the canonical frame in pixel mode, a taught pose tilted and turned, per-point depths in
-      the calibration; the common arguments and views of ``PA10ShapeAlign-v0``.
+      the calibration; the arguments and views of ``PA10ShapeAlign-v0``.
     """
 
     actuated = ACTUATED
