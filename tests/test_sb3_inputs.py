@@ -545,3 +545,15 @@ def test_history_spec_sizes_its_metadata_and_refuses_a_bad_k() -> None:
             HistorySpec(bad)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="changes need k >= 1"):
         HistorySpec(0, changes=True)
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_env_defaults_are_the_values_a_built_env_has(env_id: str) -> None:
+    env = gym.make(env_id)
+    try:
+        unwrapped = env.unwrapped
+        defaults = uvs_gym.env_defaults(env_id)
+        for name in ("terminate_on_success", "latency_frames", "noise_px", "dropout_prob"):
+            assert getattr(unwrapped, name) == defaults[name], name
+    finally:
+        env.close()

@@ -59,7 +59,8 @@ def env_defaults(env_id: str) -> MappingProxyType[str, Any]:
         for name, p in inspect.signature(klass).parameters.items()
         if p.default is not inspect.Parameter.empty
     }
-    return MappingProxyType({**out, **gym.spec(env_id).kwargs})
+    own = getattr(cls, "common_defaults", {})  # a common argument the class sets otherwise
+    return MappingProxyType({**out, **own, **gym.spec(env_id).kwargs})
 
 
 __all__ = [

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium.utils import EzPickle
@@ -173,6 +173,9 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
       the reset option ``start_px``, and the sensor and scene views.
     """
 
+    # the common arguments whose default differs here (read by uvs_gym.env_defaults)
+    common_defaults: ClassVar[dict[str, Any]] = TRAJECTORY_DEFAULTS
+
     def __init__(
         self,
         zoom: float = 1.0,
@@ -185,7 +188,7 @@ class MicroTrajectoryEnv(ServoEnv, EzPickle):
     ) -> None:
         extra = ("zoom", "trajectory", "n_p", "reference_size", "zoom_schedule", "image_size")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
-        kwargs = {**TRAJECTORY_DEFAULTS, **kwargs}
+        kwargs = {**self.common_defaults, **kwargs}
         EzPickle.__init__(
             self,
             zoom=zoom,

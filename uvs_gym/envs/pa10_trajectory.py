@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -249,6 +249,9 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
       and the sensor and scene views.
     """
 
+    # the common arguments whose default differs here (read by uvs_gym.env_defaults)
+    common_defaults: ClassVar[dict[str, Any]] = TRAJECTORY_DEFAULTS
+
     def __init__(
         self,
         trajectory: Trajectory = "circle",
@@ -261,7 +264,7 @@ class PA10TrajectoryEnv(ServoEnv, EzPickle):
     ) -> None:
         extra = ("trajectory", "n_p", "reference_size", "image_size", "K", "camera_bump")
         check_kwargs(type(self).__name__, kwargs, extra=extra)
-        kwargs = {**TRAJECTORY_DEFAULTS, **kwargs}
+        kwargs = {**self.common_defaults, **kwargs}
         EzPickle.__init__(
             self,
             trajectory=trajectory,
