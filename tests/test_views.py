@@ -103,7 +103,11 @@ def test_the_scene_view_shows_the_robot_the_camera_and_the_target(
     assert image.shape == (240, 320, 3)
     red = np.all(np.abs(image.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
     plain = u.view("scene", overlay=False)
-    assert np.array_equal(plain, _scene_camera(u.model, u.data, segmentation=False))
+    raw = _scene_camera(u.model, u.data, segmentation=False)
+    if u.model.nlight == 0:  # the PA10 cells: the view is the scene camera's image
+        assert np.array_equal(plain, raw)
+    else:  # the workstation: the view's own lights, and the microscope's field drawn
+        assert np.abs(plain.astype(int) - raw).mean() > 5
     plain_red = np.all(np.abs(plain.astype(int) - MARKER_RGBA[:3] * 255) < 60, axis=2)
     assert red.sum() > plain_red.sum() + 10  # the goal's markers
     env.close()
@@ -385,4 +389,74 @@ def test_view_defaults_to_the_sensor_with_its_overlay_of_the_measured_goal() -> 
     for kwargs, name in (({"camera": "top"}, "camera"), ({"overlay": "yes"}, "overlay")):
         with pytest.raises((TypeError, ValueError), match=f"^{name}="):
             u.view(**kwargs)
+    env.close()
+
+
+def _in_scene_view(model: mujoco.MjModel, data: mujoco.MjData, points: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of world points in the 480 x 360 scene view (MuJoCo's pinhole: the
+    camera looks along its -z axis, y up)."""
+    cam = model.camera(SCENE_CAMERA)
+    axes = data.cam_xmat[cam.id].reshape(3, 3)
+    local = (points - data.cam_xpos[cam.id]) @ axes  # the camera frame
+    width, height = SCENE_VIEW_SIZE
+    f = 0.5 * height / np.tan(np.deg2rad(cam.fovy[0]) / 2.0)
+    return np.column_stack(
+        [width / 2 + f * local[:, 0] / -local[:, 2], height / 2 - f * local[:, 1] / -local[:, 2]]
+    )
+
+
+def _corners(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
+    """The world corners of the bounding boxes of ``geoms``."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+    out = []
+    for g in geoms:
+        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        local = centre + signs * half
+        out.append(data.geom_xpos[g] + local @ data.geom_xmat[g].reshape(3, 3).T)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("zoom", [0.75, 4.0])
+def test_the_micro_scene_view_frames_objective_field_gripper_and_stage(zoom: float) -> None:
+    """The scene view holds the whole set-up: every geom only it draws (the objective, the
+    stage and its arm), the gripper and the microscope's whole field at the widest zoom; the
+    field is drawn as a blue patch whose size follows the zoom."""
+    env = gym.make(MICRO, render_mode="rgb_array", render_camera="scene", zoom=zoom)
+    env.reset(seed=0)
+    u = env.unwrapped
+    view = env.render().astype(int)
+    model, data = u.model, u.data
+    seen = np.flatnonzero(model.geom_group == VIEW_GROUP)
+    gripper = np.flatnonzero(model.geom_bodyid == model.body("gripper").id)
+    assert len(seen) >= 6 and len(gripper) > 0
+    w, h = u.camera.width, u.camera.height
+    field = u.camera.backproject(
+        np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]]),
+        np.zeros(3),
+    )
+    points = np.concatenate([_corners(model, data, seen), _corners(model, data, gripper), field])
+    pixels = _in_scene_view(model, data, points)
+    width, height = SCENE_VIEW_SIZE
+    assert pixels.min() >= 0 and (pixels.max(axis=0) <= [width - 1, height - 1]).all(), pixels
+    blue = np.mean(view[:, :, 2] - view[:, :, 0] > 60)  # the field's tint: 11 % and 0.3 %
+    assert (0.06 < blue < 0.3) if zoom < 1 else (0.001 < blue < 0.01), blue
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", uvs_gym.ENV_IDS)
+def test_the_views_own_lights_leave_the_sensor_image_as_it_is(env_id: str) -> None:
+    """The scene view's lights are inactive in the model: the sensor's image is the same
+    with them as without, and would change if they were on."""
+    env = gym.make(env_id, features="pixels", render_mode="rgb_array", render_camera="scene")
+    env.reset(seed=0)
+    u = env.unwrapped
+    image = u.camera_image().copy()
+    env.render()  # the scene view lights its own scene, not the model's
+    u._update_kinematics()  # the image is rendered again
+    np.testing.assert_array_equal(u.camera_image(), image)
+    if u.model.nlight:
+        assert not u.model.light_active.any()
+        u.model.light_active[:] = 1
+        u._update_kinematics()
+        assert np.abs(u.camera_image().astype(int) - image).max() > 10
     env.close()

@@ -208,7 +208,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
         offscreen.offwidth = max(offscreen.offwidth, view_size[0])
         offscreen.offheight = max(offscreen.offheight, view_size[1])
         self._scene_renderer = CameraRenderer(
-            model, SCENE_CAMERA, *view_size, groups=(0, 1, 2, VIEW_GROUP)
+            model, SCENE_CAMERA, *view_size, groups=(0, 1, 2, VIEW_GROUP), view=True
         )
         self._window = Window(type(self).__name__) if render_mode == "human" else None
         self._frame: NDArray[np.uint8] | None = None  # the image of the current state, if any

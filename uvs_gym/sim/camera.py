@@ -10,6 +10,7 @@ to move it onto (cx, cy). A test checks that projection and rendering agree with
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import cv2
 import mujoco
@@ -250,6 +251,13 @@ MARKER_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
 MARKER_VIEW_FRACTION = 0.03  # a marker's radius over half the view's height at its depth
 
 
+FIELD_RGBA = np.array([0.25, 0.55, 1.0, 0.22], dtype=np.float32)  # a field's patch
+FIELD_EDGE_RGBA = np.array([0.1, 0.35, 0.95, 1.0], dtype=np.float32)  # and its outline
+FIELD_RAY_RGBA = np.array([0.1, 0.35, 0.95, 0.45], dtype=np.float32)  # up to the camera
+FIELD_LINE_PX = 2.5  # the outline's width in the view, px (the rays': half)
+_CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+
+
 class CameraRenderer:
     """Renders one named camera of a model (RGB or depth), created lazily and closable.
 
@@ -258,6 +266,12 @@ class CameraRenderer:
     with a Gaussian of that sigma (the camera optics' point-spread function). ``skybox=False``
     does not draw the sky (for a camera whose view a wall fills: the software rasteriser would
     still fill every pixel with it).
+
+    ``view=True`` makes it a third-person view of the set-up: the lights the model keeps
+    inactive (no other camera sees them) replace the headlight, where the model has any, and
+    the field of every other orthographic camera (the microscope's) is drawn where it meets
+    the world's z = 0 plane (the stage's focal plane), as a tinted patch with its outline.
+    Both are drawn, not simulated, and follow the cameras' current zoom and angle.
     """
 
     def __init__(
@@ -269,12 +283,20 @@ class CameraRenderer:
         groups: tuple[int, ...] | None = None,
         psf_px: float = 0.0,
         skybox: bool = True,
+        view: bool = False,
     ) -> None:
         self._model = model
         self._camera = camera
         self._size = (height, width)
         self._psf_px = psf_px
         self._skybox = skybox
+        self._view_lights = np.flatnonzero(model.light_active == 0) if view else np.zeros(0, int)
+        ortho = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
+        self._fields = [
+            c
+            for c in range(model.ncam)
+            if view and model.cam_projection[c] == ortho and model.camera(c).name != camera
+        ]
         self._renderer: mujoco.Renderer | None = None
         self._depth: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
@@ -285,6 +307,72 @@ class CameraRenderer:
     def _update(self, renderer: mujoco.Renderer, data: mujoco.MjData) -> None:
         mujoco.mj_camlight(self._model, data)  # camera and light poses (zero after a reset)
         renderer.update_scene(data, self._camera, scene_option=self._option)
+        if len(self._view_lights):
+            self._light(renderer.scene, data)
+        for cam in self._fields:
+            self._add_field(renderer.scene, data, cam)
+
+    def _light(self, scene: mujoco.MjvScene, data: mujoco.MjData) -> None:
+        """The model's inactive lights in place of the headlight (``view``)."""
+        m = self._model
+        scene.nlight = 0
+        for i in self._view_lights[: len(scene.lights)]:
+            light = scene.lights[scene.nlight]
+            light.pos, light.dir = data.light_xpos[i], data.light_xdir[i]
+            light.type, light.texid = m.light_type[i], m.light_texid[i]
+            light.ambient, light.diffuse = m.light_ambient[i], m.light_diffuse[i]
+            light.specular, light.attenuation = m.light_specular[i], m.light_attenuation[i]
+            light.cutoff, light.exponent = m.light_cutoff[i], m.light_exponent[i]
+            light.intensity, light.range = m.light_intensity[i], m.light_range[i]
+            light.bulbradius, light.headlight, light.castshadow = m.light_bulbradius[i], 0, 0
+            scene.nlight += 1
+
+    def _add_field(self, scene: mujoco.MjvScene, data: mujoco.MjData, cam: int) -> None:
+        """Orthographic camera ``cam``'s field on the z = 0 plane: a patch, its four edges
+        and lines from its corners up to the camera."""
+        m = self._model
+        axes = data.cam_xmat[cam].reshape(3, 3)  # columns: the camera's x, y, z in the world
+        if abs(axes[2, 2]) < 1e-9 or scene.ngeom + 9 > scene.maxgeom:
+            return  # a camera looking along the plane has no field on it
+        half_h = 0.5 * float(m.cam_fovy[cam])  # orthographic: fovy is the view's height (m)
+        width, height = m.cam_resolution[cam]
+        half_w = half_h * (width / height if height > 0 else 1.0)
+        eye = data.cam_xpos[cam]
+        depth = eye[2] / axes[2, 2]
+        centre = eye - axes[:, 2] * depth  # along the optical axis down to z = 0
+        offsets = [axes[:, 0] * a + axes[:, 1] * b for a, b in _CORNERS * (half_w, half_h)]
+        corners = [centre + offset for offset in offsets]
+        self._add_geom(scene, mujoco.mjtGeom.mjGEOM_BOX, [half_w, half_h, 0.0], centre, axes)
+        # lines FIELD_LINE_PX wide in this view whatever the zoom: the size of a view pixel
+        # on the field, from the view camera's distance and field of view
+        view = self._model.camera(self._camera)
+        distance = float(np.linalg.norm(data.cam_xpos[view.id] - centre))
+        pixel = 2.0 * distance * np.tan(np.deg2rad(view.fovy[0]) / 2.0) / self._size[0]
+        radius = 0.5 * FIELD_LINE_PX * pixel
+        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+            self._add_line(scene, a, b, radius, FIELD_EDGE_RGBA)
+        for corner in corners:
+            self._add_line(scene, corner, eye, 0.5 * radius, FIELD_RAY_RGBA)
+
+    @staticmethod
+    def _add_geom(
+        scene: mujoco.MjvScene, kind: int, size: list[float], pos: FloatArray, mat: FloatArray
+    ) -> None:
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom], kind, np.array(size), pos, mat.ravel(), FIELD_RGBA
+        )
+        scene.ngeom += 1
+
+    @staticmethod
+    def _add_line(
+        scene: mujoco.MjvScene, a: FloatArray, b: FloatArray, radius: float, rgba: NDArray[Any]
+    ) -> None:
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(
+            geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba
+        )
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
+        scene.ngeom += 1
 
     def rgb(self, data: mujoco.MjData, markers: FloatArray | None = None) -> NDArray[np.uint8]:
         """The camera image, (H, W, 3) uint8, of ``data`` whose kinematics are current, with

@@ -327,12 +327,20 @@ def build_pa10_scene(
     )
 
 
+OBJECTIVE_GREY = [0.72, 0.73, 0.76, 1.0]
+LENS_GLASS = [0.16, 0.2, 0.28, 1.0]
+ARM_GREY = [0.34, 0.35, 0.38, 1.0]
+STAGE_SHADES = ([0.42, 0.44, 0.48, 1.0], [0.55, 0.57, 0.61, 1.0], [0.66, 0.68, 0.72, 1.0])
+
+
 def _add_objective(spec: mujoco.MjSpec, camera: MicroscopeCamera) -> None:
-    """The microscope's objective above the gripper, as the scene view shows it."""
-    bottom = camera.height_m
+    """The microscope's objective over the field, as the scene view shows it: a glass front
+    lens 2 mm above the focal plane, a grey barrel with a dark ring, the zoom body above."""
     for radius, low, high, rgba in (
-        (1.5e-3, bottom - 2.5e-3, bottom + 1e-3, CAMERA_BLACK),
-        (2.5e-3, bottom + 1e-3, bottom + 12e-3, [0.85, 0.85, 0.87, 1.0]),
+        (1.0e-3, 2.0e-3, 2.3e-3, LENS_GLASS),
+        (1.3e-3, 2.3e-3, 3.6e-3, OBJECTIVE_GREY),
+        (1.4e-3, 2.9e-3, 3.1e-3, CAMERA_BLACK),
+        (1.9e-3, 3.6e-3, camera.height_m + 0.4e-3, OBJECTIVE_GREY),
     ):
         _add_view_geom(
             spec,
@@ -340,6 +348,65 @@ def _add_objective(spec: mujoco.MjSpec, camera: MicroscopeCamera) -> None:
             fromto=[0.0, 0.0, low, 0.0, 0.0, high],
             size=[radius, 0, 0],
             rgba=rgba,
+        )
+
+
+def _add_stage_view(spec: mujoco.MjSpec) -> None:
+    """The x-y-z stage as the scene view shows it (massless geoms in the view's group, on
+    the stage's bodies, so they move with its axes): a base on the table beside the field,
+    the x and y carriages on it, the z column and the arm that holds the gripper."""
+    view = {"contype": 0, "conaffinity": 0, "group": VIEW_GROUP, "mass": 0.0}
+    table = -0.49e-3  # the backlight's top face
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[7.4e-3, 0.0, table + 0.3e-3],
+        size=[2.0e-3, 2.2e-3, 0.3e-3],
+        rgba=STAGE_SHADES[0],
+        **view,
+    )
+    for name, z, rgba in (
+        ("stage_x", 0.9e-3, STAGE_SHADES[1]),
+        ("stage_y", 1.5e-3, STAGE_SHADES[2]),
+    ):
+        spec.body(name).add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[7.4e-3, 0.0, table + z - 0.25e-3],
+            size=[1.8e-3, 2.0e-3, 0.25e-3],
+            rgba=rgba,
+            **view,
+        )
+    z_body = spec.body("stage_z")
+    z_body.add_geom(  # the z axis's column, on the y carriage
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[6.0e-3, 0.0, table + 1.5e-3 + 1.6e-3],
+        size=[0.35e-3, 1.4e-3, 1.6e-3],
+        rgba=STAGE_SHADES[1],
+        **view,
+    )
+    z_body.add_geom(  # the arm from the column down to the gripper's body
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        fromto=[1.62e-3, 0.0, 0.03e-3, 5.7e-3, 0.0, 1.4e-3],
+        size=[0.12e-3, 0.05e-3, 0.0],
+        rgba=ARM_GREY,
+        **view,
+    )
+
+
+def _add_view_lights(spec: mujoco.MjSpec) -> None:
+    """The scene view's lights, inactive so no camera but the view uses them
+    (``CameraRenderer(view=True)``): a key light from the front left, a fill from the right."""
+    for direction, diffuse, ambient in (
+        ([0.45, 0.6, -0.65], 0.6, 0.35),
+        ([-0.6, -0.2, -0.75], 0.25, 0.0),
+    ):
+        spec.worldbody.add_light(
+            active=False,
+            type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            pos=[0.0, 0.0, 0.02],
+            dir=direction,
+            diffuse=[diffuse] * 3,
+            ambient=[ambient] * 3,
+            specular=[0.1] * 3,
         )
 
 
@@ -403,7 +470,11 @@ def build_micro_scene(
     _fit_offscreen(spec, w, h)
     camera.add_to(spec)
     _add_objective(spec, camera)
-    add_view_camera(spec, np.array([4e-3, -4.5e-3, 4.5e-3]), np.array([0.5e-3, 0.0, 1e-3]), 40.0)
+    _add_stage_view(spec)
+    _add_view_lights(spec)
+    add_view_camera(
+        spec, np.array([-2.6e-3, -10.5e-3, 8e-3]), np.array([2.9e-3, 0.2e-3, 1.3e-3]), 40.0
+    )
     model = spec.compile()
     tune_servos(model, hold, actuated, bandwidth=60.0)
     return MicroScene(model, camera, model.body("gripper").id, points)
