@@ -17,6 +17,13 @@ calibration-error rows aside: only IBVS reads the calibration.
         "triangle=110,70;210,70;160,170;110,70"   # own references (px) on the trajectory tables
     python scripts/compare_agents.py --agents ibvs my_pkg.my_module:make_my_agent  # own agent
     python scripts/compare_agents.py --plan my_study.toml --quick   # own plan (docs/extending.md)
+    python scripts/compare_agents.py --resume results  # a stopped study: only its missing episodes
+
+Each finished episode is appended at once to ``OUT/episodes.jsonl`` (``OUT/study.json`` says
+which study the folder holds), so a study that is stopped or killed loses at most the episodes
+in flight: ``--resume OUT`` runs only the episodes missing there and writes the outputs an
+uninterrupted study would. A pool worker that dies (a crash in native code) costs only its
+episode, which runs once more in a fresh worker and is reported as failed if it dies again.
 """
 
 from __future__ import annotations
@@ -38,7 +45,9 @@ import uvs_gym
 from agents.distributed import add_ray_option, check_ray_option
 from agents.factory import agent_names
 from agents.jsonio import dumps
-from agents.study.execute import cannot_run, run_all
+from agents.study.checkpoint import EPISODES, STUDY, EpisodeLog, StudyMismatch, recorded_arguments
+from agents.study.checkpoint import check as check_folder
+from agents.study.execute import MAX_EPISODES_PER_WORKER, cannot_run, run_all
 from agents.study.figures import all_figures
 from agents.study.plan import TASKS, Selection, expand, load_plan, parse_reference
 from agents.study.report import markdown, tables
@@ -97,13 +106,48 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=min(2, os.cpu_count() or 1),
         help="local process pool size (default: up to 2)",
     )
+    parser.add_argument(
+        "--episodes-per-worker",
+        type=int,
+        default=MAX_EPISODES_PER_WORKER,
+        metavar="N",
+        help="replace a pool or Ray worker process after N episodes "
+        f"(default {MAX_EPISODES_PER_WORKER})",
+    )
     add_ray_option(parser, "each (task, agent, seed, condition) episode")
-    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument("--out", type=Path, help="the output folder (default: results)")
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        metavar="OUT",
+        help="continue the study in the output folder OUT: run only the episodes missing from "
+        f"OUT/{EPISODES}, then write the outputs; with no study arguments it takes those "
+        f"OUT/{STUDY} records, with some they must give the same study",
+    )
     args = parser.parse_args(argv)
+    if args.resume is not None:
+        if args.out is not None and args.out != args.resume:
+            parser.error(f"--out {args.out} and --resume {args.resume} name different folders")
+        args.out = args.resume
+        given = {name: getattr(args, name) for name in STUDY_ARGUMENTS}
+        try:
+            recorded = recorded_arguments(args.resume)
+        except StudyMismatch as error:
+            parser.error(str(error))
+        if not any(v not in (None, False) for v in given.values()):
+            for name in STUDY_ARGUMENTS:
+                setattr(args, name, recorded.get(name, getattr(args, name)))
+            if args.plan is not None:
+                args.plan = Path(args.plan)
+    args.out = args.out or Path("results")
+    args.arguments = {  # as given: a plan's path as summary.json records it
+        name: str(args.plan) if name == "plan" and args.plan else getattr(args, name)
+        for name in STUDY_ARGUMENTS
+    }
     try:
         args.plan = load_plan(args.plan)
-        if args.workers < 1:
-            raise ValueError("--workers must be >= 1")
+        if args.workers < 1 or args.episodes_per_worker < 1:
+            raise ValueError("--workers and --episodes-per-worker must be >= 1")
         references = args.reference and [parse_reference(spec) for spec in args.reference]
         selection = Selection(
             args.tasks, args.agents, args.features, args.quick, references, args.seeds
@@ -121,7 +165,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error("these runs cannot start:\n  " + "\n  ".join(problems))
     kinds = {r.env_kwargs.get("features") for r in args.runs}
     args.features = kinds.pop() if len(kinds) == 1 else None
+    try:
+        check_folder(args.out, args.runs, args.seeds, args.arguments, args.resume is not None)
+    except StudyMismatch as error:
+        parser.error(str(error))
     return args
+
+
+# the arguments that say which episodes a study runs (the others say where and how)
+STUDY_ARGUMENTS = ("plan", "quick", "seeds", "agents", "tasks", "features", "reference")
 
 
 ENV_DEFAULTS = uvs_gym.env_defaults(uvs_gym.ENV_IDS[0])  # the study's noise and latency
@@ -140,9 +192,26 @@ def versions() -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     seeds, runs = args.seeds, args.runs
+    log = EpisodeLog.open(args.out, runs, seeds, args.arguments, args.resume is not None)
     start = time.perf_counter()
-    with tqdm(total=len(runs) * len(seeds), desc="episodes", unit="ep") as bar:
-        results = run_all(runs, seeds, args.workers, bar.update, ray_address=args.ray)
+    if log.done:
+        print(f"resuming: {len(log.done)} episodes read from {args.out / EPISODES}")
+    try:
+        with tqdm(
+            total=len(runs) * len(seeds), initial=len(log.done), desc="episodes", unit="ep"
+        ) as bar:
+            results = run_all(
+                runs,
+                seeds,
+                args.workers,
+                bar.update,
+                ray_address=args.ray,
+                done=log.done,
+                record=log.append,
+                per_worker=args.episodes_per_worker,
+            )
+    finally:
+        log.close()
     rows = [summarize(run, episodes) for run, episodes in zip(runs, results, strict=True)]
     failed = sum(bool(ep.failed) for episodes in results for ep in episodes)
     meta = {
@@ -166,10 +235,12 @@ def main(argv: list[str] | None = None) -> int:
     figures = all_figures(list(zip(runs, results, strict=True)), args.out)
     (args.out / "summary.json").write_text(dumps({"meta": meta, "rows": rows}, indent=1))
     (args.out / "report.md").write_text(markdown(rows, meta, figures))
+    log.finish()
     for title, table in tables(rows):
         print(f"\n{title}\n{table}")
+    ran = len(runs) * len(seeds) - len(log.done)
     print(
-        f"\n{len(runs) * len(seeds)} episodes in {meta['wall_time_s']:.0f} s "
+        f"\n{len(runs) * len(seeds)} episodes ({ran} run now) in {meta['wall_time_s']:.0f} s "
         f"({failed} failed); wrote {args.out / 'report.md'} and {args.out / 'summary.json'}"
     )
     return 1 if failed else 0

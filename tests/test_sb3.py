@@ -308,7 +308,7 @@ def test_seeds_on_local_ray_match_the_runs_in_this_process(tmp_path: Path) -> No
     run is deterministic given its seed, so Ray's seed-1 model is the in-process one."""
     ray = pytest.importorskip("ray")
     cfg = _config(tmp_path / "ray", "sac", timesteps=250)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         rows = tb.train_seeds(cfg, [1, 2], ray_address=True)
     finally:

@@ -124,7 +124,7 @@ def test_local_ray_gives_the_process_pool_rows(tmp_path: Path) -> None:
     script = load_script("compare_agents")
     args = ["--quick", "--tasks", "micro-position", "robustness", "--out"]
     assert script.main([*args, str(tmp_path / "pool"), "--workers", "2"]) == 0
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         assert script.main([*args, str(tmp_path / "ray"), "--ray"]) == 0
     finally:

@@ -7,8 +7,7 @@ import multiprocessing
 import os
 import pickle
 import sys
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import cv2
@@ -20,6 +19,7 @@ from agents.distributed import ray_map
 from agents.factory import AGENT_NAMES, AgentFactory, check_agent, make, register, registered
 from agents.runner import Episode, run_episode
 from agents.study.plan import Run
+from agents.study.workers import Died, imap_unordered
 
 gym.register_envs(uvs_gym)
 
@@ -179,7 +179,16 @@ def _registered_for_workers() -> dict[str, AgentFactory]:
     return agents
 
 
-def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
+MAX_EPISODES_PER_WORKER = 50  # then a pool worker is replaced: native state does not pile up
+
+
+def _died(seed: int, cause: object) -> Episode:
+    return _failed(seed, f"{cause} (the episode was retried once in a fresh worker)")
+
+
+def _local(
+    jobs: list[Job], workers: int, per_worker: int = MAX_EPISODES_PER_WORKER
+) -> Iterator[tuple[int, Episode]]:
     if workers <= 1:
         try:
             yield from map(run_job, jobs)
@@ -191,11 +200,32 @@ def _local(jobs: list[Job], workers: int) -> Iterator[tuple[int, Episode]]:
     # agents (torch's thread pools among them) and may have rendered, and neither Mesa's
     # rasteriser nor those pools survive fork (pixel-mode workers crashed in mjr_readPixels).
     context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(workers, context, _start_worker, (agents,)) as pool:
-        # one job at a time, as each finishes: no worker idles behind a chunk of long ones
-        yield from (
-            done.result() for done in as_completed([pool.submit(run_job, job) for job in jobs])
-        )
+    # one job per worker at a time, as each finishes: no worker idles behind a chunk of long
+    # ones, and a worker's death (native code) names its episode, which runs once more
+    for job, outcome in imap_unordered(
+        run_job,
+        jobs,
+        workers,
+        context,
+        initializer=_start_worker,
+        initargs=(agents,),
+        max_tasks_per_child=per_worker,
+        retries=1,
+    ):
+        yield (job[0], _died(job[2], outcome)) if isinstance(outcome, Died) else outcome
+
+
+def _ray(
+    jobs: list[Job], address: str | None, per_worker: int = MAX_EPISODES_PER_WORKER
+) -> Iterator[tuple[int, Episode]]:
+    """The jobs as Ray tasks: a task whose worker dies is retried once by Ray, then recorded as
+    failed; a Ray worker process is replaced after ``per_worker`` episodes."""
+
+    def crashed(job: Job, error: Exception) -> tuple[int, Episode]:
+        first = str(error).strip().splitlines()[0] if str(error).strip() else ""
+        return job[0], _died(job[2], f"Ray worker died: {type(error).__name__}: {first}")
+
+    return ray_map(run_job, jobs, address, max_retries=1, max_calls=per_worker, crashed=crashed)
 
 
 def run_all(
@@ -204,17 +234,30 @@ def run_all(
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
     ray_address: str | bool | None = False,
+    done: Mapping[tuple[int, int], Episode] | None = None,
+    record: Callable[[int, Episode], None] | None = None,
+    per_worker: int = MAX_EPISODES_PER_WORKER,
 ) -> list[list[Episode]]:
     """Episodes per run, in seed order, on a local process pool (``workers`` > 1) or on Ray
-    (``ray_address``: True or None for a local instance, or a cluster address). Episodes are
-    deterministic given their seed, so the results do not depend on where they ran."""
-    jobs = [(i, run, seed) for i, run in enumerate(runs) for seed in seeds]
-    if ray_address is False:
-        outcomes = _local(jobs, workers)
-    else:
-        outcomes = ray_map(run_job, jobs, None if ray_address is True else ray_address)
+    (``ray_address``: True or None for a private local instance, or a cluster address).
+    Episodes are deterministic given their seed, so the results do not depend on where they
+    ran. ``done``: episodes already run, by (run index, seed), which are not run again (a
+    resumed study's); ``record(run index, episode)`` is called as each new one finishes.
+    A pool or Ray worker is replaced after ``per_worker`` episodes; an episode whose worker
+    dies (a crash in native code) runs once more in a fresh worker, then is recorded as failed
+    with the cause."""
+    done = done or {}
     results: list[list[Episode]] = [[] for _ in runs]
+    for (index, _), episode in done.items():
+        results[index].append(episode)
+    jobs = [(i, run, seed) for i, run in enumerate(runs) for seed in seeds if (i, seed) not in done]
+    if ray_address is False:
+        outcomes = _local(jobs, workers, per_worker)
+    else:
+        outcomes = _ray(jobs, None if ray_address is True else ray_address, per_worker)
     for index, episode in outcomes:
+        if record is not None:
+            record(index, episode)
         results[index].append(episode)
         if progress is not None:
             progress(1)
