@@ -210,6 +210,37 @@ def act_times(env_id: str, steps: int = 600, repeats: int = 3) -> dict[str, dict
     return out
 
 
+def episode_file_cost(
+    runs: list[Any], seeds: list[int], results: list[list[Any]]
+) -> dict[str, Any]:
+    """What the study's episode file (``--resume``) costs: per episode, the append (encode,
+    write, fsync) in the study's process and its bytes; and the read of the whole file."""
+    import tempfile
+
+    from agents.study.checkpoint import EPISODES, EpisodeLog
+
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder)
+        log = EpisodeLog.open(out, runs, seeds, {}, resume=False)
+        times = []
+        for index, episodes in enumerate(results):
+            for episode in episodes:
+                t0 = time.perf_counter()
+                log.append(index, episode)
+                times.append(time.perf_counter() - t0)
+        log.close()
+        size = (out / EPISODES).stat().st_size
+        t0 = time.perf_counter()
+        EpisodeLog.open(out, runs, seeds, {}, resume=True).close()
+        read_s = time.perf_counter() - t0
+    return {
+        "append_ms_median": 1e3 * float(np.median(times)),
+        "append_ms_max": 1e3 * max(times),
+        "bytes_per_episode": size / len(times),
+        "read_ms_per_episode": 1e3 * read_s / len(times),
+    }
+
+
 def study_scaling(seeds: list[int]) -> dict[str, Any]:
     """Wall time of the same study episodes with 1 and 2 pool workers and on local Ray
     (speed-ups over 1 worker; Ray's overhead per episode against the 2-worker pool)."""
@@ -221,12 +252,13 @@ def study_scaling(seeds: list[int]) -> dict[str, Any]:
     timing: dict[str, Any] = {"episodes": episodes}
     for name, kwargs in (("pool_1", {"workers": 1}), ("pool_2", {"workers": 2})):
         t0 = time.perf_counter()
-        run_all(runs, seeds, **kwargs)
+        results = run_all(runs, seeds, **kwargs)
         timing[f"{name}_s"] = time.perf_counter() - t0
+    timing["episode_file"] = episode_file_cost(runs, seeds, results)
     try:
         import ray
 
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
         try:
             run_all(runs, seeds[:1], ray_address=True)  # warm the workers up
             t0 = time.perf_counter()
@@ -527,6 +559,12 @@ def main() -> None:
             else f", local Ray 2 CPUs {scaling['ray_2_s']:.1f} s (x{scaling['speedup_ray_2']:.2f}, "
             f"{scaling['ray_overhead_ms_per_episode']:+.1f} ms per episode vs the pool)"
         )
+    )
+    file = scaling["episode_file"]
+    print(
+        f"episode file (--resume): append {file['append_ms_median']:.1f} ms median "
+        f"({file['append_ms_max']:.1f} max) and {file['bytes_per_episode'] / 1e3:.1f} kB per "
+        f"episode, read back {file['read_ms_per_episode']:.1f} ms per episode"
     )
     if not args.no_training:
         results["training"] = training_rates(args.steps)
