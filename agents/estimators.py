@@ -149,21 +149,6 @@ class JacobianEstimator(ABC):
         """Adapt to the measured pixel noise per feature coordinate (the agents call it after
         probing); RLS needs nothing (its guard is ``min_step``)."""
 
-    def observe(self, q: ArrayLike, s: ArrayLike) -> None:  # noqa: B027 (an optional hook)
-        """The features ``s`` of every valid frame with the encoders ``q`` they show (the
-        agents call it, the probe's frames included); the secant estimators need only the
-        differences ``update`` gets (``agents.screw.ScrewEstimator`` fits the levels)."""
-
-    def move_to(self, q: ArrayLike) -> None:  # noqa: B027 (an optional hook)
-        """The encoders now, before the law reads :attr:`J`: an estimator that models J(q)
-        evaluates it there (``ScrewEstimator``); a secant estimate has no such dependence."""
-
-    def joint_goal(self, q: ArrayLike, s_goal: ArrayLike) -> FloatArray | None:
-        """Encoders the agent should move to first, before servoing on ``s_goal`` from ``q``
-        (an estimator with a global model of s(q) that sees the law heading for a local
-        minimum: ``ScrewEstimator``); None, as a secant estimate has no such model."""
-        return None
-
     def start(self, J0: ArrayLike, probe_cov: ArrayLike | None) -> None:
         """Start from a probe's J0 and the covariance of its moves, ``(DQ^T DQ)^-1`` (None when
         the probe did not move): RLS takes it as P0 (eq. 3.55 with lambda = 1), so its gain is

@@ -10,55 +10,19 @@ Names map to recipes in :data:`REGISTRY`: (controller class, estimator class, pa
 name fixes). The parameters a name takes are those of its constructors' signatures, checked
 when the recipe is made; the defaults per platform are in :func:`task_defaults`.
 
-Gain mapping. Every gain is a rate in 1/s on a velocity command, ``theta_dot = -Kp J^+ e``:
-the thesis writes eq. 3.39 for ``u = theta_dot`` and eq. 3.26 from ``e_dot = -Lambda e``, and
-a per-frame reading (``theta_dot = -Kp J^+ e / T``) is impossible for the micro gains
-(Kp = 4 per frame overshoots 3x each frame) and measured unstable for the PA10's Kp = 0.6
-with the env's one frame of latency (2 of 5 seeds lost the shape). Read as 1/s, the micro
-settling times follow: ln(33) / 4 = 0.9 s plus probing vs 1.6 s in Table 5.3. IBVS takes the
-thesis's Lambda = 0.3/s on the PA10 (about 16 s from a 66 px error to 0.5 px, so the study's
-alignment episodes last 20 s).
-The optimal controller's Q and L are weights, not rates: per direction of J with singular
-value sigma eq. 3.42 moves a fraction ``T^2 sigma^2 Q / (T^2 sigma^2 Q + L)`` of the error per
-frame; on the PA10 (sigma = 90-770 px/rad) the thesis-like small L is near dead-beat and
-oscillates with one frame of latency, so the factory takes Q = 1, L = 400 (rad/s)^-2 px^2;
-in six DOF L = 4, or the plate's tilts (sigma = 2-12 px/rad) would barely move.
-
-Micro stage: the thesis's gains by the profile's zoom (the nearest of 1X and 4X on a log
-scale): Gauss-Newton Kp = 4/s at 1X and 2/s at 4X (Table 5.3), optimal Q = 0.9, L = 0.05 at 1X
-and Q = 0.6, L = 0.4 at 4X (Table 5.4), IBVS (no thesis value) the Gauss-Newton rate. L needs
-a unit mapping (:func:`micro_l`): u^T L u compares a velocity with the pixel error, and with
-our m/s and J ~ 1.6e5 px/m the thesis's L is 1e-9 of ``T^2 J^T Q J`` (eq. 3.42 dead-beat,
-unstable with one frame of latency). Read in the thesis's stage units, um per camera frame
-(J in px/um: 0.16 at 1X, 0.65 at 4X), L is comparable to ``J^T Q J`` (0.024 at 1X, 0.25 at
-4X): each frame removes ``J^T Q J / (J^T Q J + L)`` = 32 % (1X) and 38 % (4X) of the error,
-nearly the same at both zooms, as the equal 1.6 s settling times of Table 5.4 say (L grows
-8x for a 16x larger J^T J). So ``L_ours = L (T / 1 um)^2``.
-
-Probing and excitation come from the image, not from a calibration: each probe move must
-shift the features by ``probe_px`` (5 px on the stage, 3 px on the PA10; a smaller one is
-repeated faster), starting at a fraction of the speed bound (a third on the stage, 5 px at 1X;
-10 % on the PA10, 4-7 px), and the estimator's ``min_step`` is the joint step that moves the
-features ``min_step_px`` along J0's most sensitive axis (3 px on the stage, 7 px on the PA10:
-about 0.01 rad). The probe waits ``latency + 2`` frames after each move, so the latency and
-the servo lag have passed before it reads the change. Zoom changes: ``agents.controllers``.
-
-Moving targets (PA10Trajectory, MicroTrajectory): Gauss-Newton feeds the target's velocity
-(dynamic term of eq. 3.56 from consecutive desired features) forward in full
-(``feedforward=True``: ``theta_dot = -J^+ (Kp e + de/dt)``), forgetting 0.96; with eq. 3.39
-read literally and Kp in 1/s only 2 % of the target velocity is fed forward and the PA10 lags
-the 30 px/s circle by 30 px. IBVS gets the calibrated feed-forward of the target's motion.
-``feature_delay`` is the profile's ``latency_frames``, and the model-free laws predict the
-features over it (``predictor``) and take the tracking schedule below.
+The defaults per case are :class:`AgentSettings` (:func:`task_defaults`): every gain a rate in
+1/s on a velocity command, ``theta_dot = -Kp J^+ e`` (eq. 3.39 for ``u = theta_dot``); the
+thesis's gains on each platform (PA10 thesis 5.1.1, micro stage Tables 5.3-5.4 by zoom, the
+optimal law's L mapped to our units by :func:`micro_l`), a tracking schedule for moving
+targets, the probe and the excitation read from the image, the profile's latency predicted
+over. ``docs/tuning.md`` gives the reason and the measurements behind every value, a section
+per pipeline stage, and which seeds tuned what.
 
 The ``-thesis`` names run eq. 3.39 (``rls-gauss-newton-thesis``: the dynamic term scaled by
 ``Kp h_t``) and eq. 3.42 (``rls-optimal-thesis``) with the RLS of eq. 3.54-3.55 as printed, at
-the thesis's gains (Kp = 0.6/s on the PA10, thesis 5.1.2): no prediction over the latency, no
-integral, no target-jump detector, no covariance clip, condition or excitation guard. What
-they keep, because the simulation needs it to run at all, is :data:`THESIS_KEEPS`: the probe
-for J0 and P0; secants aligned with the camera latency and spanning dropped frames; a
-non-finite update refused; commands clipped to the speed limits; and for eq. 3.42 the next
-target predicted from the last two.
+the thesis's gains: no prediction over the latency, no integral, no jump guard, no covariance
+clip, condition or excitation guard. What they keep, because the simulation needs it to run at
+all, is :data:`THESIS_KEEPS`.
 
 Beyond the thesis, ``screw-gauss-newton`` is the Gauss-Newton law on the Jacobian of a
 fitted plate model (``agents.screw``) with the 6-DOF settings below; it takes no
@@ -79,7 +43,7 @@ import importlib
 import inspect
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from importlib import metadata
 from typing import Any
 
@@ -151,6 +115,20 @@ class Recipe:
         """The parameters a user may pass for this name."""
         every = self._estimator_params | _signature(self.controller)
         return tuple(sorted(every - set(self.fixed)))
+
+    def pick(self, defaults: Mapping[Any, Any]) -> dict[str, Any]:
+        """The defaults this recipe's constructors take (``AgentSettings.parameters``: a
+        parameter name, or a (class, name) pair for one class only)."""
+        classes = (self.controller, self.estimator)
+        out = {}
+        for key, value in defaults.items():
+            if isinstance(key, tuple):
+                cls, name = key
+                if any(c is not None and issubclass(c, cls) for c in classes):
+                    out[name] = value
+            elif key in self.parameters:
+                out[key] = value
+        return out
 
     def split(self, params: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
         """(estimator kwargs, controller kwargs) of ``params``."""
@@ -229,183 +207,6 @@ STUDY_AGENTS: tuple[str, ...] = tuple(
 )
 PARAMS: dict[str, tuple[str, ...]] = {name: r.parameters for name, r in REGISTRY.items()}
 
-_PA10 = {
-    "forgetting": 0.96,  # thesis 5.1.1
-    "kp": 0.6,  # thesis 5.1.1, 1/s
-    "q": 1.0,  # our choice (no thesis value on the PA10), see the module docstring
-    "l": 400.0,
-    "gain": 0.3,  # IBVS, thesis 5.1.1, 1/s
-    "probe_fraction": 0.1,
-    "probe_px": None,  # a joint may barely move a feature (W1 turns the marker in place)
-    "min_step_px": 5.0,
-}
-# Six joints (PA10ShapeAlign6D): IBVS takes the interaction matrix at the mean of s and s*
-# (Malis's choice): with J_I at the current s the points head straight for their goals under
-# a large in-plane turn, the plate's image shrinks and leaves the view (3 of seeds 100-119
-# lost, measured; the mean: none). The model-free laws servo on a turn-limited sub-goal
-# (``agents.subgoal``, at most 20 deg of the turn left to the law: with the true Jacobian at
-# every frame the straight feature paths tilted the plate by up to 84 deg under a 90 deg
-# turn and it ended at the mirrored tilt or lost the shape, 12 of seeds 0-19 aligned; with the
-# sub-goal 18), at Kp = 1.5/s (the weak tilt directions converge at Kp times the ratio of the
-# true to the estimated singular value, often below 1/2), RLS forgetting 0.98 and Broyden
-# alpha 0.5 (the 12 x 6 estimate drifts in the weakly excited tilts at 0.96 and at alpha = 1).
-# Measured on tuning seeds, before the sweep below: RLS below 1 px on 23 of seeds 0-39,
-# Broyden on 9 of 0-19.
-# The mirrored tilt (``agents.flip``): every agent sweeps the tilt once to the other side when
-# the error's non-affine part stays above 1.5 px and half the error, and IBVS takes 0.6/s so
-# that the sweep and the convergence after it fit in the 20 s (tuning seeds 0-79, model mode,
-# below 1 px: RLS 47 -> 58 of 80, IBVS 66 -> 79 of 80).
-# Tried for the model-free laws and not kept: a stall trigger (the error's mean over 1 s no
-# lower than 0.9 of the second before, the non-affine part of the mean error above 0.6 px)
-# with a probed escape (each tilt probed by 0.2 rad and held 40 frames, its non-affine
-# response averaged, then the Newton step that cancels the non-affine error). The probed
-# response matched the true one (cosine 0.95-0.99; the RLS estimate's singular values were
-# 1.6-27x the true ones, on 4 seeds), but below 1 px: RLS 32 against 30 of seeds 40-79,
-# Broyden 7 against 9 of seeds 60-79 (model mode). Nor an earlier sweep (``flip_px`` 1.0, a
-# non-affine share of 0.3 instead of 1.5 and 0.5): RLS 66 against 60 of seeds 40-119 and
-# Broyden 22 against 18 of 40-79, but on seeds 200-219 RLS 16 against 14, Broyden and IBVS
-# unchanged at 8 and 20 (model mode, below 1 px at the end of 20 s).
-# What limits the model-free laws here is the estimate, not the law: fed the true Jacobian at
-# every frame (``scripts/held_out_6dof.py --reference``) the same law, probe and thresholds end
-# below 1 px on 39 of seeds 40-79 and 19 of 200-219 (RLS: 30 and 14). The per-joint probe
-# cannot resolve the two tilts (singular values 2-12 px/rad against 1100): its J0's weakest
-# are 2-6x too large and J0^+ J has a negative eigenvalue on 5 of seeds 40-45, and near the goal
-# the law barely moves along them, so RLS learns little there. Tried and not kept (model mode;
-# seeds 40-119, RLS baseline 60 of 80): a dither along the estimate's two weakest directions
-# while the planar part of the error lies outside its range (0.05-0.2 rad/s: 58-66), forgetting
-# per distance moved (42-56), the sweep's trigger on the mean error vector (56-62); seeds 40-79
-# (baseline 30 of 40): the estimate projected onto the 8 point motions of a homography (33;
-# Broyden 16), ``min_step_px`` 10 and 20 (32 and 32), and re-probing the three weakest
-# directions, modelled as 1 s still and 20 % error each (26-27; exact, free re-estimates of the
-# whole Jacobian at most once a second would give 38). Re-estimating cannot reach 95 % on its
-# own: the true Jacobian put in once after the probe gives 31 of 40; put in at a stall (the
-# error's mean over 1 s above 1.2 px and no lower than 0.9 of the second before, after 5 s, at
-# most twice) 36 free and 34 with 1 s held still each. A real re-estimate at those stalls, a
-# 1.5 s multi-sine along J's singular directions (odd harmonics of 2/3 Hz, least squares on
-# the levels, +-0.05 rad at most), measured the weakest direction 3-17 px/rad off (true
-# 4.6-13 px/rad, on 4 readings) and gave 29 (+-0.15 rad: 2-31 px/rad off, 28); nor did
-# smoothing the estimator's e and q (29-31), restarting RLS's covariance at the stalls (29-30),
-# directional forgetting (Kulhavy's, only along h_theta, 0.8-0.98: 26) or the Kalman estimator
-# (28).
-# The six tangent points lie on one plane, so every estimate is carried along as they move by
-# the plane's homography fields (``planar_points``, ``agents.planar``): under the 90 deg turn
-# the points, and so J, rotate, and the per-point estimate had to re-learn its weak tilts on
-# the way. Measured on seeds 300-459 (model mode, none used before; below 1 px at 20 s), with
-# it against without: RLS 140 against 116 of 160 (McNemar p = 0.0005), Broyden 92 against 61
-# (p = 0.0004), Kalman 141 against 123 (p = 0.008); the optimal law 9 and 9. The prototype
-# that chose it (the estimate as B(s) M with M learnt) was tried on seeds 40-199: RLS 140
-# against 124 of 160. With it, ``flip_px`` 1.0 changes one of the 160 episodes and Broyden's
-# alpha = 1 gives 97 (p = 0.57 against 0.5). Nor kept: the Gauss-Newton step damped (J^+ as
-# J^T (J J^T + mu^2 I)^-1, mu = 2 px/rad) and scaled as a whole into the speed bounds, for
-# RLS's sudden large steps where its weakest singular value fell to 1-1.6 px/rad (true 3-5):
-# 134 against 132 of the fresh seeds 460-619 (p = 0.86). What is left is mostly the sweep's
-# direction: fed the true Jacobian in the sweep alone (the estimate everywhere else) RLS ends
-# below 1 px on 76 of seeds 300-379 against 68. Of the 14 sweeps on seeds 300-339, the 7 that
-# aligned started within 42 deg of the true Jacobian's direction; 5 of the 7 that failed, 50-105.
-# Measuring it instead (each tilt moved 0.1 rad and back, the non-affine response averaged
-# over 5 frames, then the gradient of the non-affine error): 69 against 68; moved 0.2 rad and
-# averaged over 8 frames, the measured direction was within 35 deg of the true one on 12 of
-# the 14 sweeps, but the 4 s it takes left 69 again. Not kept; nor the sweep's constants
-# (``agents.flip``: 0.9 or 1.6 rad at most, 0.6 rad/s, the sign checked after 0.25 rad):
-# 66-69 against 68.
-# Where the estimate goes wrong is the first seconds, while the plate moves fast from its start
-# towards the taught pose (seeds 300-379, model mode, RLS 68 of 80 as above): fed the true Jacobian
-# for the first 3 s only and then left to RLS, the law aligns 74, for the first 8 s 79 (for 3 s
-# along its four strongest right singular directions only, 71; along its two weakest only, 66);
-# started from the true Jacobian after the probe instead of J0, 66 (J0 is not what is wrong); the
-# true start frozen for 3 s, 54, and for the whole episode (still transported), 36. The plate's
-# normal is 19-24 deg off the taught one at the start and, on the failures, 32-49 deg off (the
-# mirror) after 3 s. Of RLS's 20 failures on seeds 300-459, 2 lost the shape before any sweep and 18
-# swept once; 12 of those settled 1.2-3.5 px off (on 9 most of the error outside the true Jacobian's
-# range: a local minimum), 6 4-39 px. Not kept: a second sweep once the trigger fires again (along
-# the estimate's direction, or orthogonal to the first in the tilts): 141 against 140 of 160;
-# carrying each joint's homography rate by the motion of the joints before it (exact for a serial
-# arm's wrist joints, J's columns 4 and 6 after 1 s 0.3 and 0.1 % off the truth against 5 and 15 %;
-# joints 1 and 3, whose change comes from the plane's, 20 % either way): 66 against 68; Kp 1.0 (138
-# against 140 of 160), 0.75 and 1.25 (64 and 70 of 80); forgetting 0.96 (140 of 160), 0.94 and 0.99
-# (66 and 65).
-# On the failures the law tilts the plate the wrong way within its first 0.2 s (seed 335: 18
-# deg from the frontal start, to 42 deg off the goal; the true Jacobian turns it 7 deg the
-# right way). Slowing that down did not help (seeds 300-379, against 68): the step damped as
-# J^T (J J^T + mu^2 I)^-1 with mu = 10, 20, 40 px/rad, 59, 42, 19; its norm clipped to 0.2
-# and 0.4 rad/s, 47 and 66; the similarity part of the error servoed alone (tilts held) until
-# it is below 1 or 3 times the rest, 62 and 69; the two affine-but-not-similar directions of
-# e and J weighted by 0 or 0.3 (so that the foreshortening, even in the tilt, drives no
-# step), 63 and 67. Nor the estimate carried to the (sub-)goal's points for the step, as
-# IBVS takes its matrix at the goal side (J at the goal: 139 against 140 of 160; the mean of
-# the two: 69 of 80), nor a return to the start pose (encoders only) and a second try of the
-# law, instead of the sweep (56 of 80) or once the sweep has failed (68). Broyden's secants
-# over at least 20 px (``min_step_px``; 10 and 40: 49 and 45 of seeds 300-379 against 45):
-# 104 against 92 of seeds 300-459, and on the fresh seeds 460-619 93 against 85 (McNemar
-# p = 0.28, no difference shown), not kept; for RLS 69 against 68 of 300-379. How exact the
-# estimate must be: the law on the true Jacobian plus a fixed random error of 0.5 % of its
-# norm (5.5 px/rad, about the tilts' singular values) aligns 78 of seeds 300-379, of 2 % 61
-# (without: 80); a tilt measured exactly once the similarity has converged (the true
-# Jacobian put in then, the similarity servoed alone before) 66. What makes it inexact is the
-# pixel noise in the secants: without noise (``noise_px=0``) RLS aligns 77 of 80, at 0.05 px
-# 73, at 0.2 px 68; noise-free features with 0.2 px of noise added to the estimator's secants
-# alone, 64. Nor did a Kalman filter in levels help (the features in its state, so the
-# differenced noise is not taken as white): 66-71 of 80 for a model error of 0.03-0.3 sigma;
-# nor directional forgetting with the transport (0.8, 0.9, 0.95: 61, 57, 58): the weak
-# directions change with the tilt too and must be tracked, not kept.
-# The optimal law's L (eq. 3.41-3.42) is 4 in six DOF, not the planar arm's 400: per frame it
-# closes T^2 s^2 / (T^2 s^2 + L) of the error along a direction of singular value s, and for
-# the tilts (s = 2-12 px/rad, T^2 s^2 = 0.004-0.16) L = 400 left them all but still (0 of
-# seeds 0-39 aligned; L = 0.4, 1, 2, 4, 10, 40: 28, 27, 32, 34, 21, 7; on seeds 40-119
-# L = 2, 4, 6: 47, 50, 47 of 80). On the fresh seeds 620-779: 94 of 160 against 9 at 400.
-# The limit above is the secant estimate's, so ``screw-gauss-newton`` (agents.screw) fits the
-# geometry instead: the plate's points, plane and pinhole and the joints' screws, to the feature
-# levels of every frame, so the noise averages over the whole episode while J follows the tilt
-# exactly. Built on tuning seeds 300-379 (model mode, below 1 px at 20 s; RLS 68 of 80): a
-# prototype (principal point fixed at the image centre) aligned the 35 it ran of them; this
-# estimator with the principal point free 39 of 300-339, with a prior at the image centre
-# (10 px: a shift of it is nearly a turn of the camera, which the plane and the screws absorb,
-# and it wandered by 1000 px on seed 331) 70 of 80. Its failures, one fix each: J taken at the
-# encoders now, not at the frame the features show (seed 371); a fitted J worse conditioned
-# than 2e3 not used (after the probe a tilt can be unresolved, singular value 0.0 against the
-# true 3, and the law's first step saturated: seed 304); every focal start followed for 3 s
-# with 5 iterations a frame (the best one ran off to the affine limit, f -> 1e6, on seeds 329
-# and 373; with 2 iterations 373 still did): 79 of 80. Its misses stall 1-3 px off with the
-# error non-affine (seed 334: 1.02 px, the mirror below the sweep's trigger), but a lower
-# trigger for it (``flip_px`` 0.6) did worse: 60 against 62 of seeds 220-283 (not kept).
-# Those stalls are the mirror, and the model sees it: on seeds 782 and 837 (stalled at 1.04 and
-# 2.62 px, 0.41 and 1.7 rad from the taught joints) the fitted model's minimum from the stall
-# was 1.05 and 2.64 px, and the other plate pose that shows s* (IPPE), reached by the fitted
-# screws, 0.09 px, 0.06 and 0.015 rad from the taught joints. So the agent asks every 0.5 s for
-# that joint goal (``ScrewEstimator.joint_goal``) and moves there first: 160 of 160 of seeds
-# 780-939 (tuning, model mode) against 151. On the fresh seeds 1020-1179 that gave 156 of 160
-# against 149; the four misses lost the plate in the first 2-5 s with or without it (RLS and
-# IBVS kept it): the fit's f ran from 1100 to 180000 px within 0.5 s (seed 1152) and its rms
-# residual rose to 1-3 px while the plate moved fast. Held within 4x the guesses' range, one of
-# the four aligned; with a fit that starts afresh from every guess when its rms stays above 3x
-# the noise (at most every 10 frames), all four.
-_PA10_6DOF = {
-    "planar_points": True,
-    "l": 4.0,
-    "interaction": "mean",
-    "max_turn_deg": 20.0,
-    "kp": 1.5,
-    "forgetting": 0.98,
-    "alpha": 0.5,
-    "flip_px": 1.5,
-    "gain": 0.6,
-}
-_MICRO = {  # thesis Tables 5.3-5.4 (l in the thesis's units, mapped by micro_l)
-    1: {"kp": 4.0, "q": 0.9, "l": 0.05, "gain": 4.0},
-    4: {"kp": 2.0, "q": 0.6, "l": 0.4, "gain": 2.0},
-}
-# The tracking schedule, for moving targets (the -thesis variants keep the thesis's gains).
-# With the features predicted over the latency the loop takes a higher rate. On the arm:
-# Kp = 8/s with integral action at Kp / 4 (a critically damped PI, eq. 3.39 on e + ki int e dt;
-# it absorbs the feed-forward's error from a J that changes along the path), the optimal law
-# L = 10 and IBVS the same rate. On the stage, Kp = 4/s (the thesis's 1X rate) at every zoom:
-# at 4X the thesis's 2/s takes 1.5 s to recover the probe's displacement and leaves 0.55 px on
-# the sine (measured).
-_TRACKING = {
-    "pa10": {"kp": 8.0, "ki": 2.0, "l": 10.0, "gain": 8.0},
-    "micro-stage": {"kp": 4.0, "gain": 4.0},
-}
-_MICRO_COMMON = {"forgetting": 0.96, "probe_fraction": 1 / 3, "probe_px": 3.0, "min_step_px": 3.0}
 MICRO_UNIT_M = 1e-6  # the thesis's stage command unit for L: um per camera frame
 
 
@@ -419,33 +220,148 @@ def micro_l(l_thesis: float, dt: float) -> float:
     return float(l_thesis) * (dt / MICRO_UNIT_M) ** 2
 
 
+TUNING = "docs/tuning.md"  # the reasons and measurements behind every value below
+
+
+@dataclass(frozen=True)
+class AgentSettings:
+    """The defaults of the built-in agents for one case (platform, DOF, moving target), each
+    with its reason in ``docs/tuning.md``. A field sets the constructor parameter of its own
+    name, except those in :data:`ROUTES`; ``make`` passes each agent the fields its
+    constructors take. ``dataclasses.replace(settings, name=value)`` refuses a misspelt name.
+
+    The stages the model-free agents run follow from the fields (:attr:`stages`).
+    """
+
+    case: str  # which table: "pa10", "pa10-6dof", "micro-1x", "micro-4x", plus "+tracking"
+    kp: float  # Gauss-Newton rate, 1/s (eq. 3.39): #rates-in-1s, #micro-stage
+    gain: float  # IBVS rate, 1/s (eq. 3.26): #rates-in-1s
+    q: float  # the optimal law's error weight (eq. 3.41): #the-optimal-laws-q-and-l-on-the-pa10
+    l: float  # ... its velocity weight, in our units (micro_l on the stage)  # noqa: E741
+    kalman_q: float  # the Kalman estimator's process noise (as measured, q's value): #gains
+    forgetting: float  # RLS forgetting factor: #gains, #kp-forgetting-and-alpha
+    probe_fraction: float  # the probe's first speed, a fraction of each axis's bound: #probe
+    probe_px: float | None  # a probe move must shift the features this far: #probe
+    min_step_px: float | None  # no update below this feature motion: #probe
+    alpha: float = 1.0  # Broyden's step (1: the thesis's rule): #kp-forgetting-and-alpha
+    ki: float = 0.0  # integral gain, 1/s: #integral
+    interaction: str = "current"  # where IBVS takes its interaction matrix: #turn-limited-goal
+    planar_points: bool = False  # the planar carry stage: #planar-carry
+    max_turn_deg: float | None = None  # the turn-limited goal stage: #turn-limited-goal
+    flip_px: float | None = None  # the tilt sweep stage: #tilt-sweep
+    feedforward: bool = False  # the full target velocity fed forward: #tracking-schedule
+    feature_delay: int = 0  # the profile's latency, predicted over: #predictor
+    settle_frames: int = SETTLE_FRAMES  # the probe's wait, latency + 2 at least: #probe
+    probe_speed: tuple[float, ...] = ()  # probe_fraction x the action bound (task_defaults)
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "gain", "q", "kalman_q", "forgetting", "probe_fraction", "alpha"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (np.isfinite(value) and value > 0):
+                raise ValueError(f"AgentSettings {name} must be a finite number > 0: {value!r}")
+        if self.l < 0 or not np.isfinite(self.l):
+            raise ValueError(f"AgentSettings l must be a finite number >= 0: {self.l!r}")
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The names of the stages the model-free laws run in this case, in order (the
+        ``-thesis`` names drop all but the probe; the screw estimator adds its own)."""
+        names = ["probe", *(["planar carry"] if self.planar_points else []), "jump guard"]
+        names += ["predictor", *(["integral"] if self.ki else [])]
+        names += ["turn-limited goal"] if self.max_turn_deg is not None else []
+        return (*names, *(["tilt sweep"] if self.flip_px is not None else []))
+
+    def parameters(self) -> dict[str, Any]:
+        """Every field as the parameter it sets: ``{parameter: value}`` for the fields named
+        after their parameter, ``{(class, parameter): value}`` for :data:`ROUTES`."""
+        out: dict[Any, Any] = {}
+        for f in fields(self):
+            if f.name in ("case", "probe_fraction"):
+                continue
+            value = getattr(self, f.name)
+            out[ROUTES.get(f.name, f.name)] = np.array(value) if f.name == "probe_speed" else value
+        return out
+
+
+# Fields that set a parameter of another name, or of one class only: (class, parameter).
+ROUTES: dict[str, tuple[type, str]] = {
+    "q": (OptimalAgent, "q"),
+    "kalman_q": (KalmanEstimator, "q"),
+}
+
+PA10 = AgentSettings(
+    case="pa10",
+    kp=0.6,  # thesis 5.1.1, a rate in 1/s (#rates-in-1s)
+    gain=0.3,  # IBVS, thesis 5.1.1, 1/s: 16 s from 66 px to 0.5 px (#rates-in-1s)
+    q=1.0,  # ours, no thesis value on the PA10 (#the-optimal-laws-q-and-l-on-the-pa10)
+    l=400.0,  # a small L is near dead-beat and oscillates with one frame of latency (same)
+    kalman_q=1.0,
+    forgetting=0.96,  # thesis 5.1.1
+    probe_fraction=0.1,  # 4-7 px first moves (#probe)
+    probe_px=None,  # a joint may barely move a feature: W1 turns the marker in place (#probe)
+    min_step_px=5.0,  # (#probe)
+)
+PA10_6DOF = replace(
+    PA10,
+    case="pa10-6dof",
+    planar_points=True,  # RLS 140 vs 116 of 160 aligned, p = 0.0005 (#planar-carry)
+    l=4.0,  # L = 400 holds the tilts still: 94 vs 9 of 160 (#the-optimal-laws-q-and-l-on-the-pa10)
+    interaction="mean",  # at the current s the plate shrinks out of view (#turn-limited-goal)
+    max_turn_deg=20.0,  # straight paths tilt the plate by up to 84 deg (#turn-limited-goal)
+    kp=1.5,  # the weak tilts converge at Kp x true/estimated sigma (#kp-forgetting-and-alpha)
+    forgetting=0.98,  # the 12 x 6 estimate drifts in the weak tilts at 0.96 (same)
+    alpha=0.5,  # Broyden drifts at 1 (#kp-forgetting-and-alpha)
+    flip_px=1.5,  # the mirrored tilt's escape: RLS 47 -> 58 of 80 (#tilt-sweep)
+    gain=0.6,  # IBVS: the sweep and the convergence after it fit in 20 s (#tilt-sweep)
+)
+MICRO = {  # thesis Tables 5.3-5.4, by zoom; l in the thesis's units (micro_l maps it)
+    1: AgentSettings(
+        case="micro-1x",
+        kp=4.0,
+        gain=4.0,  # IBVS: no thesis value, the Gauss-Newton rate (#micro-stage)
+        q=0.9,
+        l=0.05,
+        kalman_q=0.9,
+        forgetting=0.96,
+        probe_fraction=1 / 3,  # 5 px first moves at 1X (#probe)
+        probe_px=3.0,
+        min_step_px=3.0,
+    ),
+}
+MICRO[4] = replace(MICRO[1], case="micro-4x", kp=2.0, gain=2.0, q=0.6, l=0.4, kalman_q=0.6)
+# Moving targets: the features predicted over the latency allow a higher rate
+# (#tracking-schedule); on the arm a critically damped PI, ki = Kp / 4 (#integral).
+TRACKING: dict[str, dict[str, Any]] = {  # fields of AgentSettings, checked by replace
+    "pa10": {"kp": 8.0, "ki": 2.0, "l": 10.0, "gain": 8.0},
+    "micro-stage": {"kp": 4.0, "gain": 4.0},  # 4X at 2/s leaves 0.55 px on the sine
+}
+
+
 def task_defaults(
     profile: ServoingProfile, action_space: spaces.Box, thesis: bool = False
-) -> dict[str, Any]:
-    """Every default parameter for an env with ``profile`` and ``action_space`` (a recipe
-    takes those its constructors have): gains per platform (and zoom; on the arm, a tracking
-    schedule for moving targets unless ``thesis``), the probe, the latency
-    (``feature_delay``, ``settle_frames``) and the feed-forward of moving targets."""
+) -> AgentSettings:
+    """The :class:`AgentSettings` of an env with ``profile`` and ``action_space``: the table of
+    its platform (the micro stage's by the zoom nearest on a log scale, L mapped by
+    :func:`micro_l`; the six-joint arm's), the tracking schedule for moving targets unless
+    ``thesis``, the probe speed from the action bound, the latency (``feature_delay``,
+    ``settle_frames``) and the feed-forward of moving targets."""
     if profile.platform == "pa10":
-        table: dict[str, Any] = dict(_PA10)
+        table = PA10_6DOF if len(profile.axes) == 6 else PA10
     else:
         zoom = profile.zoom
         assert zoom is not None  # ServoingProfile guarantees it on the stage
-        nearest = min(_MICRO, key=lambda z: abs(np.log(zoom / z)))
-        table = {**_MICRO_COMMON, **_MICRO[nearest]}
-        table["l"] = micro_l(table["l"], profile.camera_period_s)
-    if profile.platform == "pa10" and len(profile.axes) == 6:
-        table.update(_PA10_6DOF)
+        nearest = min(MICRO, key=lambda z: abs(np.log(zoom / z)))
+        table = replace(MICRO[nearest], l=micro_l(MICRO[nearest].l, profile.camera_period_s))
     if profile.moving_target and not thesis:
-        table.update(_TRACKING[profile.platform])
+        table = replace(table, case=f"{table.case}+tracking", **TRACKING[profile.platform])
     high = np.abs(np.asarray(action_space.high, dtype=float))
-    return {
-        **table,
-        "probe_speed": table.pop("probe_fraction") * high,
-        "feature_delay": profile.latency_frames,
-        "settle_frames": max(SETTLE_FRAMES, profile.latency_frames + 2),
-        "feedforward": profile.moving_target,
-    }
+    return replace(
+        table,
+        probe_speed=tuple(float(v) for v in table.probe_fraction * high),
+        feature_delay=profile.latency_frames,
+        settle_frames=max(SETTLE_FRAMES, profile.latency_frames + 2),
+        feedforward=profile.moving_target,
+    )
 
 
 class _SubEnvView:
@@ -640,8 +556,8 @@ def make(name: str, env: Any, **params: Any) -> Agent:
     if not isinstance(space, spaces.Box):
         raise ValueError(f"{name} needs a Box action space, got {space!r}")
     profile = servoing_profile(env)
-    defaults = task_defaults(profile, space, recipe.thesis)
-    chosen = {k: v for k, v in defaults.items() if k in recipe.parameters}
+    defaults = task_defaults(profile, space, recipe.thesis).parameters()
+    chosen = recipe.pick(defaults)
     if "min_step" in params and "min_step_px" not in params:
         chosen.pop("min_step_px", None)  # an explicit min_step is not overridden per episode
     chosen.update(recipe.fixed)

@@ -30,10 +30,13 @@ the error, the agent sweeps the tilt once, from the image and its Jacobian alone
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
+from agents.pipeline import Frame, ServoState, Stage, check_points
 
 FloatArray = NDArray[np.float64]
 
@@ -196,3 +199,28 @@ class TiltFlip:
         if self.mirrored(s, e):
             self.begin(q, s, e, J)
         return self.command(q, s, e, J, kp) if self.phase == "sweep" else None
+
+
+class TiltSweep(Stage):
+    """The mirrored tilt's escape (module docstring) for point features and a static target:
+    watches the error each frame and, once triggered, sweeps the tilt once (``flip_px``)."""
+
+    name = "tilt sweep"
+
+    def __init__(self, flip_px: float) -> None:
+        checked = check_flip_px(flip_px)
+        if checked is None:
+            raise ValueError("flip_px must be a finite number > 0, got None")
+        self.flip_px = checked
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> TiltFlip:
+        check_points("the tilt sweep", obs["achieved_goal"].size)
+        return TiltFlip(self.flip_px, ep.dt)
+
+    def after_update(self, f: Frame, ep: ServoState, mine: TiltFlip) -> FloatArray | None:
+        if f.goal_ended:  # the watch starts afresh where a joint-goal move ended
+            mine.errors.clear()
+            mine.na.clear()
+        if f.de_dt is not None:  # the target moves this frame: no mirror to watch for
+            return None
+        return mine.step(f.q, f.e + f.sd, f.e, ep.estimator.J, ep.rate)

@@ -26,8 +26,13 @@ B(s) for another choice is B(s) G with one fixed invertible G).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from agents.pipeline import Frame, ServoState, Stage
 
 FloatArray = NDArray[np.float64]
 
@@ -76,3 +81,50 @@ def homography_transport(s_from: ArrayLike, s_to: ArrayLike) -> FloatArray | Non
         return None
     B0_pinv = Vt.T @ ((1.0 / sv)[:, None] * U.T)  # numpy's pinv, from the one SVD
     return np.asarray(homography_fields(p1.ravel(), centre, scale) @ B0_pinv)
+
+
+@dataclass
+class CarryMemory:
+    """The features the estimate refers to (None until the estimate starts)."""
+
+    s: FloatArray | None = None
+
+
+class PlanarCarry(Stage):
+    """Carry the estimate along as the plane's points move (``planar_points``): to the middle
+    of each secant before its update, and to the features seen after it, so a turn or shift
+    of the plane in view needs no re-learning (module docstring). Needs point features, (x, y)
+    pairs of at least ``MIN_POINTS`` points of one plane."""
+
+    name = "planar carry"
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> CarryMemory:
+        m = obs["achieved_goal"].size
+        if m % 2 or m < 2 * MIN_POINTS:
+            raise ValueError(
+                f"planar_points needs point features, (x, y) pairs of at least {MIN_POINTS} "
+                f"points; this env has {m} feature values"
+            )
+        return CarryMemory(obs["achieved_goal"].copy() if ep.started else None)
+
+    @staticmethod
+    def _carry(ep: ServoState, mine: CarryMemory, s: FloatArray) -> None:
+        """Carry the estimate from ``mine.s`` to ``s`` (where the points lie in a line there is
+        no transport and the estimate stays)."""
+        assert mine.s is not None
+        T = homography_transport(mine.s, s)
+        if T is not None:
+            ep.estimator.transport(T)
+        mine.s = s.copy()
+
+    def before_update(self, f: Frame, ep: ServoState, mine: CarryMemory) -> None:
+        if mine.s is None:
+            mine.s = f.s.copy()  # the estimate has just started: J0 is about these features
+        if f.valid:
+            self._carry(ep, mine, 0.5 * (mine.s + f.s))  # the secant runs from mine.s to s
+        return None
+
+    def after_update(self, f: Frame, ep: ServoState, mine: CarryMemory) -> None:
+        if f.valid:
+            self._carry(ep, mine, f.s)
+        return None

@@ -24,6 +24,7 @@ are valid (a dropped frame extends the settling by one frame).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from itertools import pairwise
 
@@ -31,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.estimators import probe_covariance, probe_jacobian
+from agents.pipeline import Frame, ServoState, Stage, difference_noise
 
 FloatArray = NDArray[np.float64]
 
@@ -40,11 +42,6 @@ GROWTH = (2.0, 10.0)  # a repeated probe block is this many times faster, at lea
 GROWTH_MARGIN = 1.2  # ... aiming this far beyond target_px
 STILL_FRAMES = 5  # frames held still (after the latency) to measure the pixel noise
 PROBE_SNR = 3.0  # a probe move is at least this many times the noise of a feature difference
-
-
-def difference_noise(sigma: float, m: int) -> float:
-    """The expected norm of the noise of a difference of two frames, ``sigma sqrt(2 m)``."""
-    return float(sigma) * float(np.sqrt(2 * m))
 
 
 @dataclass
@@ -134,3 +131,66 @@ class Probe:
         """(J0, P0): the least-squares Jacobian of the probe moves and its RLS covariance."""
         dq, ds = np.array(self.dq), np.array(self.ds)
         return probe_jacobian(dq, ds), probe_covariance(dq)
+
+
+class Probing(Stage):
+    """The probe as the pipeline's first stage: its moves until every axis is probed, then the
+    estimate starts from its J0, covariance and measured noise (``ServoState.start``).
+
+    Args:
+        speed: initial speed per axis (scalar or (n,)), axis units / s; finite, non-zero.
+        move_frames, settle_frames: the schedule of each block (module docstring).
+        target_px: a block must move the features this far (None: any motion).
+        max_speed: (n,) the speed bound of the growth (None: unbounded).
+        latency: camera latency in frames (the still phase waits it out).
+    """
+
+    name = "probe"
+
+    def __init__(
+        self,
+        speed: FloatArray,
+        move_frames: int = MOVE_FRAMES,
+        settle_frames: int = SETTLE_FRAMES,
+        target_px: float | None = None,
+        max_speed: FloatArray | None = None,
+        latency: int = 0,
+    ) -> None:
+        for label, v, low in (
+            ("probe_frames", move_frames, 1),
+            ("settle_frames", settle_frames, 0),
+            ("latency", latency, 0),
+        ):
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+                raise ValueError(f"{label} must be an integer >= {low}, got {v!r}")
+        self.speed = np.asarray(speed, float)
+        if not np.all(np.isfinite(self.speed)) or np.any(self.speed == 0):
+            raise ValueError(f"probe_speed must be finite and non-zero, got {speed!r}")
+        if target_px is not None and (
+            isinstance(target_px, bool) or not np.isfinite(target_px) or target_px < 0
+        ):
+            raise ValueError(f"probe_px must be a finite number >= 0, got {target_px!r}")
+        self.move_frames, self.settle_frames = int(move_frames), int(settle_frames)
+        self.target_px = None if target_px is None else float(target_px)
+        self.max_speed = max_speed
+        self.latency = int(latency)
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> Probe:
+        n = obs["observation"].size
+        speed = np.broadcast_to(self.speed, (n,)).astype(float)
+        return Probe(
+            speed,
+            self.move_frames,
+            self.settle_frames,
+            self.target_px,
+            self.max_speed,
+            delay=self.latency,
+        )
+
+    def before_update(self, f: Frame, ep: ServoState, mine: Probe) -> FloatArray | None:
+        if ep.started:
+            return None
+        u = mine.step(f.q, f.s, f.valid)
+        if u is None:
+            ep.start(*mine.result(), mine.noise_px)
+        return u

@@ -34,14 +34,16 @@ moves there in joint space first (``agents.controllers.ModelFreeAgent``) and ser
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.estimators import JacobianEstimator, _finite, _positive, condition_number
+from agents.pipeline import Frame, ServoState, Stage
 
 FloatArray = NDArray[np.float64]
 
@@ -586,3 +588,94 @@ class ScrewEstimator(JacobianEstimator):
             self.n_updates += 1
         else:
             self.n_rejected += 1
+
+
+GOAL_EVERY = 15  # frames between asking the model for a joint goal
+GOAL_TOL_RAD = 0.02  # a joint goal is reached within this in every joint
+GOAL_MAX_FRAMES = 150  # ... or given up after this many frames of moving to it
+MAX_GOALS = 2  # joint goals taken per episode at most
+
+
+@runtime_checkable
+class LevelModel(Protocol):
+    """An estimator that fits the feature levels (``ScrewEstimator``), not only differences."""
+
+    def observe(self, q: ArrayLike, s: ArrayLike) -> None: ...
+
+    def move_to(self, q: ArrayLike) -> None: ...
+
+
+@runtime_checkable
+class GoalModel(Protocol):
+    """An estimator with a global model of s(q) that can name a joint goal (``ScrewEstimator``)."""
+
+    def joint_goal(self, q: ArrayLike, s_goal: ArrayLike) -> FloatArray | None: ...
+
+
+def _model(stage: str, ep: ServoState, kind: type) -> Any:
+    if not isinstance(ep.estimator, kind):
+        raise ValueError(
+            f"{stage} needs an estimator with {kind.__name__}'s methods (a ScrewEstimator), "
+            f"got {type(ep.estimator).__name__}"
+        )
+    return ep.estimator
+
+
+class PlateFit(Stage):
+    """Feeds a :class:`LevelModel` (the ``ScrewEstimator``) what it fits: the feature levels of
+    every valid frame with the encoders they show, the probe's included, and, before the law
+    reads J, the encoders now (the law acts there, a latency after the features seen)."""
+
+    name = "plate fit"
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> LevelModel:
+        return _model(self.name, ep, LevelModel)
+
+    def before_update(self, f: Frame, ep: ServoState, mine: LevelModel) -> None:
+        if f.valid:
+            mine.observe(ep.q_seen(), f.s)
+        return None
+
+    def after_update(self, f: Frame, ep: ServoState, mine: LevelModel) -> None:
+        mine.move_to(f.q)
+        return None
+
+
+@dataclass
+class GoalMemory:
+    """The joint goal being moved to, and how many were taken."""
+
+    model: GoalModel  # the episode's estimator
+    goal_q: FloatArray | None = None
+    frames: int = 0  # frames moved towards it so far
+    n_goals: int = 0  # joint goals taken this episode
+
+
+class JointGoal(Stage):
+    """For a static target, every ``GOAL_EVERY`` frames asks the plate model for a joint goal
+    (a :class:`GoalModel`, ``ScrewEstimator.joint_goal``: where it sees the law heading for
+    the mirrored tilt's local minimum), then moves there at the law's rate
+    ``Kp (theta_goal - theta)`` until every joint is within ``GOAL_TOL_RAD`` (or
+    ``GOAL_MAX_FRAMES`` have passed), at most ``MAX_GOALS`` times an episode, and servos on
+    from there."""
+
+    name = "joint goal"
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> GoalMemory:
+        return GoalMemory(_model(self.name, ep, GoalModel))
+
+    def after_update(self, f: Frame, ep: ServoState, mine: GoalMemory) -> FloatArray | None:
+        if f.de_dt is not None or f.jump:  # the target moves this frame
+            return None
+        if mine.goal_q is None and mine.n_goals < MAX_GOALS and ep.frame % GOAL_EVERY == 0:
+            mine.goal_q = mine.model.joint_goal(f.q, f.sd)
+            mine.frames = 0
+            mine.n_goals += mine.goal_q is not None
+        if mine.goal_q is None:
+            return None
+        mine.frames += 1
+        if np.max(np.abs(mine.goal_q - f.q)) < GOAL_TOL_RAD or mine.frames > GOAL_MAX_FRAMES:
+            mine.goal_q = None
+            f.goal_ended = True
+            return None
+        return np.asarray(ep.rate @ (mine.goal_q - f.q))

@@ -18,8 +18,12 @@ turn left is within ``max_turn``, so the law's fixed point is unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from numpy.typing import NDArray
+
+from agents.pipeline import Frame, ServoState, Stage, check_points
 
 FloatArray = NDArray[np.float64]
 
@@ -45,3 +49,25 @@ def turn_limited_goal(s: FloatArray, s_star: FloatArray, max_turn: float) -> Flo
     c, si = np.cos(psi), np.sin(psi)
     turned = (points - centre) @ np.array([[c, si], [-si, c]]) + centre
     return np.asarray(turned.ravel())
+
+
+class TurnLimitedGoal(Stage):
+    """Servo on the goal turned so that at most ``max_turn_deg`` of the in-plane turn is left
+    (:func:`turn_limited_goal`), for point features and a static target."""
+
+    name = "turn-limited goal"
+
+    def __init__(self, max_turn_deg: float) -> None:
+        if not (np.isfinite(max_turn_deg) and max_turn_deg > 0):
+            raise ValueError(f"max_turn_deg must be a finite angle > 0, got {max_turn_deg!r}")
+        self.max_turn = float(np.deg2rad(max_turn_deg))
+
+    def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> None:
+        check_points("the turn-limited goal", obs["achieved_goal"].size)
+
+    def after_update(self, f: Frame, ep: ServoState, mine: None) -> None:
+        if f.de_dt is not None:  # the target moves this frame: the law follows s* itself
+            return None
+        goal = turn_limited_goal(f.e + f.sd, f.sd, self.max_turn)
+        f.e, f.sd = f.e + f.sd - goal, goal
+        return None

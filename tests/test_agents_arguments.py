@@ -10,7 +10,7 @@ import pytest
 from gymnasium import spaces
 
 from agents import GaussNewtonAgent, OptimalAgent, RLSEstimator
-from agents.controllers import _weight
+from agents.laws import weight as _weight
 
 J0 = np.eye(2)
 SPACE = spaces.Box(-1.0, 2.0, (2,), np.float64)  # asymmetric: 10 % of the high bound is 0.2

@@ -15,10 +15,11 @@ from gymnasium.wrappers import TimeLimit
 
 import agents
 from agents import GaussNewtonAgent, IBVSAgent, OptimalAgent, RLSEstimator
-from agents.controllers import MAX_GAP, target_jump
+from agents.controllers import MAX_GAP, ModelFreeAgent, target_jump
 from agents.estimators import BroydenEstimator, KalmanEstimator, probe_covariance
 from agents.flip import SWEEP_RATE, displacement_basis
 from agents.ibvs import INTERACTIONS
+from agents.jumps import JumpGuard
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
 from uvs_gym.profile import ServoingProfile
@@ -726,7 +727,8 @@ def test_micro_zoom_change_rls_gauss_newton_settles_again() -> None:
         assert len(errors) == 111 and np.all(np.isfinite(errors)), seed
         assert after.max() < 2.0 and after[-1] < 1.0, (seed, after.max(), after[-1])
         state = agent.copy_state()
-        assert state.n_target_jumps == 1 and state.n_feature_jumps == 1
+        assert state.memory["jump guard"].n_target_jumps == 1
+        assert state.memory["jump guard"].n_feature_jumps == 1
 
 
 def test_micro_zoom_change_mid_step_rls_re_adapts() -> None:
@@ -871,6 +873,12 @@ def test_a_long_dropout_predicts_from_the_oldest_encoders_kept() -> None:
         assert updates == (1 if gap <= MAX_GAP + d else 0), (gap, updates)
 
 
+def _jump_limit(agent: ModelFreeAgent) -> float:
+    """The agent's feature-jump threshold for the current episode."""
+    guard = next(stage for stage in agent.stages if isinstance(stage, JumpGuard))
+    return guard.limit_px(agent._state, agent._n_features)
+
+
 def test_thresholds_follow_the_measured_noise() -> None:
     """With a measured pixel noise sigma, a feature difference has noise n = sigma sqrt(2 m)
     (m features): the jump threshold is at least 4 n, min_step the joint step moving the
@@ -879,12 +887,15 @@ def test_thresholds_follow_the_measured_noise() -> None:
     agent = GaussNewtonAgent(RLSEstimator(), J0=J0, min_step_px=5.0)
     agent.reset(_obs(np.zeros(2), np.zeros(4), np.zeros(4)))
     state = agent._state
-    agent._set_thresholds(state, J0, noise_px=2.0)
+    state.noise_px = 2.0
+    state.excitation(J0)
     n = 2.0 * np.sqrt(2 * 4)
-    assert state.jump_px == pytest.approx(4 * n)
+    assert _jump_limit(agent) == pytest.approx(4 * n)
     assert state.estimator.min_step == pytest.approx(3 * n / np.linalg.norm(J0[:, 0]))
-    agent._set_thresholds(state, J0, noise_px=0.0)
-    assert state.jump_px == 5.0 and state.estimator.min_step == pytest.approx(5.0 / np.hypot(20, 1))
+    state.noise_px = 0.0
+    state.excitation(J0)
+    assert _jump_limit(agent) == 5.0
+    assert state.estimator.min_step == pytest.approx(5.0 / np.hypot(20, 1))
     small = GaussNewtonAgent(RLSEstimator(), J0=np.diag([0.5, 0.2]), min_step_px=5.0)
     small.reset(_obs(np.zeros(2), np.zeros(2), np.zeros(2)))
     assert small.estimator.min_step == pytest.approx(10.0)  # 5 px / 0.5 px per unit
@@ -898,7 +909,7 @@ def _feature_jumps(agent: GaussNewtonAgent, frames: list[tuple[np.ndarray, np.nd
     agent.reset(_obs(frames[0][0], frames[0][1], np.zeros(2)))
     for q, s in frames:
         agent.act(_obs(q, s, np.zeros(2)))
-    return agent._state.n_feature_jumps
+    return agent._state.memory["jump guard"].n_feature_jumps
 
 
 def test_a_feature_jump_is_an_innovation_above_its_threshold() -> None:
@@ -996,7 +1007,7 @@ def test_the_probe_runs_at_the_agents_speed_schedule_and_latency() -> None:
     expected = [[0.0, 0.0]] * (d + 5) + [x, x, x, [0.0, 0.0], y, y, y, [0.0, 0.0]]
     actions = _probe_actions(agent, J, len(expected) + 1, dt)
     np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
-    assert agent._state.probe is None and np.any(actions[-1] != 0)  # servoing
+    assert agent._state.started and np.any(actions[-1] != 0)  # servoing
     np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
     dq = np.eye(2) * 3 * speed * dt  # each axis moved 3 frames at 0.3 for 0.1 s
     np.testing.assert_allclose(agent.estimator.P, probe_covariance(dq), rtol=1e-9)
@@ -1020,7 +1031,7 @@ def test_a_probe_too_small_to_see_grows_up_to_the_high_bound() -> None:
     expected += [y(0.2), y(0.2), zero, y(2.0), y(2.0), zero]
     actions = _probe_actions(agent, J, len(expected) + 1, dt)
     np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
-    assert agent._state.probe is None  # done: each axis's last move was at its bound
+    assert agent._state.started  # done: each axis's last move was at its bound
     dq = np.eye(2) * 2 * 2.0 * dt
     np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
     np.testing.assert_allclose(agent.estimator.P, probe_covariance(dq), rtol=1e-9)
@@ -1047,7 +1058,7 @@ def test_after_probing_the_estimator_and_thresholds_follow_the_probes_noise(
 
     frames = d + 5 + 2 * 5 + 1  # still, two blocks of 2 + 3 frames, the hand-over
     actions = _probe_actions(agent, J, frames, dt, wiggle)
-    assert agent._state.probe is None and np.any(actions[-1] != 0)
+    assert agent._state.started and np.any(actions[-1] != 0)
     est, sigma, n = agent.estimator, 1.0, 1.0 * np.sqrt(2 * 2)
     np.testing.assert_allclose(est.J, J, rtol=1e-9)
     P0 = probe_covariance(np.eye(2) * 2 * 0.3 * dt)
@@ -1058,7 +1069,7 @@ def test_after_probing_the_estimator_and_thresholds_follow_the_probes_noise(
     else:
         assert est.r == pytest.approx(2 * sigma**2)
         np.testing.assert_allclose(est.P, 2 * sigma**2 * P0, rtol=1e-9)
-    assert agent._state.jump_px == pytest.approx(max(5.0, 4 * n))
+    assert _jump_limit(agent) == pytest.approx(max(5.0, 4 * n))
     assert est.min_step == pytest.approx(max(1.0, 3 * n) / 100.0)
 
 
@@ -1067,7 +1078,7 @@ def test_a_probe_that_moved_nothing_leaves_the_estimators_default_covariance() -
     covariance infinite, so the estimator starts from J0 with its own default P0."""
     agent = GaussNewtonAgent(RLSEstimator(p0=7.0), probe_speed=0.3, settle_frames=1)
     actions = _probe_actions(agent, np.eye(2), 5 + 2 * 3 + 1, 0.1, moves=False)
-    assert agent._state.probe is None
+    assert agent._state.started
     np.testing.assert_array_equal(agent.estimator.J, np.zeros((2, 2)))
     np.testing.assert_array_equal(agent.estimator.P, 7.0 * np.eye(2))
     np.testing.assert_array_equal(actions[-1], np.zeros(2))  # J = 0: nothing to servo on
@@ -1103,7 +1114,7 @@ def test_the_probe_reads_a_block_only_on_a_frame_with_valid_features() -> None:
     expected = [zero] * 5 + [x, x, zero, zero, y, y, zero]  # frame 8 is not valid: waits
     actions = _probe_actions(agent, J, len(expected) + 1, dt, invalid=(2, 8))
     np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
-    assert agent._state.probe is None
+    assert agent._state.started
     np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
 
 
@@ -1124,7 +1135,7 @@ def test_a_target_jump_is_no_velocity_and_holds_the_stage_over_the_latency(delay
         assert not np.any(held)  # zero velocity (none held without latency)
         u = agent.act(_obs(q, s, sd))
         np.testing.assert_allclose(u, -kp * np.linalg.solve(J, s - sd), rtol=1e-12)
-        assert agent._state.n_target_jumps == jumps
+        assert agent._state.memory["jump guard"].n_target_jumps == jumps
         agent.act(_obs(q, s, sd))  # the target still again
 
 
@@ -1138,8 +1149,8 @@ def _square(size: float, turn_deg: float, shift: tuple[float, float]) -> np.ndar
 
 def test_max_turn_servoes_a_static_target_on_the_goal_turned_to_within_it() -> None:
     """Points turned 90 deg from a static goal, max_turn_deg = 30: the law servoes on the
-    goal turned by 60 deg about its centroid; on a moving target (and for features that are
-    not x, y pairs) on s* itself."""
+    goal turned by 60 deg about its centroid; on a moving target on s* itself. Features that
+    are not x, y pairs are refused."""
     kp, T = 0.5, 0.05
     sd, s = _square(50.0, 0.0, (0.0, 0.0)), _square(50.0, 90.0, (10.0, 5.0))
     agent = GaussNewtonAgent(
@@ -1152,8 +1163,8 @@ def test_max_turn_servoes_a_static_target_on_the_goal_turned_to_within_it() -> N
     u = agent.act(_obs(np.zeros(8), s, sd1))
     np.testing.assert_allclose(u, -kp * (s - sd1 - 0.5), atol=1e-9)
     odd = GaussNewtonAgent(BroydenEstimator(), kp, J0=np.eye(3), max_turn_deg=30)
-    odd.reset(_obs(np.zeros(3), s[:3], sd[:3]))
-    np.testing.assert_allclose(odd.act(_obs(np.zeros(3), s[:3], sd[:3])), -kp * (s - sd)[:3])
+    with pytest.raises(ValueError, match="turn-limited goal needs point features"):
+        odd.reset(_obs(np.zeros(3), s[:3], sd[:3]))
 
 
 @pytest.mark.parametrize("make", [GaussNewtonAgent, OptimalAgent])
@@ -1173,13 +1184,12 @@ def test_flip_sweeps_once_the_error_stays_non_affine(make: Any) -> None:
     for _ in range(14):
         np.testing.assert_allclose(sweeps.act(_obs(q, s, sd)), plain.act(_obs(q, s, sd)))
     u = sweeps.act(_obs(q, s, sd))
-    flip = sweeps._state.flip
+    flip = sweeps._state.memory["tilt sweep"]
     assert flip.phase == "sweep" and not np.allclose(u, plain.act(_obs(q, s, sd)))
     assert float(flip.v @ u) == pytest.approx(SWEEP_RATE)  # along the tilt
     sim = displacement_basis(s, False)
     kp = getattr(sweeps, "kp", 1.0)
     np.testing.assert_allclose(sim.T @ J @ u, -kp * sim.T @ e, atol=1e-9)
     wrong = GaussNewtonAgent(BroydenEstimator(), np.ones(3), J0=J, flip_px=1.0)  # 3 of 6
-    wrong.reset(_obs(q, s, sd))
     with pytest.raises(ValueError, match=r"^kp must be a finite scalar"):
-        wrong.act(_obs(q, s, sd))
+        wrong.reset(_obs(q, s, sd))  # refused when the episode starts, not at the sweep

@@ -117,7 +117,7 @@ def _lap(trajectory: str, n_p: float, seed: int) -> tuple[float, float, int]:
     lap, zeros = [], []
     while True:
         action = agent.act(obs, info)
-        probing = agent.copy_state().probe is not None
+        probing = agent.copy_state().started is False
         obs, _, terminated, truncated, info = env.step(action)
         if info["on_trajectory"]:
             lap.append(info["true_error_px"])
@@ -126,7 +126,8 @@ def _lap(trajectory: str, n_p: float, seed: int) -> tuple[float, float, int]:
         if terminated or truncated:
             break
     env.close()
-    return float(np.mean(lap)), float(np.mean(zeros)), agent.copy_state().n_target_jumps
+    jumps = agent.copy_state().memory["jump guard"].n_target_jumps
+    return float(np.mean(lap)), float(np.mean(zeros)), jumps
 
 
 @pytest.mark.parametrize(("n_p", "seed"), [(6.0, 0), (6.0, 1), (8.0, 0), (12.0, 0)])
@@ -192,9 +193,9 @@ def test_a_target_that_starts_fast_costs_one_frame_of_feed_forward(delay: int) -
     u = agent.act(_obs(q, s, sd))
     expected = np.zeros(2) if delay else -kp * (s - sd)
     np.testing.assert_allclose(u, expected, atol=1e-12)
-    assert agent.copy_state().n_target_jumps == 1
+    assert agent.copy_state().memory["jump guard"].n_target_jumps == 1
     for _ in range(3):
         sd = sd + v
         u = agent.act(_obs(q, s, sd))
         np.testing.assert_allclose(u, -kp * (s - sd) + v / T, rtol=1e-12)
-    assert agent.copy_state().n_target_jumps == 0
+    assert agent.copy_state().memory["jump guard"].n_target_jumps == 0

@@ -53,7 +53,7 @@ def test_a_sweep_whose_features_do_not_respond_ends_at_its_frame_limit() -> None
     for _ in range(AVERAGE_FRAMES + limit + 30):
         u, law = sweeps.act(_obs(q, s)), plain.act(_obs(q, s))
         swept += not np.allclose(u, law)
-    flip = sweeps._state.flip
+    flip = sweeps._state.memory["tilt sweep"]
     assert flip.phase == "done" and flip.ended == "frame limit"
     assert swept == limit  # the check's hold (zero actions) counts: no frame is free
     np.testing.assert_array_equal(sweeps.act(_obs(q, s)), plain.act(_obs(q, s)))

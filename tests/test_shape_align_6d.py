@@ -205,7 +205,7 @@ def test_model_and_pixel_features_agree() -> None:
 
 def test_a_model_free_agent_aligns_the_plate() -> None:
     """RLS Gauss-Newton, from the agents' factory, ends below 1 px (model mode, seed 27). With
-    the arm's planar defaults (no ``_PA10_6DOF`` entries: Kp = 0.6/s, forgetting 0.96, no
+    the arm's planar defaults (no ``PA10_6DOF`` settings: Kp = 0.6/s, forgetting 0.96, no
     turn-limited sub-goal) it ends 5.6 px off (measured)."""
     env = gym.make(ENV_ID, terminate_on_success=False, max_episode_steps=STEPS)
     episode = run_episode(env, agents.make("rls-gauss-newton", env), 27)
@@ -280,7 +280,7 @@ def test_a_stall_at_the_mirrored_tilt_is_swept_through() -> None:
         normals_off.append((np.arccos(end @ goal), np.arccos(start @ goal)))
     (off, tilt), _ = normals_off
     assert finals[0] > 1.5 and off > 1.5 * tilt  # stalled at the mirror
-    assert finals[1] < 1.0 and agent._state.flip.phase == "done"
+    assert finals[1] < 1.0 and agent._state.memory["tilt sweep"].phase == "done"
     env.close()
 
 
