@@ -198,6 +198,7 @@ AGENT_NAMES: tuple[str, ...] = (*CLASSICAL_AGENTS, *LEARNED_AGENTS)
 # Agents that model the features as points of one plate (agents.screw): the study runs them
 # where the task is one (the 6-DOF alignment), not by default.
 PLATE_ONLY: tuple[str, ...] = ("screw-gauss-newton",)
+PLATE_FEATURES = ("plane-points", "pair-midpoints")  # a plate's points (ServoingProfile.features)
 # The agents the study runs by default (the thesis variants run beside their law on trajectories).
 # sb3-residual joins them when a residual model is shipped for every ID (agents/baselines).
 STUDY_AGENTS: tuple[str, ...] = tuple(
@@ -347,6 +348,8 @@ def task_defaults(
     ``settle_frames``) and the feed-forward of moving targets."""
     if profile.platform == "pa10":
         table = PA10_6DOF if len(profile.axes) == 6 else PA10
+        if profile.features != "plane-points":  # the stages that model points of one plane
+            table = replace(table, planar_points=False, max_turn_deg=None, flip_px=None)
     else:
         zoom = profile.zoom
         assert zoom is not None  # ServoingProfile guarantees it on the stage
@@ -498,13 +501,6 @@ def check_agent(name: str, agent: Any, env: Any) -> None:
         raise ValueError(f"agent {name!r}: act returned a non-finite action {action}")
 
 
-def _feature_size(env: Any) -> int | None:
-    """The number of feature values of the env's observation space (None without one)."""
-    space = getattr(env, "observation_space", None)
-    goal = space.spaces.get("achieved_goal") if isinstance(space, spaces.Dict) else None
-    return int(goal.shape[0]) if isinstance(goal, spaces.Box) and goal.shape else None
-
-
 def image_centre(env: Any) -> tuple[float, float] | None:
     """The middle of the first feature point's bounds in the env's observation space (the
     image centre where the bounds are symmetric about the image, as in every uvs_gym ID);
@@ -575,13 +571,11 @@ def make(name: str, env: Any, **params: Any) -> Agent:
         )
         return IBVSAgent(calibration, action_space=space, dt=profile.camera_period_s, **ctrl_kwargs)
     assert recipe.estimator is not None and issubclass(recipe.controller, ModelFreeAgent)
-    if recipe.estimator is ScrewEstimator:
-        size = _feature_size(env)
-        if size is None or size % 2 or size < 6:
-            raise ValueError(
-                f"{name} models the points of one plate: it needs (x, y) pairs of at least 3 "
-                f"points, and this env has {size} feature values"
-            )
+    if recipe.estimator is ScrewEstimator and profile.features not in PLATE_FEATURES:
+        raise ValueError(
+            f"{name} models the points of one plate: it needs features in {PLATE_FEATURES}, "
+            f"and this env's profile says {profile.features!r}"
+        )
     estimator = recipe.estimator(**est_kwargs)
     return recipe.controller(
         estimator, dt=profile.camera_period_s, action_space=space, **ctrl_kwargs

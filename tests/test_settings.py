@@ -94,3 +94,26 @@ def test_settings_are_validated_at_construction() -> None:
             probe_px=None,
             min_step_px=None,
         )
+
+
+def test_the_profile_says_what_the_features_are_and_the_stages_follow() -> None:
+    kinds = {}
+    for env_id in uvs_gym.ENV_IDS:
+        env = gym.make(env_id)
+        kinds[env_id] = servoing_profile(env).features
+        env.close()
+    assert kinds == {
+        "uvs_gym/PA10ShapeAlign-v0": "pair-midpoints",
+        "uvs_gym/PA10ShapeAlign6D-v0": "plane-points",
+        "uvs_gym/PA10Trajectory-v0": "marker",
+        "uvs_gym/MicroPosition-v0": "marker",
+        "uvs_gym/MicroTrajectory-v0": "marker",
+    }
+    env = gym.make("uvs_gym/PA10ShapeAlign6D-v0")
+    profile = servoing_profile(env)
+    markers = dataclasses.replace(profile, features="marker")  # six joints, one point
+    assert task_defaults(markers, env.action_space).stages == ("probe", "jump guard", "predictor")
+    assert "tilt sweep" in task_defaults(profile, env.action_space).stages
+    with pytest.raises(ValueError, match="ServoingProfile features='corners' is not one of"):
+        dataclasses.replace(profile, features="corners")
+    env.close()

@@ -19,6 +19,7 @@ from typing import Any
 PLATFORMS = ("pa10", "micro-stage")  # the thesis's two set-ups (chapter 5)
 TASK_KINDS = ("align", "position", "trajectory")  # static goal (shape, point) or moving target
 AXIS_UNITS = ("rad", "m")
+FEATURE_KINDS = ("plane-points", "pair-midpoints", "marker")
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,10 @@ class ServoingProfile:
         camera_period_s: the time between two observations, T = h_t (s).
         latency_frames: frames by which the features lag the encoders.
         zoom: the microscope's zoom at the episode start (None on the PA10).
+        features: what the features are: ``"plane-points"`` (x, y of points of one plane, a
+            shape's tangent points: a homography relates their views), ``"pair-midpoints"``
+            (x, y of the image midpoints of pairs of such points) or ``"marker"`` (the x, y of
+            one point); None where the env does not say.
     """
 
     platform: str
@@ -45,12 +50,14 @@ class ServoingProfile:
     camera_period_s: float
     latency_frames: int
     zoom: float | None = None
+    features: str | None = None
 
     def __post_init__(self) -> None:
         for name, value, valid in (
             ("platform", self.platform, PLATFORMS),
             ("task", self.task, TASK_KINDS),
             ("axis_unit", self.axis_unit, AXIS_UNITS),
+            ("features", self.features, (*FEATURE_KINDS, None)),
         ):
             if value not in valid:
                 raise ValueError(f"ServoingProfile {name}={value!r} is not one of {valid}")

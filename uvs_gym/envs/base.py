@@ -255,6 +255,7 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
             camera_period_s=self.dt,
             latency_frames=self.latency_frames,
             zoom=self.task.zoom,
+            features=self.task.features,
         )
 
     @property

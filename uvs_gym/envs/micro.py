@@ -68,7 +68,7 @@ class MicroTask(Task):
     """
 
     n_features = 2
-    platform = "micro-stage"
+    platform, features = "micro-stage", "marker"
     reset_options: tuple[str, ...] = ()
 
     def __init__(

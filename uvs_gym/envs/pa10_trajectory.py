@@ -52,7 +52,7 @@ class PointTrajectoryTask(BumpsCamera, FollowsSchedule, Task):
     """
 
     n_features = 2
-    platform, kind = "pa10", "trajectory"
+    platform, kind, features = "pa10", "trajectory", "marker"
 
     def __init__(
         self,

@@ -243,6 +243,7 @@ class ShapeAlignTask(BitangentTask):
     first), and a goal taught by a planar motion."""
 
     features_per_bitangent = 2
+    features = "pair-midpoints"
     reset_options = RESET_OPTIONS
 
     def from_tangents(self, pixels: FloatArray) -> FloatArray:

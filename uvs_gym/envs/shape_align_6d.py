@@ -45,6 +45,7 @@ class ShapeAlign6DTask(BitangentTask):
     """
 
     features_per_bitangent = 4
+    features = "plane-points"
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)

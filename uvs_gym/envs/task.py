@@ -63,13 +63,14 @@ class TaskContext:
 class Task(ABC):
     """What a task defines: features, goal, reset, and the conversions its info needs.
 
-    ``platform`` and ``kind`` are the task's part of the env's ``ServoingProfile``; ``zoom``
-    the microscope's initial zoom (None without one).
+    ``platform``, ``kind`` and ``features`` are the task's part of the env's
+    ``ServoingProfile``; ``zoom`` the microscope's initial zoom (None without one).
     """
 
     n_features: int
     platform: str
     kind: str
+    features: str  # uvs_gym.profile.FEATURE_KINDS
     zoom: float | None = None
 
     @abstractmethod
