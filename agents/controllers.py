@@ -12,8 +12,8 @@ observations: encoders theta_k, features s_k and desired features s*_k, plus the
 Both output joint VELOCITIES (the env's action, axis units / s). The thesis's gains are rates
 per second: eq. 3.39 is written for ``u = theta_dot`` and eq. 3.42 for ``u_k`` with the camera
 period T in the model eq. 3.40, so no division by T is applied (a per-frame reading of
-``Kp = 4`` at 1X, thesis Table 5.3, would overshoot by 3x each frame). See ``agents.factory``
-for the per-task gains and the measured stability margin.
+``Kp = 4`` at 1X, thesis Table 5.3, would overshoot by 3x each frame); the per-task gains and
+their measured margins are in docs/tuning.md#gains.
 
 Episodes start by probing the Jacobian (thesis 5.2.1, ``agents.probing``) unless ``J0`` is
 given.
@@ -158,6 +158,7 @@ class ModelFreeAgent(Agent):
             raise ValueError(f"stages must have distinct names, got {names}")
         self.estimator_template = estimator
         self.law = law
+        self.action_space = action_space
         self.dt = float(dt)
         self.J0 = None if J0 is None else np.array(J0, dtype=np.float64)
         self.P0 = None if P0 is None else np.array(P0, dtype=np.float64)
@@ -171,6 +172,21 @@ class ModelFreeAgent(Agent):
             raise ValueError("give J0, or a Probing stage (to probe the Jacobian)")
         self.feature_delay = int(feature_delay)
         self.min_step_px = None if min_step_px is None else float(min_step_px)
+
+    def with_stages(self, stages: Sequence[Stage]) -> ModelFreeAgent:
+        """A model-free agent with this one's estimator, law, J0 and timing, and ``stages``
+        (e.g. ``(*agent.stages, MyStage())``) as its pipeline."""
+        return ModelFreeAgent(
+            self.estimator_template,
+            self.law,
+            stages,
+            dt=self.dt,
+            action_space=self.action_space,
+            J0=self.J0,
+            P0=self.P0,
+            feature_delay=self.feature_delay,
+            min_step_px=self.min_step_px,
+        )
 
     @property
     def estimator(self) -> JacobianEstimator:

@@ -1,7 +1,7 @@
 """The 6-DOF alignment on seeds set aside from tuning, and the law's ceiling (not a test).
 
 The default seeds, 200-219, took part in one choice (an earlier trigger of the tilt sweep,
-measured on them and not kept: ``agents/factory.py``); no setting was tuned on them otherwise.
+measured on them and not kept: docs/tuning.md#tilt-sweep); no setting was tuned on them otherwise.
 
 For each agent and feature mode, over ``--seeds`` of ``uvs_gym/PA10ShapeAlign6D-v0`` run for
 the study's 20 s (``terminate_on_success=False``), it counts the episodes that reached below

@@ -163,16 +163,36 @@ def test_the_six_dof_setup_runs_every_stage_and_each_one_acts() -> None:
         keep = tuple(s for s in full.stages if s.name != dropped)
         if dropped == "probe":
             continue  # without J0 a pipeline must probe (checked above)
-        part = ModelFreeAgent(
-            full.estimator_template,
-            full.law,
-            keep,
-            dt=full.dt,
-            action_space=env.action_space,
-            feature_delay=full.feature_delay,
-            min_step_px=full.min_step_px,
-        )
-        b = actions(part, 2, 300)
+        b = actions(full.with_stages(keep), 2, 300)
         same = reference.shape == b.shape and np.array_equal(reference, b)
         assert not same, f"dropping {dropped!r} changed nothing"
+    env.close()
+
+
+def test_the_dead_band_example_holds_still_inside_its_band() -> None:
+    """docs/examples/deadband_stage.py: a user's stage added to a made agent's pipeline."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parent.parent / "docs" / "examples" / "deadband_stage.py"
+    spec = importlib.util.spec_from_file_location("deadband_stage", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    env = gym.make("uvs_gym/MicroPosition-v0", terminate_on_success=False)
+    made = agents.make("rls-gauss-newton", env)
+    agent = made.with_stages((*made.stages, module.DeadBand(band_px=0.5)))
+    obs, info = env.reset(seed=0)
+    agent.reset(obs, info)
+    held = 0
+    for _ in range(150):
+        u = agent.act(obs, info)
+        now = agent._state.memory["dead band"].frames
+        if now > held:  # a frame in the band: no motion
+            np.testing.assert_array_equal(u, 0.0)
+        held = now
+        obs, _, _, _, info = env.step(u)
+    assert 0 < held < 150 and info["error_px"] < 0.5
     env.close()
