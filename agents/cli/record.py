@@ -78,7 +78,7 @@ def error_strip(times: list[float], errors: list[float], t_end: float, width: in
     return strip
 
 
-class FrameRecorder(gym.Wrapper):  # type: ignore[type-arg]
+class FrameRecorder(gym.Wrapper):
     """Composes a frame after every reset and step: both views and the error strip."""
 
     def __init__(self, env: gym.Env, height: int, t_end: float) -> None:

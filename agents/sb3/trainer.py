@@ -438,7 +438,7 @@ class Trainer:
         if self.interrupted:
             path = save_checkpoint(model, cfg.out / "checkpoints", self.name)
             print(f"\ninterrupted at {model.num_timesteps} steps; checkpoint: {path}")
-            print(f"resume with: python scripts/train_baseline.py --resume {path}")
+            print(f"resume with: uvs-train --resume {path}  (or python scripts/train_baseline.py)")
         else:
             path = self.model_path
             model.save(path)
