@@ -26,7 +26,9 @@ waypoints as ``trajectory=`` and follow them with the same interpolator.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,7 +49,8 @@ class ReferencePath:
     """A polyline reference in image coordinates (px), traversed from ``points[0]``.
 
     ``points`` are the (N, 2) vertices; a closed path returns from the last vertex to the first
-    (do not repeat it). Equality is identity (the vertices are an array).
+    (do not repeat it). Equality is identity (the vertices are an array); :meth:`to_dict` and
+    :meth:`from_dict` are its JSON form.
     """
 
     name: str
@@ -70,6 +73,28 @@ class ReferencePath:
         cum.setflags(write=False)
         object.__setattr__(self, "points", p)
         object.__setattr__(self, "_cum", cum)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The path as JSON-compatible values: ``{"name", "points" (N lists of 2), "closed"}``.
+        A trajectory env takes this as ``trajectory=`` (what its ``spec.kwargs`` keep, so that
+        ``env.spec.to_json()`` works); :meth:`from_dict` makes the path again."""
+        return {"name": self.name, "points": self.points.tolist(), "closed": self.closed}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ReferencePath:
+        """The path of a :meth:`to_dict` mapping; ValueError naming what is missing or wrong."""
+        keys = {"name", "points", "closed"}
+        if not isinstance(data, Mapping) or set(data) != keys:
+            got = sorted(data) if isinstance(data, Mapping) else type(data).__name__
+            raise ValueError(f"a reference's dict has the keys {sorted(keys)}, got {got}")
+        if not isinstance(data["name"], str) or not isinstance(data["closed"], bool):
+            raise ValueError("a reference's dict needs a str name and a bool closed")
+        try:
+            points = np.array(data["points"], dtype=np.float64)
+        except (TypeError, ValueError):
+            got = data["points"]
+            raise ValueError(f"a reference's points must be (N, 2) numbers, got {got!r}") from None
+        return cls(data["name"], points, data["closed"])
 
     @property
     def length(self) -> float:

@@ -7,15 +7,17 @@ success, termination and ``info``. A task says what its features, goal and reset
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
 from uvs_gym.calibration import Calibration
@@ -26,6 +28,7 @@ from uvs_gym.envs.view import RENDER_CAMERAS, SCENE_VIEW_SIZE, Window, check_ren
 from uvs_gym.profile import ServoingProfile
 from uvs_gym.sim.camera import CameraRenderer
 from uvs_gym.sim.scene import SCENE_CAMERA, VIEW_GROUP
+from uvs_gym.trajectories import ReferencePath
 from uvs_gym.vision import draw_features
 
 FloatArray = NDArray[np.float64]
@@ -121,6 +124,20 @@ def _distance(a: FloatArray, b: FloatArray) -> float:
     return math.sqrt(total)
 
 
+def json_form(value: Any) -> Any:
+    """``value`` in the JSON types (numbers, str, bool, None, lists, str-keyed dicts) where it
+    holds NumPy arrays or scalars, tuples or a ``ReferencePath``; anything else as it is."""
+    if isinstance(value, ReferencePath):
+        return value.to_dict()
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [json_form(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): json_form(v) for k, v in value.items()}
+    return value
+
+
 @documented()
 class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
     """Base of every uvs_gym env; subclasses build the model, robot and task and call this.
@@ -144,6 +161,39 @@ class ServoEnv(gym.Env[dict[str, Any], NDArray[np.floating[Any]]]):
 
     # render_fps is the camera rate, set per instance from the scene (``__init__``)
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES)}  # noqa: RUF012
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` that ``gym.make`` gave, its ``kwargs`` in JSON forms (arrays and
+        tuples as lists, a ``ReferencePath`` as its ``to_dict()``), each of which the env takes
+        as the same argument: ``env.spec.to_json()`` works, and ``gym.make`` of
+        ``EnvSpec.from_json`` of it makes the same env."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        # gym.make stores the arguments as given (an ndarray, a path), which json.dumps refuses
+        if spec is not None:
+            spec = copy.copy(spec)
+            spec.kwargs = {str(k): json_form(v) for k, v in spec.kwargs.items()}
+        self._spec = spec
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The IDs' EzPickle state (their constructor's arguments: a copy is a fresh env) and
+        # the spec, which gym.make sets after the constructor and EzPickle would drop
+        state: dict[str, Any] = super().__getstate__()  # type: ignore[assignment]
+        return {**state, "_spec": self._spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        spec = state.pop("_spec", None)
+        rebuild = getattr(super(), "__setstate__", None)  # EzPickle's: a new env's __dict__
+        if rebuild is None:
+            self.__dict__.update(state)
+        else:
+            rebuild(state)
+        self._spec = spec
 
     def __init__(
         self,

@@ -46,7 +46,7 @@ ARGUMENTS: dict[str, Row] = _by_name(
     Row("K", "3x3 or None", "intrinsics; None: the thesis's K"),
     Row("camera_bump", "3 numbers", "mid-episode camera move (notes)"),
     Row("distractors", "int", "look-alike plates in view, 0-4"),
-    Row("trajectory", "str or array", "name, (N, 2) px or ReferencePath"),
+    Row("trajectory", "str or array", "name, (N, 2) px, ReferencePath (or its dict)"),
     Row("n_p", "float", "target advance per frame, px (> 0)"),
     Row("reference_size", "float or None", "size of a named reference, px"),
     Row("zoom", "float", "initial zoom, 0.75-11.25X"),
@@ -216,7 +216,16 @@ end for an open one such as the sine); there is no registered step limit.""",
   ``"depth_array"`` gives the chosen camera's depth in m (no overlay).
 - An argument of the wrong type raises TypeError, one out of range ValueError, both naming
   it; numpy scalars count as the Python numbers they hold. An unknown argument raises
-  ValueError listing the valid ones.""",
+  ValueError listing the valid ones.
+- ``env.spec.to_json()`` works whatever the arguments: ``env.spec.kwargs`` holds them in JSON
+  forms that the env takes as the same arguments (arrays and tuples as lists, a
+  ``ReferencePath`` as its ``to_dict()``), so ``gym.make(EnvSpec.from_json(text))`` makes the
+  same env.
+- Copies are fresh envs, not snapshots: ``copy.deepcopy(env)`` and a ``pickle`` round trip
+  (Gymnasium's ``EzPickle``, as in its MuJoCo envs) build a new env from the same arguments,
+  keeping ``spec``. Taken mid-episode, the copy is at time 0, its ``step`` raises
+  RuntimeError until ``reset``, and ``reset(seed=s)`` gives what a new env gives. To branch
+  an episode, replay its seed and actions in a new env (they decide the episode).""",
 }
 
 E = TypeVar("E", bound=type)

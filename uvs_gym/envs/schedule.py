@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -19,8 +20,9 @@ from uvs_gym.trajectories import (
 )
 
 FloatArray = NDArray[np.float64]
-# a trajectory env's ``trajectory``: a reference's name, (N, 2) waypoints in px, or a path
-Trajectory = str | ArrayLike | ReferencePath
+# a trajectory env's ``trajectory``: a reference's name, (N, 2) waypoints in px, or a path (or
+# its to_dict form)
+Trajectory = str | ArrayLike | ReferencePath | Mapping[str, Any]
 # the common arguments whose default differs on a trajectory ID: the lap is the episode, so a
 # success (being on the target) does not end it
 TRAJECTORY_DEFAULTS: dict[str, Any] = {"terminate_on_success": False}
@@ -75,7 +77,8 @@ def reference_of(
 ) -> ReferencePath:
     """The reference a trajectory env's ``trajectory`` argument names, checked: a known name
     (sized by ``reference_size``), an (N, 2) array-like of waypoints in px
-    (:func:`uvs_gym.trajectories.polyline`) or a :class:`ReferencePath`, staying half a
+    (:func:`uvs_gym.trajectories.polyline`), a :class:`ReferencePath` or its
+    :meth:`~uvs_gym.trajectories.ReferencePath.to_dict` mapping, staying half a
     tracking window (25 px) inside the ``width`` x ``height`` image."""
     if isinstance(trajectory, str):
         if trajectory not in REFERENCES:
@@ -93,7 +96,12 @@ def reference_of(
                 "trajectory= instead"
             )
         try:
-            path = trajectory if isinstance(trajectory, ReferencePath) else polyline(trajectory)
+            if isinstance(trajectory, ReferencePath):
+                path = trajectory
+            elif isinstance(trajectory, Mapping):  # ReferencePath.to_dict: an env spec's form
+                path = ReferencePath.from_dict(trajectory)
+            else:
+                path = polyline(trajectory)
         except ValueError as error:
             raise ValueError(f"trajectory: {error}") from None
     try:  # half the tracking window: the tracker's window must stay in the image
