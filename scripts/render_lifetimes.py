@@ -57,8 +57,9 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def lifetime(k: int, steps: int, views: bool, agent_name: str | None) -> tuple[Any, str]:
-    """Lifetime ``k``: build, reset, step, (view), close; its key and last sensor image's hash."""
+def lifetime(k: int, steps: int, views: bool, agent_name: str | None) -> tuple[Any, str, int]:
+    """Lifetime ``k``: build, reset, step, (view), close; its key, its last sensor image's hash
+    and the frames it rendered."""
     env_id, kwargs = CONFIGS[k % len(CONFIGS)]
     seed = k // len(CONFIGS) % SEEDS
     mode = "depth_array" if views else None  # render() then draws the sensor's depth
@@ -66,13 +67,15 @@ def lifetime(k: int, steps: int, views: bool, agent_name: str | None) -> tuple[A
     try:
         base: Any = env.unwrapped
         if agent_name is not None:
-            run_episode(env, agents.make(agent_name, env), seed, max_steps=steps)
+            frames = 1 + run_episode(env, agents.make(agent_name, env), seed, max_steps=steps).steps
         else:
             env.reset(seed=seed)
+            frames = 1
             rng = np.random.default_rng(seed)
             high = env.action_space.high
             for _ in range(steps):
                 *_, terminated, truncated, _ = env.step(rng.uniform(-0.2, 0.2, high.shape) * high)
+                frames += 1
                 if views:
                     base.view("scene")
                     env.render()
@@ -81,7 +84,7 @@ def lifetime(k: int, steps: int, views: bool, agent_name: str | None) -> tuple[A
         digest = hashlib.sha1(base.camera_image().tobytes()).hexdigest()
     finally:
         env.close()
-    return (env_id, tuple(sorted(kwargs.items())), seed), digest
+    return (env_id, tuple(sorted(kwargs.items())), seed), digest, frames
 
 
 def loop(
@@ -97,10 +100,11 @@ def loop(
     """Lifetimes until the time or the count is up; (lifetimes, images that differed)."""
     deadline = time.monotonic() + 60.0 * minutes
     seen: dict[Any, str] = {}
-    differed = k = 0
+    differed = k = frames = 0
     start = time.monotonic()
     while (count is None or k < count) and time.monotonic() < deadline:
-        key, digest = lifetime(k, steps, views, agent_name)
+        key, digest, n = lifetime(k, steps, views, agent_name)
+        frames += n
         if seen.setdefault(key, digest) != digest:
             differed += 1
             print(f"{name}: lifetime {k} {key}: last image differs from before", flush=True)
@@ -109,7 +113,7 @@ def loop(
             done.value = k
         if k % every == 0:
             print(
-                f"{name}: {k} lifetimes, {time.monotonic() - start:.0f} s, "
+                f"{name}: {k} lifetimes, {frames} frames, {time.monotonic() - start:.0f} s, "
                 f"rss {rss_mb():.0f} MB, images differed {differed}",
                 flush=True,
             )
