@@ -48,7 +48,7 @@ def test_the_thesis_agents_act_by_the_printed_law(name: str, law: Law) -> None:
     while True:
         u = agent.act(obs, info)
         state = agent.copy_state()
-        if info.get("on_trajectory") and state.probe is None and prev_sd is not None:
+        if info.get("on_trajectory") and state.started and prev_sd is not None:
             step = obs["desired_goal"] - prev_sd
             assert np.any(step != 0)  # the target moves on the lap
             e = obs["achieved_goal"] - obs["desired_goal"]
