@@ -19,9 +19,10 @@ Episodes start by probing the Jacobian (thesis 5.2.1, ``agents.probing``) unless
 given.
 
 Latency and dropped frames. The features seen at camera frame k show the robot at frame k - d
-(``feature_delay`` = the camera's latency); a frame without valid features holds the last
-valid ones. The encoders are kept per camera frame, so each secant pairs the feature change
-between two valid frames j < k with the joint step of the same frames:
+(``feature_delay`` = the camera's latency, told; the probe measures it and, where it finds
+another, the episode runs on its measurement: ``agents.latency``); a frame without valid
+features holds the last valid ones. The encoders are kept per camera frame, so each secant
+pairs the feature change between two valid frames j < k with the joint step of the same frames:
 ``h_theta = theta_{k-d} - theta_{j-d}`` (``theta_{k-d} - theta_{k-d-1}`` without dropouts).
 
 Prediction over the delay (``predictor=True``, a Smith predictor). The encoders are current,
@@ -111,7 +112,9 @@ class ModelFreeAgent(Agent):
         P0: initial covariance with ``J0`` (None: the estimator's default).
         feature_delay: frames by which the features lag the encoders (0 = thesis): each secant
             pairs the feature change of two valid frames j < k with the encoders of frames
-            j - d and k - d.
+            j - d and k - d. With a probe it is the prior the probe's measurement checks
+            (``agents.probing``; a measured delay replaces it for the episode, with a
+            warning); None: told nothing, the probe measures it (no warning).
         min_step_px: the estimator's ``min_step`` (no update for smaller joint steps) set per
             episode to the step that moves the features by this many px along the most
             sensitive axis of J0 (None: the estimator's own ``min_step``).
@@ -130,7 +133,7 @@ class ModelFreeAgent(Agent):
         action_space: spaces.Box | None = None,
         J0: ArrayLike | None = None,
         P0: ArrayLike | None = None,
-        feature_delay: int = 0,
+        feature_delay: int | None = 0,
         min_step_px: float | None = None,
     ) -> None:
         super().__init__(action_space)
@@ -140,12 +143,14 @@ class ModelFreeAgent(Agent):
             raise ValueError(f"law must have command(J, frame) and rate(n), got {law!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite period > 0, got {dt!r}")
-        if (
+        if feature_delay is not None and (
             isinstance(feature_delay, bool)
             or not isinstance(feature_delay, int | np.integer)
             or feature_delay < 0
         ):
-            raise ValueError(f"feature_delay must be an integer >= 0, got {feature_delay!r}")
+            raise ValueError(
+                f"feature_delay must be an integer >= 0 or None, got {feature_delay!r}"
+            )
         if min_step_px is not None and (
             isinstance(min_step_px, bool) or not np.isfinite(min_step_px) or min_step_px < 0
         ):
@@ -170,7 +175,12 @@ class ModelFreeAgent(Agent):
                 raise ValueError("J0 is given: the pipeline must not probe (drop its Probing)")
         elif not probes:
             raise ValueError("give J0, or a Probing stage (to probe the Jacobian)")
-        self.feature_delay = int(feature_delay)
+        if feature_delay is None and not probes:
+            raise ValueError(
+                "feature_delay must be an integer >= 0, got None: with J0 given there is no "
+                "probe to measure it"
+            )
+        self.feature_delay = None if feature_delay is None else int(feature_delay)
         self.min_step_px = None if min_step_px is None else float(min_step_px)
 
     def with_stages(self, stages: Sequence[Stage]) -> ModelFreeAgent:
@@ -195,12 +205,14 @@ class ModelFreeAgent(Agent):
 
     def new_state(self, obs: dict[str, FloatArray], info: Mapping[str, Any] | None) -> Any:
         n = obs["observation"].size
+        delay = self.feature_delay or 0  # told nothing: 0 until the probe measures it
         ep = ServoState(
             copy.deepcopy(self.estimator_template),
-            deque(maxlen=self.feature_delay + MAX_GAP + 1),
+            deque(maxlen=delay + MAX_GAP + 1),
             self.law.rate(n),
             self.dt,
             self.min_step_px,
+            delay=delay,
         )
         if self.J0 is not None:
             ep.estimator.reset(self.J0, self.P0)
@@ -235,7 +247,7 @@ class ModelFreeAgent(Agent):
         ep.frame += 1
         ep.q_hist.append(q.copy())
         if valid:  # frames before the start show the start (the robot was at rest)
-            ep.seen = max(ep.frame - self.feature_delay, 0)
+            ep.seen = max(ep.frame - ep.delay, 0)
         f = Frame(q, s, sd, s - sd, valid, self.dt, ep.t, self.dt)
         ep.t += self.dt
         if valid and ep.prev_e is not None and ep.prev_sd is not None:
@@ -273,7 +285,7 @@ def standard_stages(
     probe_frames: int = MOVE_FRAMES,
     settle_frames: int = SETTLE_FRAMES,
     probe_px: float | None = None,
-    feature_delay: int = 0,
+    feature_delay: int | None = 0,
     predictor: bool = True,
     ki: float = 0.0,
     jump_px: float | None = JUMP_PX,
@@ -295,7 +307,7 @@ def standard_stages(
     for name, v, low in (
         ("probe_frames", probe_frames, 1),
         ("settle_frames", settle_frames, 0),
-        ("feature_delay", feature_delay, 0),
+        ("feature_delay", 0 if feature_delay is None else feature_delay, 0),
     ):
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
@@ -319,7 +331,7 @@ def standard_stages(
     if planar_points:
         stages.append(PlanarCarry())
     if jump_px is not None:
-        stages.append(JumpGuard(jump_px, jump_ratio, feature_delay))
+        stages.append(JumpGuard(jump_px, jump_ratio))  # holds for the episode's delay
     if isinstance(estimator, GoalModel):
         stages.append(JointGoal())
     if predictor:
@@ -352,7 +364,7 @@ class _FromSettings(ModelFreeAgent):
         settle_frames: int = SETTLE_FRAMES,
         probe_px: float | None = None,
         min_step_px: float | None = None,
-        feature_delay: int = 0,
+        feature_delay: int | None = 0,
         predictor: bool = True,
         ki: float = 0.0,
         rcond: float = RCOND,

@@ -100,18 +100,21 @@ class JumpMemory:
 
 
 class JumpGuard(Stage):
-    """Target and feature jumps (module docstring), with the hold over ``latency`` frames."""
+    """Target and feature jumps (module docstring), with the hold over ``latency`` frames
+    (None: the episode's delay, ``ServoState.delay``, which the probe may have measured)."""
 
     name = "jump guard"
 
     def __init__(
-        self, jump_px: float = JUMP_PX, jump_ratio: float = JUMP_RATIO, latency: int = 0
+        self, jump_px: float = JUMP_PX, jump_ratio: float = JUMP_RATIO, latency: int | None = None
     ) -> None:
         for label, w in (("jump_px", jump_px), ("jump_ratio", jump_ratio)):
             if isinstance(w, bool) or not np.isfinite(w) or w < 0:
                 raise ValueError(f"{label} must be a finite number >= 0, got {w!r}")
-        if isinstance(latency, bool) or not isinstance(latency, int | np.integer) or latency < 0:
-            raise ValueError(f"latency must be an integer >= 0, got {latency!r}")
+        if latency is not None and (
+            isinstance(latency, bool) or not isinstance(latency, int | np.integer) or latency < 0
+        ):
+            raise ValueError(f"latency must be an integer >= 0 or None, got {latency!r}")
         self.jump_px, self.jump_ratio, self.latency = float(jump_px), float(jump_ratio), latency
 
     def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> JumpMemory:
@@ -148,7 +151,7 @@ class JumpGuard(Stage):
                 mine.jumped = False  # a jump lasts one frame: a second large innovation is data
         if kind == "jump":
             mine.n_target_jumps += 1
-            mine.hold = self.latency
+            mine.hold = ep.delay if self.latency is None else self.latency
             f.jump, f.de_dt = True, None  # a jump of s* is not a target velocity
         return None
 

@@ -78,7 +78,8 @@ class Frame:
 @dataclass
 class ServoState:
     """Per-episode memory of a model-free agent. Frames count camera frames from the episode
-    start (the first ``act``); the features seen at frame k show the robot at frame k - d."""
+    start (the first ``act``); the features seen at frame k show the robot at frame k - d
+    (``delay``: the agent's ``feature_delay``, until the probe measures another)."""
 
     estimator: JacobianEstimator
     q_hist: deque[FloatArray]  # encoders of the last frames, newest last (every frame)
@@ -96,6 +97,17 @@ class ServoState:
     t: float = 0.0  # time since the episode start (frames x T)
     last_step: FloatArray | None = None  # the target's last step per frame
     memory: dict[str, Any] = field(default_factory=dict)  # each stage's, by its name
+    delay: int = 0  # d, frames by which the features lag the encoders this episode
+
+    def set_delay(self, delay: int) -> None:
+        """The episode's delay becomes ``delay`` (measured by the probe): the encoder history
+        keeps as many frames beyond it as before, and the frame the current features show
+        moves with it."""
+        maxlen = self.q_hist.maxlen
+        extra = len(self.q_hist) if maxlen is None else maxlen - self.delay
+        self.q_hist = deque(self.q_hist, maxlen=delay + extra)
+        self.seen = max(self.seen + self.delay - delay, 0)
+        self.delay = int(delay)
 
     def q_at(self, frame: int | None) -> FloatArray | None:
         """The encoders at ``frame``, None when it is older than the history (or None)."""

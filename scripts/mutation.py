@@ -41,6 +41,7 @@ MODULES: dict[str, list[str]] = {
     "agents/study/summary.py": ["tests/test_study_stats.py", "tests/test_study_summary.py"],
     "agents/study/stats.py": ["tests/test_study_stats.py"],
     "agents/flip.py": ["tests/test_flip.py"],
+    "agents/latency.py": ["tests/test_latency_measure.py"],
     "agents/sb3/conditions.py": ["tests/test_sb3_inputs.py"],  # the learned side's inputs
     "agents/sb3/history.py": ["tests/test_sb3_inputs.py"],
     "agents/sb3/residual.py": ["tests/test_sb3_residual.py"],

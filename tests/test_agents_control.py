@@ -20,6 +20,8 @@ from agents.estimators import BroydenEstimator, KalmanEstimator, probe_covarianc
 from agents.flip import SWEEP_RATE, displacement_basis
 from agents.ibvs import INTERACTIONS
 from agents.jumps import JumpGuard
+from agents.latency import LatencyWarning
+from agents.probing import CONFIRM_FRAMES
 from uvs_gym.calibration import Calibration
 from uvs_gym.envs.micro_position import MicroPositionEnv
 from uvs_gym.profile import ServoingProfile
@@ -970,21 +972,26 @@ def _probe_actions(
     wiggle: Any = lambda k: 0.0,
     moves: bool = True,
     invalid: tuple[int, ...] = (),
+    latency: int = 0,
 ) -> list[np.ndarray]:
-    """The first ``frames`` actions of an episode on the plant s = J q + 50 (q += u dt per
-    frame, unless not ``moves``), the features of frame k offset by ``wiggle(k)`` px; on the
-    frames ``invalid`` they are not valid (and 1000 px off)."""
+    """The first ``frames`` actions of an episode on the plant s_k = J q_{k-latency} + 50
+    (q += u dt per frame, unless not ``moves``; the start before frame 0), the features of
+    frame k offset by ``wiggle(k)`` px; on the frames ``invalid`` they are not valid (and
+    1000 px off)."""
     q = np.zeros(J.shape[1])
     sd = np.zeros(J.shape[0])
-    actions = []
+    actions: list[np.ndarray] = []
+    history = [q.copy()]
     for k in range(frames):
-        obs = _obs(q.copy(), J @ q + 50.0 + wiggle(k) + 1000.0 * (k in invalid), sd)
+        shown = history[max(k - latency, 0)]
+        obs = _obs(q.copy(), J @ shown + 50.0 + wiggle(k) + 1000.0 * (k in invalid), sd)
         info = {"features_valid": k not in invalid}
         if k == 0:
             agent.reset(obs, info)
         actions.append(agent.act(obs, info))
         if moves:
             q = q + actions[-1] * dt
+        history.append(q.copy())
     return actions
 
 
@@ -992,7 +999,9 @@ def test_the_probe_runs_at_the_agents_speed_schedule_and_latency() -> None:
     """The agent's probe: still for feature_delay + 5 frames (the noise measured after the
     latency), then each axis in turn at probe_speed (a scalar for every axis) for probe_frames
     frames and still for settle_frames; then the estimator starts from the probe's J0 and its
-    covariance (DQ^T DQ)^-1."""
+    covariance (DQ^T DQ)^-1. The plant has no latency: the probe measures 0 frames against the
+    2 told, holds still CONFIRM_FRAMES more to confirm it, warns, and the episode keeps the
+    encoders over 0 frames (agents.latency)."""
     J, dt, d, speed = np.array([[100.0, 0.0], [0.0, 50.0]]), 0.1, 2, 0.3
     agent = GaussNewtonAgent(
         RLSEstimator(),
@@ -1005,14 +1014,16 @@ def test_the_probe_runs_at_the_agents_speed_schedule_and_latency() -> None:
     )
     x, y = [speed, 0.0], [0.0, speed]
     expected = [[0.0, 0.0]] * (d + 5) + [x, x, x, [0.0, 0.0], y, y, y, [0.0, 0.0]]
-    actions = _probe_actions(agent, J, len(expected) + 1, dt)
+    expected += [[0.0, 0.0]] * CONFIRM_FRAMES
+    with pytest.warns(LatencyWarning, match="delay of 0 frames; the agent was told 2"):
+        actions = _probe_actions(agent, J, len(expected) + 1, dt)
     np.testing.assert_allclose(actions[:-1], expected, atol=1e-15)
     assert agent._state.started and np.any(actions[-1] != 0)  # servoing
-    np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9)
+    np.testing.assert_allclose(agent.estimator.J, J, rtol=1e-9, atol=1e-9)
     dq = np.eye(2) * 3 * speed * dt  # each axis moved 3 frames at 0.3 for 0.1 s
     np.testing.assert_allclose(agent.estimator.P, probe_covariance(dq), rtol=1e-9)
     # the encoders are kept over the latency and the longest gap a secant may span
-    assert agent._state.q_hist.maxlen == d + MAX_GAP + 1
+    assert agent._state.delay == 0 and agent._state.q_hist.maxlen == 0 + MAX_GAP + 1
 
 
 def test_a_probe_too_small_to_see_grows_up_to_the_high_bound() -> None:
@@ -1057,7 +1068,7 @@ def test_after_probing_the_estimator_and_thresholds_follow_the_probes_noise(
         return np.sqrt(0.5) * (-1.0) ** k if k < d + 5 else 0.0
 
     frames = d + 5 + 2 * 5 + 1  # still, two blocks of 2 + 3 frames, the hand-over
-    actions = _probe_actions(agent, J, frames, dt, wiggle)
+    actions = _probe_actions(agent, J, frames, dt, wiggle, latency=d)
     assert agent._state.started and np.any(actions[-1] != 0)
     est, sigma, n = agent.estimator, 1.0, 1.0 * np.sqrt(2 * 2)
     np.testing.assert_allclose(est.J, J, rtol=1e-9)

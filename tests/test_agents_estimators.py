@@ -233,12 +233,15 @@ def test_probe_jacobian_recovers_the_columns() -> None:
         probe_jacobian(dq, np.ones((N + 1, M)))
 
 
-def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant() -> None:
-    """A linear plant whose camera lags one frame: the probe still reads J exactly."""
+@pytest.mark.parametrize("told", [1, 0])
+def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant(told: int) -> None:
+    """A linear plant whose camera lags one frame: the probe reads J exactly, told the lag
+    (on its schedule) or told none (it measures the lag, and its last read waits one frame
+    more for the last move, agents.latency)."""
     rng = np.random.default_rng(10)
     J, T = rng.normal(scale=300.0, size=(M, N)), 1 / 30
     speed = np.array([0.1, 0.2, 0.6])
-    probe = Probe(speed)
+    probe = Probe(speed, delay=told)
     q, seen = np.zeros(N), [np.zeros(M)]
     commands = []
     while (u := probe.step(q, seen[0])) is not None:
@@ -247,7 +250,9 @@ def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant() -> None:
         seen = [seen[-1], J @ q]  # one frame of latency
         seen = seen[-2:]
     still = probe.delay + probe.still_frames  # held still first, to measure the noise
-    assert len(commands) == still + N * (probe.move_frames + probe.settle_frames)
+    later = 1 - told  # the last read waits for the frame of latency it was not told
+    assert len(commands) == still + N * (probe.move_frames + probe.settle_frames) + later
+    assert probe.measured == 1
     assert not np.any(commands[:still]) and probe.noise_px == 0.0  # a noise-free plant
     moving = np.array([np.flatnonzero(c) for c in commands if np.any(c)]).ravel()
     np.testing.assert_array_equal(moving, np.repeat(np.arange(N), probe.move_frames))
