@@ -67,7 +67,7 @@ from agents.jumps import (
     target_step_kind,
 )
 from agents.laws import RCOND, GaussNewtonLaw, Law, OptimalLaw
-from agents.pipeline import EXCITATION_SNR, Frame, Secant, ServoState, Stage
+from agents.pipeline import EXCITATION_SNR, Frame, Secant, ServoState, Stage, check_count
 from agents.planar import PlanarCarry
 from agents.probing import MOVE_FRAMES, SETTLE_FRAMES, Probing
 from agents.screw import GoalModel, JointGoal, LevelModel, PlateFit
@@ -143,14 +143,7 @@ class ModelFreeAgent(Agent):
             raise ValueError(f"law must have command(J, frame) and rate(n), got {law!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite period > 0, got {dt!r}")
-        if feature_delay is not None and (
-            isinstance(feature_delay, bool)
-            or not isinstance(feature_delay, int | np.integer)
-            or feature_delay < 0
-        ):
-            raise ValueError(
-                f"feature_delay must be an integer >= 0 or None, got {feature_delay!r}"
-            )
+        check_count("feature_delay", feature_delay, 0, none=True)
         if min_step_px is not None and (
             isinstance(min_step_px, bool) or not np.isfinite(min_step_px) or min_step_px < 0
         ):
@@ -304,13 +297,9 @@ def standard_stages(
     for label, flag in (("predictor", predictor), ("planar_points", planar_points)):
         if not isinstance(flag, bool | np.bool_):
             raise ValueError(f"{label} must be True or False, got {flag!r}")
-    for name, v, low in (
-        ("probe_frames", probe_frames, 1),
-        ("settle_frames", settle_frames, 0),
-        ("feature_delay", 0 if feature_delay is None else feature_delay, 0),
-    ):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+    check_count("probe_frames", probe_frames, 1)
+    check_count("settle_frames", settle_frames, 0)
+    check_count("feature_delay", feature_delay, 0, none=True)
     for label, w in (("probe_px", probe_px), ("jump_px", jump_px), ("jump_ratio", jump_ratio)):
         if w is not None and (isinstance(w, bool) or not np.isfinite(w) or w < 0):
             raise ValueError(f"{label} must be a finite number >= 0, got {w!r}")

@@ -32,7 +32,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.pipeline import Frame, ServoState, Stage, difference_noise
+from agents.pipeline import Frame, ServoState, Stage, check_count, difference_noise
 
 FloatArray = NDArray[np.float64]
 
@@ -111,10 +111,7 @@ class JumpGuard(Stage):
         for label, w in (("jump_px", jump_px), ("jump_ratio", jump_ratio)):
             if isinstance(w, bool) or not np.isfinite(w) or w < 0:
                 raise ValueError(f"{label} must be a finite number >= 0, got {w!r}")
-        if latency is not None and (
-            isinstance(latency, bool) or not isinstance(latency, int | np.integer) or latency < 0
-        ):
-            raise ValueError(f"latency must be an integer >= 0 or None, got {latency!r}")
+        check_count("latency", latency, 0, none=True)
         self.jump_px, self.jump_ratio, self.latency = float(jump_px), float(jump_ratio), latency
 
     def new_state(self, obs: Mapping[str, FloatArray], ep: ServoState) -> JumpMemory:

@@ -38,6 +38,14 @@ def difference_noise(sigma: float, m: int) -> float:
     return float(sigma) * float(np.sqrt(2 * m))
 
 
+def check_count(name: str, v: object, low: int, none: bool = False) -> None:
+    """ValueError naming ``name`` unless ``v`` is an integer >= ``low`` (or None, if ``none``)."""
+    if v is None and none:
+        return
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+        raise ValueError(f"{name} must be an integer >= {low}{' or None' * none}, got {v!r}")
+
+
 def check_points(stage: str, m: int) -> None:
     """ValueError naming ``stage`` unless ``m`` feature values are (x, y) pairs of points."""
     if m % 2 or m < 2:

@@ -57,7 +57,7 @@ from numpy.typing import NDArray
 
 from agents.estimators import probe_covariance, probe_jacobian
 from agents.latency import DelayMeter, LatencyWarning
-from agents.pipeline import Frame, ServoState, Stage, difference_noise
+from agents.pipeline import Frame, ServoState, Stage, check_count, difference_noise
 
 FloatArray = NDArray[np.float64]
 
@@ -290,13 +290,9 @@ class Probing(Stage):
         max_speed: FloatArray | None = None,
         latency: int | None = 0,
     ) -> None:
-        for label, v, low in (
-            ("probe_frames", move_frames, 1),
-            ("settle_frames", settle_frames, 0),
-            ("latency", 0 if latency is None else latency, 0),
-        ):
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
-                raise ValueError(f"{label} must be an integer >= {low}, got {v!r}")
+        check_count("probe_frames", move_frames, 1)
+        check_count("settle_frames", settle_frames, 0)
+        check_count("latency", latency, 0, none=True)
         self.speed = np.asarray(speed, float)
         if not np.all(np.isfinite(self.speed)) or np.any(self.speed == 0):
             raise ValueError(f"probe_speed must be finite and non-zero, got {speed!r}")
