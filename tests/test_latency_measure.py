@@ -15,7 +15,7 @@ from gymnasium import spaces
 import agents
 from agents import GaussNewtonAgent, RLSEstimator
 from agents.controllers import MAX_GAP
-from agents.latency import DELAY_LR, MAX_DELAY, DelayMeter, LatencyWarning, fit_delay
+from agents.latency import DELAY_LR, MAX_DELAY, DelayMeter, LatencyWarning, fit_delay, fit_jacobian
 from agents.probing import Probe
 from agents.runner import run_episode
 from agents.study.plan import Run
@@ -211,3 +211,107 @@ def test_an_agent_told_one_frame_on_a_three_frame_camera_tracks_as_if_told_three
         with pytest.warns(LatencyWarning, match="delay of 3 frames; the agent was told 1"):
             told_one = _lap(3, seed, feature_delay=1, settle_frames=3)
         assert told_one <= 1.1 * truth, (seed, told_one, truth)
+
+
+def _ramp(start: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Encoders of 30 frames, axis 0 moving from frame ``start`` on, axis 1 never (at an
+    offset from 0), and the frames 0-29."""
+    q = np.zeros((30, 2)) + [0.3, -0.2]
+    q[start:, 0] += 0.01 * np.arange(1, 31 - start)
+    return q, q[:, :1] * 0.0, np.arange(30)
+
+
+def test_the_fit_reports_its_figures_in_every_outcome() -> None:
+    """Inconclusive, the told delay kept, or the best taken: the fit gives the candidate with
+    the least residual, the residual of every candidate (with its 1e-3 px floor per value),
+    the share of variance explained and the likelihood ratio (0 told nothing)."""
+    rng = np.random.default_rng(0)
+    q, _, frames = _ramp()
+    G = np.array([[300.0], [-120.0], [40.0]])
+    exact = (q[np.maximum(frames - 2, 0), :1] - q[0, :1]) @ G.T
+    slow = np.zeros((30, 1))
+    slow[1:, 0] = 1e-4 * np.arange(1, 30)  # a one-frame shift moves the features 0.03 px
+    near = (slow[np.maximum(frames - 2, 0)] - slow[0]) @ G.T + rng.normal(0, 0.05, (30, 3))
+    still = np.full((30, 3), 5.0)  # the robot moved, the features did not: nothing to date
+    cases = [(still, q[:, :1], None, None), (near, slow, 1, 1), (exact, q[:, :1], None, 2)]
+    for s, qq, told, expected in cases:
+        fit = fit_delay(qq, s, frames, told)
+        assert fit.delay == expected
+        assert len(fit.rss) == MAX_DELAY + 1 and fit.best == int(np.argmin(fit.rss))
+        total = float(np.sum((s - s.mean(axis=0)) ** 2)) + s.size * 1e-6
+        assert fit.r2 == pytest.approx(1.0 - fit.rss[fit.best] / total)
+        lr = 0.0 if told is None else s.size * np.log(fit.rss[told] / fit.rss[fit.best])
+        assert fit.lr == pytest.approx(lr, abs=1e-12)
+    assert fit_delay(q[:, :1], exact, frames, None).rss[2] == pytest.approx(exact.size * 1e-6)
+    assert fit_delay(q[:, :1], still, frames, None).r2 <= 0.0  # no variance: none explained
+    kept = fit_delay(slow, near, frames, 1)
+    assert kept.best != 1, "the case must test a told delay kept over a better fit"
+
+
+def test_the_fit_reads_the_encoders_from_the_first_frame() -> None:
+    """Motion from frame 1 on: the fit's Jacobian is exact (the frames before the delay show
+    frame 0, nothing later), and an axis that never moved, parked away from 0, has a zero
+    column."""
+    q, _, frames = _ramp(start=1)
+    G = np.array([[300.0, 0.0], [-120.0, 0.0], [40.0, 0.0]])
+    for d in (0, 1, 3):
+        s = (q[np.maximum(frames - d, 0)] - q[0]) @ G.T + 9.0
+        assert fit_delay(q, s, frames, None).delay == d
+        np.testing.assert_allclose(fit_jacobian(q, s, frames, d), G, atol=1e-6)
+
+
+def test_the_fit_refuses_frames_it_cannot_pair() -> None:
+    q, s, frames = _ramp()
+    s = np.zeros((30, 3))
+    for bad_q, bad_s, bad_frames in (
+        (q, s[:-1], frames),  # one feature row short
+        (q, s[:0], frames[:0]),  # no frame
+        (q[:, 0], s, frames),  # encoders not one row per frame
+        (q[:29], s, frames),  # the last frame's encoders missing
+    ):
+        with pytest.raises(ValueError, match="one feature row per frame"):
+            fit_delay(bad_q, bad_s, bad_frames, None)
+    one = fit_delay(q, s[:1], frames[:1], None)  # one frame is data, if too little to date
+    assert one.delay is None
+
+
+def test_the_meter_pairs_held_frames_with_the_frame_they_show() -> None:
+    """A dropped frame holds the last valid features (the first frame shows itself): the fit
+    reads only valid frames, and a pair's encoders are those ``delay`` frames before the frame
+    its features show (at least frame 0); its feature change is end minus start."""
+    meter = DelayMeter(told=1)
+    assert meter.decide() is None  # nothing driven yet
+    q = [np.array([0.0]), np.array([0.1]), np.array([0.3]), np.array([0.6]), np.array([1.0])]
+    s = [np.array([float(k), 2.0 * k]) for k in range(5)]
+    for k, valid in enumerate((False, True, True, False, False)):
+        meter.observe(q[k], s[k], valid)
+        if k == 1:
+            meter.moving(0)
+    meter.observe(np.array([1.5]), np.array([5.0, 10.0]), True)
+    np.testing.assert_array_equal(meter._frames(), [0, 1, 2, 5])
+    dq, ds = meter.pair(1, 3, 0)  # frame 3 shows frame 2
+    np.testing.assert_allclose(dq, q[2] - q[1])
+    np.testing.assert_allclose(ds, s[3] - s[1])
+    dq, _ = meter.pair(1, 4, 0)  # frame 4 still shows frame 2
+    np.testing.assert_allclose(dq, q[2] - q[1])
+    dq, _ = meter.pair(2, 5, 3)  # frames 2 - 3 (before the start: frame 0) and 5 - 3
+    np.testing.assert_allclose(dq, q[2] - q[0])
+
+
+def test_the_meter_judges_against_the_delay_it_was_told() -> None:
+    """The meter's decision is fit_delay's with its told delay: on motion too slow to tell
+    one frame from another (at 0.05 px noise), the told delay stands over a better fit."""
+    rng = np.random.default_rng(0)
+    G = np.array([[300.0], [-120.0], [40.0]])
+    for told in (1, 3):
+        meter = DelayMeter(told=told)
+        qs = []
+        for k in range(30):
+            qk = np.array([1e-4 * max(k - 2, 0)])
+            qs.append(qk)
+            shown = qs[max(k - 2, 0)]
+            meter.observe(qk, (shown @ G.T) + rng.normal(0, 0.05, 3), True)
+            if k == 2:
+                meter.moving(0)
+        assert meter.decide() == told
+        assert meter.fit is not None and meter.fit.best != told
