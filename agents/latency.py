@@ -60,6 +60,16 @@ def _design(q: FloatArray, frames: NDArray[np.int_], delay: int) -> tuple[FloatA
     return np.hstack([np.ones((len(frames), 1)), x[:, moved > 0] / moved[moved > 0]]), moved
 
 
+def _lstsq(
+    q: FloatArray, s: FloatArray, frames: NDArray[np.int_], delay: int
+) -> tuple[FloatArray, FloatArray, float]:
+    """The fit at ``delay``: its coefficients (offset row first, then one row per axis that
+    moved, in scaled units), each axis's scale, and the residual sum of squares, px^2."""
+    design, moved = _design(q, frames, delay)
+    coef = np.asarray(np.linalg.lstsq(design, s, rcond=None)[0], dtype=np.float64)
+    return coef, moved, float(np.sum((s - design @ coef) ** 2))
+
+
 def _checked(q: FloatArray, s: FloatArray, frames: NDArray[np.int_]) -> None:
     if len(s) != len(frames) or len(frames) == 0 or q.ndim != 2 or len(q) <= frames.max():
         raise ValueError(
@@ -77,9 +87,7 @@ def fit_delay(q: FloatArray, s: FloatArray, frames: NDArray[np.int_], told: int 
     floor = s.size * RSS_FLOOR_PX**2
     rss = np.empty(max(MAX_DELAY, told or 0) + 1)
     for d in range(len(rss)):
-        design, _ = _design(q, frames, d)
-        coef = np.linalg.lstsq(design, s, rcond=None)[0]
-        rss[d] = float(np.sum((s - design @ coef) ** 2)) + floor
+        rss[d] = _lstsq(q, s, frames, d)[2] + floor
     best = int(np.argmin(rss))
     r2 = 1.0 - rss[best] / (float(np.sum((s - s.mean(axis=0)) ** 2)) + floor)
     lr = 0.0 if told is None else s.size * float(np.log(rss[told] / rss[best]))
@@ -94,11 +102,20 @@ def fit_jacobian(q: FloatArray, s: FloatArray, frames: NDArray[np.int_], delay: 
     """G of the fit at ``delay`` (arguments as :func:`fit_delay`): the least-squares Jacobian
     of every frame, (m, columns of ``q``), zero for an axis that never moved."""
     _checked(q, s, frames)
-    design, moved = _design(q, frames, delay)
-    coef = np.linalg.lstsq(design, s, rcond=None)[0]
+    coef, moved, _ = _lstsq(q, s, frames, delay)
     G = np.zeros((s.shape[1], q.shape[1]))
     G[:, moved > 0] = (coef[1:] / moved[moved > 0, None]).T
     return G
+
+
+def fit_noise(q: FloatArray, s: FloatArray, frames: NDArray[np.int_], delay: int) -> float:
+    """The pixel noise per coordinate the fit at ``delay`` leaves (arguments as
+    :func:`fit_delay`): sqrt(RSS / (m (N - 1 - k))), N frames, m features, k axes that moved
+    (0 without residual degrees of freedom)."""
+    _checked(q, s, frames)
+    _, moved, rss = _lstsq(q, s, frames, delay)
+    dof = s.shape[1] * (len(frames) - 1 - int(np.count_nonzero(moved)))
+    return float(np.sqrt(rss / dof)) if dof > 0 else 0.0
 
 
 @dataclass
@@ -167,6 +184,13 @@ class DelayMeter:
         J = np.zeros((q.shape[1], len(self.s[0]))).T
         J[:, self.axes] = fit_jacobian(q[:, self.axes], np.array(self.s)[frames], frames, delay)
         return J
+
+    def noise(self, delay: int) -> float:
+        """The pixel noise per coordinate the fit of the frames so far leaves at ``delay``
+        (:func:`fit_noise`, on the axes driven)."""
+        frames = self._frames()
+        q = np.array(self.q)[:, self.axes]
+        return fit_noise(q, np.array(self.s)[frames], frames, delay)
 
     def pair(self, start: int, end: int, delay: int) -> tuple[FloatArray, FloatArray]:
         """(encoder change, feature change) between the features seen at frames ``start`` and

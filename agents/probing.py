@@ -33,7 +33,11 @@ is), and then reads its data again with the measured d:
   frames before (the fit's G: ``DelayMeter.jacobian``), not of the block ends alone, which a
   too short settle read before the moves were seen (2.5x less J0 error on the micro stage);
 - the covariance is that of the blocks paired by d (each block's feature change with the
-  encoder change d frames before the frames those features show, as the secants are).
+  encoder change d frames before the frames those features show, as the secants are);
+- sigma is the noise the fit at d leaves over every probe frame (``DelayMeter.noise``), not
+  that of the still phase, whose first frames were copies of the start (told 1 at a latency
+  of 4, one pair of still frames is left, told nothing none: sigma 0, and the estimator's
+  excitation threshold with it).
 
 Two guards keep a latency longer than told from spoiling the probe: a block about to be
 repeated faster waits while its features still move (by more than the noise floor and
@@ -186,6 +190,9 @@ class Probe:
         pairs = [self.meter.pair(start, read, delay) for start, read in blocks]
         self.dq, self.ds = [dq for dq, _ in pairs], [ds for _, ds in pairs]
         self.jacobian = self.meter.jacobian(delay)
+        noise = self.meter.noise(delay)  # every probe frame's residual, not a few still ones
+        if noise > 0:
+            self.noise_px = noise
 
     def _noise_pairs(self) -> list[tuple[FloatArray, FloatArray]]:
         """The consecutive valid still frames after the first ``delay`` that differ (a frame

@@ -15,7 +15,15 @@ from gymnasium import spaces
 import agents
 from agents import GaussNewtonAgent, RLSEstimator
 from agents.controllers import MAX_GAP
-from agents.latency import DELAY_LR, MAX_DELAY, DelayMeter, LatencyWarning, fit_delay, fit_jacobian
+from agents.latency import (
+    DELAY_LR,
+    MAX_DELAY,
+    DelayMeter,
+    LatencyWarning,
+    fit_delay,
+    fit_jacobian,
+    fit_noise,
+)
 from agents.probing import Probe
 from agents.runner import run_episode
 from agents.study.plan import Run
@@ -315,3 +323,35 @@ def test_the_meter_judges_against_the_delay_it_was_told() -> None:
                 meter.moving(0)
         assert meter.decide() == told
         assert meter.fit is not None and meter.fit.best != told
+
+
+@pytest.mark.parametrize(("delay", "told"), [(4, 1), (4, None), (2, None)])
+def test_a_delay_measured_anew_takes_sigma_from_every_probe_frame(
+    delay: int, told: int | None
+) -> None:
+    """Told 1 at a 4-frame latency, one pair of still frames is left past the copies of the
+    start, told nothing none (sigma 0, and the estimator's excitation threshold with it): the
+    probe that measured the delay anew takes sigma from the fit's residual over every probe
+    frame, the plant's 0.3 px within 25 % (3 seeds)."""
+    for seed in range(3):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            agent = _probe(delay, told, seed, sigma=0.3)
+        assert len(caught) == (told is not None)  # told 1: the LatencyWarning
+        probe = agent._state.memory["probe"]
+        assert probe.jacobian is not None  # measured anew
+        assert agent._state.noise_px == pytest.approx(0.3, rel=0.25), seed
+
+
+def test_fit_noise_is_the_residual_per_degree_of_freedom() -> None:
+    rng = np.random.default_rng(1)
+    q, _, frames = _ramp()
+    s = (q[np.maximum(frames - 1, 0), :1] - q[0, :1]) @ np.array([[300.0, -80.0]]) + rng.normal(
+        0.0, 0.5, (30, 2)
+    )
+    sigma = fit_noise(q, s, frames, 1)
+    coef = np.linalg.lstsq(
+        np.column_stack([np.ones(30), q[np.maximum(frames - 1, 0), 0] - q[0, 0]]), s, rcond=None
+    )
+    assert sigma == pytest.approx(np.sqrt(coef[1].sum() / (2 * (30 - 2))))
+    assert fit_noise(q, s[:2], frames[:2], 0) == 0.0  # 2 frames, offset and gain: none left
