@@ -167,14 +167,14 @@ def test_sb3_agent_runs_through_evaluate_policy_and_run_episode(trained: Any) ->
 # conditions, seeds 0-4 (not the 100-119 of agents/baselines/README.md). Position and
 # alignment: the fraction of episodes that end below 1 px (measured on seeds 100-119: PA10
 # 100 %, stage 100 % at 1X and at 4X); trajectories: every lap completed, never lost, and
-# its mean error below ``bound`` px (measured: PA10 circle 1.66 px; stage circle 6.2-8.0 px on
-# seeds 0-4, where RLS-Gauss-Newton tracks at 1.05 px).
+# its mean error below ``bound`` px (measured: PA10 circle 1.66 px; stage circle 0.72-1.33 px
+# on seeds 0-4, where the model before its log reward and 8-frame history tracked at 6.2-8.0).
 SHIPPED = [
     (PA10, {"max_episode_steps": 300}, 0.8),  # the 10 s it was measured on
     (MICRO, {"zoom": 1.0}, 0.8),
     (MICRO, {"zoom": 4.0}, 0.8),
     ("uvs_gym/PA10Trajectory-v0", {"trajectory": "circle"}, 3.0),
-    ("uvs_gym/MicroTrajectory-v0", {"trajectory": "circle"}, 10.0),
+    ("uvs_gym/MicroTrajectory-v0", {"trajectory": "circle"}, 2.0),
 ]
 
 
