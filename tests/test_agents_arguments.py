@@ -27,7 +27,9 @@ def _agent(**kwargs: Any) -> GaussNewtonAgent:
 @pytest.mark.parametrize("bad", ["below", True, False, 1.0, 2.5, "3", None])
 def test_frame_counts_are_integers_from_their_lower_bound(name: str, low: int, bad: Any) -> None:
     value = low - 1 if bad == "below" else bad
-    with pytest.raises(ValueError, match=rf"^{name} must be an integer >= {low}, got "):
+    # feature_delay may be None (the probe measures it), but not with J0 given (no probe)
+    none = " or None" if name == "feature_delay" and bad is not None else ""
+    with pytest.raises(ValueError, match=rf"^{name} must be an integer >= {low}{none}, got "):
         _agent(**{name: value})
 
 

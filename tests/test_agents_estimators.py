@@ -253,7 +253,8 @@ def test_probe_schedule_moves_each_axis_in_turn_on_a_lagged_plant(told: int) -> 
     later = 1 - told  # the last read waits for the frame of latency it was not told
     assert len(commands) == still + N * (probe.move_frames + probe.settle_frames) + later
     assert probe.measured == 1
-    assert not np.any(commands[:still]) and probe.noise_px == 0.0  # a noise-free plant
+    assert not np.any(commands[:still])
+    assert probe.noise_px < 1e-9  # a noise-free plant (told 0: the fit's residual, rounding only)
     moving = np.array([np.flatnonzero(c) for c in commands if np.any(c)]).ravel()
     np.testing.assert_array_equal(moving, np.repeat(np.arange(N), probe.move_frames))
     J0, P0 = probe.result()
